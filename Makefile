@@ -6,6 +6,8 @@
 #   make test    run the whole test suite with pytest, including the headless-browser
 #                check of every page; builds the book first if it is missing or stale,
 #                and installs Debian's chromium + chromium-driver if they are missing
+#   make pdf     render the built book as one PDF (book/_build/pdf/irl-lab.pdf) offline
+#                with headless Chromium: math typeset by the local MathJax, figures included
 #   make bench   run the benchmark scripts benchmarks/bench_*.py (each prints a table)
 #   make clean   remove build outputs and caches (keeps .venv); `make distclean` also .venv
 
@@ -35,10 +37,10 @@ BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
 CHROMIUM := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 
-.PHONY: help venv book book-if-stale test bench clean distclean browser
+.PHONY: help venv book book-if-stale pdf pdf-if-stale test bench clean distclean browser
 
 help:
-	@sed -n '2,11p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,13p' Makefile | sed 's/^# \{0,1\}//'
 
 # --------------------------------------------------------------------- venv
 venv: $(VENV_STAMP)
@@ -72,6 +74,18 @@ $(BOOK_STAMP): $(BOOK_SOURCES) $(VENV_STAMP)
 
 book-if-stale: $(BOOK_STAMP)
 
+# --------------------------------------------------------------------- pdf
+# Reuses the executed notebooks of the HTML build (no second execution): a
+# single-page build with execution off, printed by headless Chromium.
+BOOK_PDF := book/_build/pdf/irl-lab.pdf
+pdf: venv book-if-stale browser
+	$(PY) -m tools.build_pdf --out $(BOOK_PDF)
+
+$(BOOK_PDF): $(BOOK_STAMP) tools/build_pdf.py
+	@$(MAKE) --no-print-directory pdf
+
+pdf-if-stale: $(BOOK_PDF)
+
 # --------------------------------------------------------------------- test
 browser:
 	@if [ ! -x $(CHROMIUM) ] || [ ! -x $(CHROMEDRIVER) ]; then \
@@ -84,7 +98,7 @@ browser:
 # pytest's own exit code is returned unchanged (1 failures, 5 no tests collected, ...).
 # Extra pytest options: make test PYTEST_ARGS="-n 2 -x"
 PYTEST_ARGS ?=
-test: venv book-if-stale browser
+test: venv book-if-stale browser pdf-if-stale
 	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q $(PYTEST_ARGS) tests/
 
 # --------------------------------------------------------------------- bench

@@ -1,0 +1,168 @@
+"""Render the book as one PDF, offline, with this machine's Chromium.
+
+``make pdf`` runs this after ``make book``. It does not execute the chapters a
+second time: the HTML build leaves every executed notebook, outputs and figures
+included, in ``book/_build/jupyter_execute``. Those notebooks replace the MyST
+sources in a scratch copy of the book, which Jupyter Book then builds with
+execution off and the ``singlehtml`` builder (one page holding every chapter).
+The page is served on 127.0.0.1, opened in headless Chromium through
+chromedriver, and printed with the DevTools command ``Page.printToPDF`` once
+MathJax (served from the build, see ``sphinx-mathjax-offline``) has typeset
+every equation and every image has loaded.
+
+    python -m tools.build_pdf [--out book/_build/pdf/irl-lab.pdf]
+"""
+from __future__ import annotations
+
+import argparse
+import base64
+import functools
+import http.server
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BOOK = REPO / "book"
+EXECUTED = BOOK / "_build" / "jupyter_execute"
+SCRATCH = BOOK / "_build" / "pdf_src"
+SINGLE = SCRATCH / "_build" / "singlehtml"
+DEFAULT_OUT = BOOK / "_build" / "pdf" / "irl-lab.pdf"
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+#: Seconds to wait for MathJax and the images of the single page.
+TIMEOUT = 120
+
+
+def _scratch_book() -> Path:
+    """A copy of book/ in which each chapter is its executed notebook, execution off."""
+    if not EXECUTED.is_dir():
+        raise SystemExit(f"{EXECUTED} is missing: run `make book` first")
+    if SCRATCH.exists():
+        shutil.rmtree(SCRATCH)
+    shutil.copytree(BOOK, SCRATCH, ignore=shutil.ignore_patterns("_build", ".ipynb_checkpoints"))
+    for nb in EXECUTED.glob("*.ipynb"):
+        src = SCRATCH / f"{nb.stem}.md"
+        if src.exists():
+            src.unlink()
+            shutil.copy2(nb, SCRATCH / nb.name)
+    for png in EXECUTED.glob("*.png"):  # figures the notebooks refer to by file
+        shutil.copy2(png, SCRATCH / png.name)
+    config = (SCRATCH / "_config.yml").read_text(encoding="utf-8")
+    config, n = re.subn(r"(?m)^(\s*execute_notebooks:).*$", r"\1 'off'", config)
+    if n != 1:
+        raise SystemExit("could not switch execution off in the scratch _config.yml")
+    (SCRATCH / "_config.yml").write_text(config, encoding="utf-8")
+    return SCRATCH
+
+
+def _build_single_page(src: Path) -> Path:
+    cmd = [str(Path(sys.executable).with_name("jupyter-book")), "build", str(src),
+           "--builder", "singlehtml", "-W", "-n", "--keep-going", "-q"]
+    subprocess.run(cmd, check=True)
+    page = SINGLE / "index.html"
+    if not page.exists():
+        raise SystemExit(f"the single-page build did not write {page}")
+    return page
+
+
+class _Quiet(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, format, *args):  # noqa: A002 - signature of the base class
+        pass
+
+
+class _Server(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request, client_address):
+        pass  # the browser drops connections it no longer needs
+
+
+def _print(root: Path, out: Path) -> None:
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    httpd = _Server(("127.0.0.1", 0), functools.partial(_Quiet, directory=str(root)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    profile = tempfile.mkdtemp(prefix="irl-lab-pdf-")
+    opts = Options()
+    opts.binary_location = str(CHROMIUM)
+    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                 "--disable-background-networking", "--disable-component-update", "--no-first-run",
+                 "--disable-extensions", "--disable-sync", f"--user-data-dir={profile}",
+                 "--window-size=1100,1400",
+                 # Nothing beyond loopback, as in the browser check of the HTML book.
+                 "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
+                 "--proxy-server=http://127.0.0.1:9", "--proxy-bypass-list=127.0.0.1"):
+        opts.add_argument(flag)
+    drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
+    try:
+        drv.set_page_load_timeout(TIMEOUT)
+        drv.set_script_timeout(TIMEOUT)
+        drv.get(f"http://127.0.0.1:{httpd.server_address[1]}/index.html")
+        status = drv.execute_async_script(
+            """
+            const done = arguments[arguments.length - 1];
+            const t0 = Date.now();
+            (function poll() {
+              const mj = window.MathJax;
+              if (mj && mj.startup && mj.startup.promise) {
+                mj.startup.promise.then(() => done('ok')).catch(e => done('MathJax failed: ' + e));
+                return;
+              }
+              if (Date.now() - t0 > 60000) { done('MathJax never started'); return; }
+              setTimeout(poll, 100);
+            })();
+            """
+        )
+        if status != "ok":
+            raise SystemExit(f"math not typeset: {status}")
+        # Lazy images load only near the viewport: make every image eager, then wait.
+        drv.execute_async_script(
+            """
+            const done = arguments[arguments.length - 1];
+            const imgs = Array.from(document.images);
+            imgs.forEach(i => { i.loading = 'eager'; });
+            Promise.all(imgs.filter(i => !i.complete).map(i => new Promise(r => {
+              i.addEventListener('load', r, {once: true}); i.addEventListener('error', r, {once: true});
+            }))).then(() => done(true));
+            """
+        )
+        broken = drv.execute_script("return Array.from(document.images).filter(i => !i.naturalWidth).map(i => i.src)")
+        if broken:
+            raise SystemExit(f"images that did not load: {broken[:5]}")
+        pdf = drv.execute_cdp_cmd(
+            "Page.printToPDF",
+            {"printBackground": True, "paperWidth": 8.27, "paperHeight": 11.69,  # A4, inches
+             "marginTop": 0.6, "marginBottom": 0.6, "marginLeft": 0.6, "marginRight": 0.6,
+             "displayHeaderFooter": True, "headerTemplate": "<span></span>",
+             "footerTemplate": '<div style="font-size:8px;width:100%;text-align:center">'
+                               '<span class="pageNumber"></span></div>'},
+        )
+    finally:
+        drv.quit()
+        httpd.shutdown()
+        shutil.rmtree(profile, ignore_errors=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(base64.b64decode(pdf["data"]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = parser.parse_args(argv)
+    t0 = time.monotonic()
+    page = _build_single_page(_scratch_book())
+    _print(page.parent, args.out)
+    print(f">> PDF written in {time.monotonic() - t0:.0f} s: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
