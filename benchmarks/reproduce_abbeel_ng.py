@@ -26,6 +26,8 @@ Usage::
     python benchmarks/reproduce_abbeel_ng.py                       # full size
     python benchmarks/reproduce_abbeel_ng.py --size 32 --runs 2    # quick
     python benchmarks/reproduce_abbeel_ng.py --out benchmarks/figures
+    python benchmarks/reproduce_abbeel_ng.py --replot benchmarks/figures/abbeel_ng_results.json \
+        --out book/figures                                         # redraw Fig. 3 only
 
 Outputs in ``--out`` (default ``benchmarks/out``, git-ignored):
 ``abbeel_ng_fig3.png``, ``abbeel_ng_fig4.png``, ``abbeel_ng_table.md`` and
@@ -154,13 +156,17 @@ def padded(curves, n):
 
 
 def plot_fig3(runs, args, path):
+    """Fig. 3 at the book's column width: fonts stay readable when the PNG is
+    shown about 7 inches wide; colour-blind-safe colours, and markers and line
+    styles that tell the four variants apart without colour."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    colors = {"max-margin": "tab:blue", "projection": "tab:red"}
+    plt.rcParams.update({"font.size": 9, "axes.titlesize": 9.5, "legend.fontsize": 8.5})
+    fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.5), layout="constrained")
+    colors = {"max-margin": "#0072b2", "projection": "#d55e00"}  # Okabe-Ito blue, vermilion
     styles = {"optimal": "-", "satisficing": "--"}
     for (method, rl_step), rs in runs.items():
         d = padded([r["distance"] for r in rs], args.fig3_iters)
@@ -168,27 +174,33 @@ def plot_fig3(runs, args, path):
         mean = np.nanmean(d, axis=0)
         se = np.nanstd(d, axis=0) / np.sqrt(np.sum(~np.isnan(d), axis=0))
         label = f"{method}, {rl_step} RL step"
-        axes[0].errorbar(it, mean, yerr=se, color=colors[method], ls=styles[rl_step], capsize=2,
-                         marker="o" if rl_step == "optimal" else "s", ms=3, label=label)
+        axes[0].errorbar(it, mean, yerr=se, color=colors[method], ls=styles[rl_step], capsize=1.5,
+                         marker="o" if method == "max-margin" else "s", ms=2.5, lw=1.1,
+                         mfc="white" if rl_step == "satisficing" else colors[method], label=label)
         for k, r in enumerate(rs):
             axes[1].plot(r["t_elapsed"], r["distance"], color=colors[method], ls=styles[rl_step],
-                         alpha=0.8, label=label if k == 0 else None)
+                         lw=1.0, alpha=0.8)
     for ax in axes:
         for thr in THRESHOLDS:
             ax.axhline(thr, color="grey", lw=0.7, ls=":")
         ax.set_yscale("log")
-        ax.set_ylabel(r"distance to expert $\|\mu_E - \bar\mu\|_2$  [(1-$\gamma$)-normalised]")
         ax.grid(alpha=0.3, which="both")
-    axes[0].set_xlabel("iteration (RL steps so far)")
-    axes[0].set_title(f"Fig. 3: mean $\\pm$ 1 s.e. over {args.runs} random worlds")
-    axes[1].set_xlabel("wall-clock seconds in max_margin_irl")
-    axes[1].set_title("the same runs against time")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"Abbeel & Ng (2004) gridworld {args.size}x{args.size}, slip {args.slip}, "
-                 f"$\\gamma$={args.gamma}, exact $\\mu_E$ (dotted: 0.05, 0.02, 0.01)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    axes[0].set_ylabel(r"$\|\mu_E - \bar\mu\|_2$ (normalised units)")
+    axes[0].set_xlabel("RL steps so far")
+    axes[0].set_title(f"mean $\\pm$ 1 s.e., {args.runs} worlds")
+    axes[1].set_xlabel("seconds in max_margin_irl")
+    axes[1].set_title("each run against time")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=2, frameon=False)
+    fig.savefig(path, dpi=200)
     plt.close(fig)
+
+
+def replot_fig3(results_json: Path, path: Path) -> None:
+    """Redraw Fig. 3 from a saved ``abbeel_ng_results.json``, without rerunning."""
+    saved = json.loads(results_json.read_text())
+    args = argparse.Namespace(**saved["args"])
+    runs = {tuple(key.split("|")): rs for key, rs in saved["fig3"].items()}
+    plot_fig3(runs, args, path)
 
 
 # --------------------------------------------------------------- 2. Fig. 4
@@ -369,7 +381,14 @@ def main(argv=None):
     p.add_argument("--fig4-rl-step", choices=RL_STEPS, default="satisficing")
     p.add_argument("--skip", default="", help="comma list of parts to skip: targets,fig3,fig4")
     p.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
+    p.add_argument("--replot", type=Path, default=None, metavar="RESULTS_JSON",
+                   help="only redraw Fig. 3 into --out from a saved abbeel_ng_results.json")
     args = p.parse_args(argv)
+    if args.replot is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        replot_fig3(args.replot, args.out / "abbeel_ng_fig3.png")
+        print(f"wrote {args.out / 'abbeel_ng_fig3.png'}")
+        return
     skip = set(filter(None, args.skip.split(",")))
     args.out.mkdir(parents=True, exist_ok=True)
 

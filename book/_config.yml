@@ -87,6 +87,10 @@ sphinx:
       - sphinx_design
       - sphinx_book_theme
       - sphinxcontrib.bibtex
+      # Check-your-understanding exercises with folded solutions, and theorems
+      # with proofs (both pinned in environment.txt).
+      - sphinx_exercise
+      - sphinx_proof
       # Copies MathJax 3 into _build/html/_static/mathjax; the module name has hyphens.
       - sphinx-mathjax-offline
     # Served locally by sphinx-mathjax-offline (the module name has hyphens).

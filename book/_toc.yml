@@ -20,4 +20,5 @@ parts:
   - caption: Back matter
     numbered: false
     chapters:
+      - file: glossary
       - file: bibliography

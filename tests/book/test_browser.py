@@ -7,7 +7,9 @@ that maps every name to NOTFOUND except loopback. On each page we assert that
 * the math is typeset: every ``.math`` element holds MathJax output
   (``mjx-container``), MathJax reports no TeX error, and no raw ``$$``,
   ``\\begin`` or other TeX command shows in the visible prose;
-* every ``<img>`` has loaded (``naturalWidth > 0``);
+* every ``<img>`` has loaded (``naturalWidth > 0``) and has an alt text that
+  says what it shows (see ``alt_text_problem``: not missing, not a file name,
+  not a placeholder, at least a short sentence);
 * the browser console has no errors (SEVERE entries), which also catches any
   blocked attempt to reach the network;
 * every resource the page loaded came from loopback;
@@ -226,7 +228,8 @@ const wideCode = Array.from(document.querySelectorAll('.bd-article div.highlight
     return `${longest.length} chars (room for ${Math.floor(room / charW)}): ${longest.trim().slice(0, 70)}`;
   });
 const images = Array.from(document.images).map(i => ({
-  src: i.currentSrc || i.src, complete: i.complete, naturalWidth: i.naturalWidth
+  src: i.currentSrc || i.src, complete: i.complete, naturalWidth: i.naturalWidth,
+  alt: i.getAttribute('alt')
 }));
 const links = Array.from(document.querySelectorAll('a[href]')).map(a => a.href);
 const resources = performance.getEntriesByType('resource').map(r => r.name)
@@ -253,6 +256,43 @@ REFRESH = re.compile(r"<meta[^>]+http-equiv=[\"']?refresh", re.I)
 
 #: TeX that should have been typeset but shows as source in the prose.
 RAW_TEX = re.compile(r"\$\$|\\begin\{|\\end\{|\\\(|\\\)|\\\[|\\\]|\\[A-Za-z]{2,}")
+
+
+# ------------------------------------------------------------------- alt text
+#: Alt texts that say nothing about the picture.
+PLACEHOLDER_ALT = re.compile(r"^(image|img|figure|fig|plot|graph|chart|picture|png|output|untitled)\b[\s\d.:_-]*$", re.I)
+#: Fewer words than this cannot say what a figure shows.
+MIN_ALT_WORDS = 6
+
+
+def alt_text_problem(alt: str | None) -> str | None:
+    """Why an image's alt text is not meaningful, or None if it is.
+
+    Sphinx and MyST-NB fill a missing alt with the image's URI, and a bare
+    placeholder ("image", "figure 3") tells a screen-reader user nothing, so
+    both count as missing. A meaningful alt text is a short description:
+    at least a few words, not a file name.
+    """
+    text = (alt or "").strip()
+    if not text:
+        return "no alt text"
+    if re.search(r"\.(png|jpe?g|svg|gif|webp)\b", text, re.I) or "/" in text and " " not in text:
+        return f"alt text is a file name: {text[:60]!r}"
+    if PLACEHOLDER_ALT.match(text):
+        return f"alt text is a placeholder: {text!r}"
+    if len(text.split()) < MIN_ALT_WORDS:
+        return f"alt text too short to say what the image shows: {text!r}"
+    return None
+
+
+def test_alt_text_rule():
+    """The rule itself: it must reject what MyST-NB emits without an alt option."""
+    assert alt_text_problem(None) == "no alt text"
+    assert alt_text_problem("  ") == "no alt text"
+    assert "file name" in alt_text_problem("../_images/3a60e3be96ef2b84.png")
+    assert "placeholder" in alt_text_problem("Figure 2")
+    assert "too short" in alt_text_problem("a plot of results")
+    assert alt_text_problem("Two grid maps: the road along the top row and the expert's arrows") is None
 
 
 # ----------------------------------------------------------------- link checking
@@ -366,6 +406,10 @@ else:
         bad_imgs = [i["src"] for i in info["images"] if not i["complete"] or i["naturalWidth"] == 0]
         if bad_imgs:
             problems.append(f"images not loaded: {bad_imgs}")
+        no_alt = [f"{i['src'].rsplit('/', 1)[-1]}: {why}" for i in info["images"]
+                  if (why := alt_text_problem(i.get("alt")))]
+        if no_alt:
+            problems.append(f"{len(no_alt)} images without a meaningful alt text: {no_alt[:5]}")
 
         # No console errors.
         errors = [e["message"] for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
