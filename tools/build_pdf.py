@@ -18,6 +18,8 @@ import argparse
 import base64
 import functools
 import http.server
+import json
+import os
 import re
 import shutil
 import subprocess
@@ -39,6 +41,18 @@ CHROMEDRIVER = Path("/usr/bin/chromedriver")
 TIMEOUT = 120
 
 
+def _for_print(notebook: str) -> str:
+    """On paper a folded cell cannot be unfolded: drop the code of the cells the
+    HTML book folds away (``hide-input`` becomes ``remove-input``), keep their
+    figures, and print folded outputs and solutions' cells as they are."""
+    nb = json.loads(notebook)
+    for cell in nb["cells"]:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if "hide-input" in tags:
+            cell["metadata"]["tags"] = ["remove-input" if t == "hide-input" else t for t in tags]
+    return json.dumps(nb)
+
+
 def _scratch_book() -> Path:
     """A copy of book/ in which each chapter is its executed notebook, execution off."""
     if not EXECUTED.is_dir():
@@ -50,21 +64,44 @@ def _scratch_book() -> Path:
         src = SCRATCH / f"{nb.stem}.md"
         if src.exists():
             src.unlink()
-            shutil.copy2(nb, SCRATCH / nb.name)
+            (SCRATCH / nb.name).write_text(_for_print(nb.read_text(encoding="utf-8")), encoding="utf-8")
     for png in EXECUTED.glob("*.png"):  # figures the notebooks refer to by file
         shutil.copy2(png, SCRATCH / png.name)
     config = (SCRATCH / "_config.yml").read_text(encoding="utf-8")
     config, n = re.subn(r"(?m)^(\s*execute_notebooks:).*$", r"\1 'off'", config)
     if n != 1:
         raise SystemExit("could not switch execution off in the scratch _config.yml")
+    config, n = re.subn(r"(?m)^(\s*)- sphinx_proof$", r"\g<0>\n\1- _pdf_handlers", config)
+    if n != 1:
+        raise SystemExit("could not add _pdf_handlers to the scratch _config.yml")
     (SCRATCH / "_config.yml").write_text(config, encoding="utf-8")
+    (SCRATCH / "_pdf_handlers.py").write_text(_HANDLERS, encoding="utf-8")
     return SCRATCH
+
+
+#: A Sphinx extension for the scratch build. Some extensions (sphinx-proof,
+#: MyST-NB's folded cells) register their HTML visitors for the "html" builder
+#: only; Sphinx then finds none for "singlehtml", whose own handler table
+#: exists. This lends the "html" visitors to "singlehtml" where it has none.
+_HANDLERS = """
+def _lend(app):
+    table = app.registry.translation_handlers
+    single = table.setdefault("singlehtml", {})
+    for node, handlers in table.get("html", {}).items():
+        single.setdefault(node, handlers)
+
+
+def setup(app):
+    app.connect("builder-inited", _lend)
+    return {"parallel_read_safe": True}
+"""
 
 
 def _build_single_page(src: Path) -> Path:
     cmd = [str(Path(sys.executable).with_name("jupyter-book")), "build", str(src),
            "--builder", "singlehtml", "-W", "-n", "--keep-going", "-q"]
-    subprocess.run(cmd, check=True)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(src), os.environ.get("PYTHONPATH")])))
+    subprocess.run(cmd, check=True, env=env)
     page = SINGLE / "index.html"
     if not page.exists():
         raise SystemExit(f"the single-page build did not write {page}")
