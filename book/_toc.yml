@@ -15,8 +15,9 @@ parts:
       - file: 03_max_margin_objective
       - file: 04_svm_analogy
       - file: 05_max_margin_irl
-      - file: 06_maximum_margin_planning
-      - file: 07_conclusion
+      - file: 06_structured_margins
+      - file: 07_maximum_margin_planning
+      - file: 08_conclusion
   - caption: Back matter
     numbered: false
     chapters:
