@@ -7,6 +7,8 @@ learners (mean and worst over the seeds; behaviour cloning's training is
 deterministic, so its spread is zero) beside the bounds T^2 eps and u T eps.
 
     python benchmarks/compounding_errors.py [--seeds 50] [--eps 0.01,0.02,0.05]
+
+A 30-seed run is recorded in benchmarks/figures/compounding_errors.md.
 """
 from __future__ import annotations
 
