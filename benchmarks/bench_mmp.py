@@ -34,8 +34,8 @@ from irl_lab.worlds import terrain
 
 def route_gap(world, theta) -> float:
     """(V_opt - V_theta) / |V_opt| under the true reward: relative extra route cost."""
-    best = policy_value(world.mdp, optimal_policy(world.mdp, theta=world.theta), world.theta)
-    got = policy_value(world.mdp, optimal_policy(world.mdp, theta=theta), world.theta)
+    best = policy_value(world.mdp, optimal_policy(world.mdp, theta=world.theta), theta=world.theta)
+    got = policy_value(world.mdp, optimal_policy(world.mdp, theta=theta), theta=world.theta)
     return (best - got) / abs(best)
 
 
@@ -54,10 +54,10 @@ def run(n: int, lam: float, rng: np.random.Generator, qp: bool, iters=(100, 300,
     t_cold, t_warm = [], []
     for _ in range(3):
         c0 = time.process_time()
-        cold = loss_augmented_planning(d.mdp, theta, d.loss)
+        cold = loss_augmented_planning(d.mdp, d.loss, theta=theta)
         t_cold.append(time.process_time() - c0)
         c0 = time.process_time()
-        loss_augmented_planning(d.mdp, theta * 1.01, d.loss, init_policy=cold.policy, init_values=cold.values)
+        loss_augmented_planning(d.mdp, d.loss, theta=theta * 1.01, initial_policy=cold.policy, initial_values=cold.values)
         t_warm.append(time.process_time() - c0)
     t_cold, t_warm = float(np.median(t_cold)), float(np.median(t_warm))
 
@@ -65,14 +65,14 @@ def run(n: int, lam: float, rng: np.random.Generator, qp: bool, iters=(100, 300,
     c_ref = None
     if qp:
         t0, c0 = time.perf_counter(), time.process_time()
-        res_qp = mmp(None, demos, None, lam, method="qp")
+        res_qp = mmp(demos, lam=lam, method="qp")
         out["qp_s"] = time.perf_counter() - t0
         out["qp_cpu"] = time.process_time() - c0
         out["qp_obj"] = res_qp.objective
         out["qp_gen"] = max(route_gap(w, res_qp.theta) for w in test)
         c_ref = res_qp.objective
     t0, c0 = time.perf_counter(), time.process_time()
-    res = mmp(None, demos, None, lam, n_iter=max(iters))
+    res = mmp(demos, lam=lam, n_iter=max(iters))
     out["sg_s"] = time.perf_counter() - t0
     out["sg_per_iter_ms"] = 1e3 * out["sg_s"] / (max(iters) + 1)
     out["sg_cpu_per_iter_ms"] = 1e3 * (time.process_time() - c0) / (max(iters) + 1)

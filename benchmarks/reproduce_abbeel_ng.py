@@ -88,8 +88,8 @@ def timing_targets(args) -> dict:
     for rl_step in RL_STEPS:
         clock = Clock()
         world, expert, mu_E, tw = make_world(args, args.seed)
-        res = il.max_margin_irl(world.mdp, mu_E, "projection", epsilon=0.01, max_iter=args.max_iter,
-                                rl_step=rl_step, rng=np.random.default_rng(args.seed + 1))
+        res = il.max_margin_irl(world.mdp, mu_E, method="projection", epsilon=0.01, max_iter=args.max_iter,
+                                rl_step=rl_step, rng=np.random.default_rng(args.seed + 1), normalize=True)
         wall, cpu = clock.read()
         out[f"end_to_end_{rl_step}"] = {
             "size": args.size, "converged": bool(res.converged), "rl_steps": int(res.n_iter - 1),
@@ -102,8 +102,8 @@ def timing_targets(args) -> dict:
     size = args.iter_size
     world, expert, mu_E, _ = make_world(args, args.seed, size=size)
     for rl_step in RL_STEPS:
-        res = il.max_margin_irl(world.mdp, mu_E, "projection", epsilon=0.01, max_iter=args.max_iter,
-                                rl_step=rl_step, rng=np.random.default_rng(args.seed + 1))
+        res = il.max_margin_irl(world.mdp, mu_E, method="projection", epsilon=0.01, max_iter=args.max_iter,
+                                rl_step=rl_step, rng=np.random.default_rng(args.seed + 1), normalize=True)
         ran = ~np.isnan(res.history["plan_seconds"])
         per = (res.history["plan_seconds"] + res.history["mu_seconds"])[ran]
         # CPU per iteration: differences of the CPU clock at successive t_i.
@@ -128,11 +128,11 @@ def convergence(args) -> dict:
         world, expert, mu_E, _ = make_world(args, args.seed + 100 + r)
         for method in METHODS:
             for rl_step in RL_STEPS:
-                res = il.max_margin_irl(world.mdp, mu_E, method, epsilon=args.fig3_epsilon,
+                res = il.max_margin_irl(world.mdp, mu_E, method=method, epsilon=args.fig3_epsilon,
                                         max_iter=args.fig3_iters, rl_step=rl_step,
-                                        rng=np.random.default_rng(args.seed + 200 + r))
+                                        rng=np.random.default_rng(args.seed + 200 + r), normalize=True)
                 # Distance from mu_E to the hull of the policies found so far.
-                hull = [il.mix_policies(res.mus[: i + 1], mu_E).distance for i in range(res.n_iter)]
+                hull = [il.mix_policies(mu_E, res.mus[: i + 1]).distance for i in range(res.n_iter)]
                 runs.setdefault((method, rl_step), []).append({
                     "distance": res.history["distance"].tolist(), "hull": hull,
                     "t_elapsed": res.history["t_elapsed"].tolist(), "t_cpu": res.history["t_cpu"].tolist(),
@@ -207,8 +207,9 @@ def sample_complexity(args) -> dict:
             trajs = il.sample_trajectories(mdp, expert, m, horizon, rng)
             mu_hat = il.empirical_feature_expectations(mdp, trajs, normalize=True)
             clock = Clock()
-            res = il.max_margin_irl(mdp, mu_hat, "projection", epsilon=args.fig4_epsilon, max_iter=args.fig4_iters,
-                                    rl_step=args.fig4_rl_step, rng=np.random.default_rng([args.seed, 7, rep]))
+            res = il.max_margin_irl(mdp, mu_hat, method="projection", epsilon=args.fig4_epsilon,
+                                    max_iter=args.fig4_iters, rl_step=args.fig4_rl_step,
+                                    rng=np.random.default_rng([args.seed, 7, rep]), normalize=True)
             wall, _ = clock.read()
             v_irl = float(theta @ res.mixture.mu)
             bc = il.behavior_cloning(mdp, trajs)

@@ -1,7 +1,38 @@
 """irl_lab: the reference library of the irl-lab course on inverse reinforcement learning.
 
 The public names below are the contract the book, the exercises and the graders use.
+
+The dialect (one convention for every function)
+-----------------------------------------------
+* **Units.** Every function that takes or returns feature expectations ``mu``,
+  an occupancy ``eta`` or a value works in *unnormalised* units by default
+  (``mu = E[sum_t gamma^t phi(s_t)]``, eq. 8). The one flag ``normalize=True``
+  means "multiplied by ``(1 - gamma)``" (Abbeel & Ng's units), for inputs and
+  outputs alike. Every threshold, margin and ``epsilon`` is in the units of
+  the ``mu`` it is compared with, so
+  ``max_margin_irl(mdp, feature_expectations(mdp, pi))`` works as written.
+* **Rewards** are passed by keyword only: ``theta=`` (weights (k,), eq. 7) or
+  ``reward=`` ((S,) or (S, A)), exactly one, validated by
+  :func:`state_action_reward`. Functions *of* ``theta`` (``mmp_objective``,
+  ``mmp_subgradient``, ``mmp_subgradient_step``) take it first, as the point
+  of evaluation.
+* **Order.** The data come first, positionally (``mdp``, then the expert's
+  ``mu_expert`` before the competitors' ``mus``); everything else is keyword
+  only.
+* **Names.** Warm starts are ``initial_policy``, ``initial_values``,
+  ``initial_theta``; ``epsilon`` is only ever a stopping threshold
+  (``lp_irl``'s margin floor is ``margin_floor``); the lecture's lambda is
+  ``lam`` (the SVM's ``C`` of eq. 18 is its own symbol, weighting the slacks);
+  the loss-augmented maximiser is ``eta_tilde`` (the book's eta-tilde_d).
+* **Results.** A function that returns more than one array returns a named
+  result (a dataclass, or a NamedTuple where tuple unpacking is natural).
+* **Errors.** Bad input raises ``ValueError`` naming the argument; a convex
+  solver that fails or ends non-optimal raises :class:`SolverError`.
+* **Modules** are named after lecture concepts and never after a function
+  they export (``linear_irl`` holds ``lp_irl``; ``max_margin_planning`` holds
+  ``mmp``).
 """
+from ._cvx import SolverError
 from .mdp import MDP, as_stochastic_policy, state_action_reward, validate_policy, validate_theta
 from .planning import (
     ConvergenceError,
@@ -17,12 +48,14 @@ from .planning import (
 from .occupancy import feature_expectations, occupancy_measure, policy_value, state_occupancy
 from .demos import Trajectories, discounted_returns, empirical_feature_expectations, sample_trajectories
 from .metrics import expected_value_difference, feature_expectation_gap, policy_disagreement, value_gap
-from .imitation import BCResult, DaggerResult, behavior_cloning, dagger, dagger_step, policy_from_counts
-from .lp_irl import LPIRLResult, lp_irl
+from .imitation import BCResult, DaggerResult, DaggerStep, behavior_cloning, dagger, dagger_step, policy_from_counts
+from .linear_irl import LPIRLResult, lp_irl
 from .svm import SVMResult, soft_svm
 from .max_margin import (
+    MarginStep,
     MaxMarginResult,
     MixtureResult,
+    ProjectionStep,
     max_margin_irl,
     max_margin_step,
     mix_policies,
@@ -31,7 +64,7 @@ from .max_margin import (
     projection_step,
 )
 from .losses import hamming_loss, trajectory_distance_loss
-from .mmp import (
+from .max_margin_planning import (
     Demonstration,
     LossAugmentedResult,
     MMPHistory,
@@ -49,6 +82,7 @@ from . import plot, worlds
 __version__ = "0.1.0"
 
 __all__ = [
+    "SolverError",
     "MDP",
     "as_stochastic_policy",
     "state_action_reward",
@@ -77,6 +111,7 @@ __all__ = [
     "value_gap",
     "BCResult",
     "DaggerResult",
+    "DaggerStep",
     "behavior_cloning",
     "dagger",
     "dagger_step",
@@ -85,8 +120,10 @@ __all__ = [
     "lp_irl",
     "SVMResult",
     "soft_svm",
+    "MarginStep",
     "MaxMarginResult",
     "MixtureResult",
+    "ProjectionStep",
     "max_margin_irl",
     "max_margin_step",
     "mix_policies",

@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .mdp import MDP, _check_int, as_stochastic_policy, state_action_reward
+from ._validation import check_int as _check_int, check_rng
+from .mdp import MDP, as_stochastic_policy, state_action_reward
 
 __all__ = ["Trajectories", "sample_trajectories", "empirical_feature_expectations", "discounted_returns"]
 
@@ -62,8 +63,7 @@ def sample_trajectories(mdp: MDP, policy, n: int, horizon: int, rng: np.random.G
     Trajectories
         ``states`` and ``actions`` of shape (n, horizon).
     """
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    check_rng(rng)
     n = _check_int(n, "n", 1)
     horizon = _check_int(horizon, "horizon", 1)
     pi = as_stochastic_policy(mdp, policy)
@@ -96,26 +96,83 @@ def sample_trajectories(mdp: MDP, policy, n: int, horizon: int, rng: np.random.G
     return Trajectories(states, actions)
 
 
-def _as_trajectories(mdp: MDP, trajectories) -> list:
+def _int_steps(arr: np.ndarray, what: str, hi: int, i: int, name: str) -> np.ndarray:
+    """Validate integer entries in ``0..hi-1`` of trajectory ``i``'s states or actions."""
+    if arr.dtype.kind not in "iub" and not np.all(np.isfinite(arr) & (arr == np.round(arr))):
+        raise ValueError(f"{name}: trajectory {i} holds non-integer {what}s; {what}s must be integers")
+    out = arr.astype(np.int64)
+    bad = (out < 0) | (out >= hi)
+    if bad.any():
+        j, t = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(f"{name}: trajectory {i + j}: {what} {out[j, t]} at step {t} is outside 0..{hi - 1}")
+    return out
+
+
+def _parse_trajectories(
+    trajectories, n_states: int, n_actions: Optional[int] = None, *, actions: bool = False,
+    name: str = "trajectories",
+) -> List[Tuple[np.ndarray, Optional[np.ndarray]]]:
+    """The one trajectory parser of irl_lab: batches ``(states, actions)`` of int arrays (n, H).
+
+    Accepts a :class:`Trajectories` (one batch), a sequence of ``(states,
+    actions)`` pairs or (unless ``actions``) of state arrays, each of which may
+    have its own length (one batch of one row each), or (unless ``actions``) an
+    int array (or flat list) of states, (H,) for one trajectory or (n, H). Every state lies in
+    ``0..n_states-1`` and, when actions are kept, every action in
+    ``0..n_actions-1`` with the states' shape. ``actions=True`` demands the
+    actions; otherwise the second element is the actions if given, else None.
+    Raises a ValueError naming ``name`` and the trajectory on bad input,
+    including no trajectory or a trajectory of no step.
+    """
+    def batch(st, ac, i):
+        st = np.asarray(st)
+        if st.ndim != 2 or st.shape[1] == 0:
+            raise ValueError(f"{name}: trajectory {i} must be a non-empty 1-D sequence of states")
+        st = _int_steps(st, "state", n_states, i, name)
+        if ac is None:
+            return st, None
+        ac = np.asarray(ac)
+        if ac.shape != st.shape:
+            raise ValueError(f"{name}: trajectory {i}: states and actions must have the same shape, "
+                             f"got {st.shape[1:]} and {ac.shape[1:]}")
+        return st, _int_steps(ac, "action", n_actions, i, name)
+
     if isinstance(trajectories, Trajectories):
-        states = np.asarray(trajectories.states)
-        # Zero-length trajectories would silently give mu_hat = 0.
-        if states.ndim != 2 or (states.shape[0] > 0 and states.shape[1] == 0):
-            raise ValueError(
-                f"trajectories.states must have shape (n, horizon) with horizon >= 1, got shape {states.shape}"
-            )
-        return [states]
-    out = []
+        st = np.asarray(trajectories.states)
+        if st.ndim == 2 and st.shape[0] == 0:
+            raise ValueError(f"{name} is empty: need at least one trajectory")
+        if st.ndim != 2 or st.shape[1] == 0:
+            raise ValueError(f"{name}.states must have shape (n, horizon) with horizon >= 1, got shape {st.shape}")
+        return [batch(st, None if n_actions is None else trajectories.actions, 0)]
+    if (not actions and isinstance(trajectories, (list, tuple)) and trajectories
+            and all(np.ndim(x) == 0 for x in trajectories)):
+        trajectories = np.asarray(trajectories)  # a flat list of states: one trajectory
+    if isinstance(trajectories, np.ndarray) and not actions:
+        st = np.atleast_1d(trajectories)
+        if st.size == 0:
+            raise ValueError(f"{name} is empty: need at least one trajectory")
+        if st.ndim > 2:
+            raise ValueError(f"{name} as an array must be (n, horizon) or (horizon,), got shape {st.shape}")
+        return [batch(np.atleast_2d(st), None, 0)]
     try:
         items = list(trajectories)
     except TypeError:
-        raise ValueError("trajectories must be a Trajectories or a sequence of (states, actions) pairs") from None
+        raise ValueError(f"{name} must be a Trajectories or a sequence of (states, actions) pairs"
+                         + ("" if actions else " or of state arrays")
+                         + f", got {type(trajectories).__name__}") from None
+    if not items:
+        raise ValueError(f"{name} is empty: need at least one demonstration")
+    out = []
     for i, tr in enumerate(items):
-        states = tr[0] if isinstance(tr, (tuple, list)) and len(tr) == 2 and np.ndim(tr[0]) == 1 else tr
-        states = np.asarray(states)
-        if states.ndim != 1 or states.size == 0:
-            raise ValueError(f"trajectory {i} must be a non-empty 1-D sequence of states")
-        out.append(states[None, :])
+        pair = isinstance(tr, (tuple, list)) and len(tr) == 2 and np.ndim(tr[0]) == 1
+        if actions and not pair:
+            raise ValueError(f"{name}: trajectory {i} must be a (states, actions) pair: the actions are needed here")
+        st, ac = (tr[0], tr[1]) if pair else (tr, None)
+        st = np.asarray(st)
+        if st.ndim != 1:
+            raise ValueError(f"{name}: trajectory {i} must be a non-empty 1-D sequence of states")
+        keep = ac is not None and n_actions is not None
+        out.append(batch(st[None, :], np.asarray(ac)[None, :] if keep else None, i))
     return out
 
 
@@ -136,20 +193,10 @@ def empirical_feature_expectations(mdp: MDP, trajectories, *, normalize: bool = 
     ndarray (k,)
         Its error against :func:`irl_lab.feature_expectations` shrinks as ``1/sqrt(m)``.
     """
-    batches = _as_trajectories(mdp, trajectories)
-    if not batches or sum(b.shape[0] for b in batches) == 0:
-        raise ValueError("trajectories is empty: need at least one demonstration")
     S = mdp.n_states
     total = np.zeros(mdp.n_features)
     m = 0
-    for b in batches:
-        if b.dtype.kind not in "iu" and not np.all(b == np.round(b)):
-            raise ValueError("trajectories must hold integer states")
-        b = b.astype(np.int64)
-        bad = (b < 0) | (b >= S)
-        if bad.any():
-            i, t = (int(x) for x in np.argwhere(bad)[0])
-            raise ValueError(f"trajectory state {b[i, t]} at step {t} is outside 0..{S - 1}")
+    for b, _ in _parse_trajectories(trajectories, S):
         disc = mdp.gamma ** np.arange(b.shape[1])
         # Discounted visit counts per state, then one product with phi.
         counts = np.bincount(b.ravel(), weights=np.broadcast_to(disc, b.shape).ravel(), minlength=S)
@@ -159,19 +206,19 @@ def empirical_feature_expectations(mdp: MDP, trajectories, *, normalize: bool = 
     return mu * (1 - mdp.gamma) if normalize else mu
 
 
-def discounted_returns(mdp: MDP, trajectories: Trajectories, reward=None, *, theta=None) -> np.ndarray:
+def discounted_returns(mdp: MDP, trajectories: Trajectories, *, theta=None, reward=None) -> np.ndarray:
     """Discounted return ``sum_t gamma^t r(s_t, a_t)`` of each trajectory (eq. 6, 28).
 
     Parameters
     ----------
     trajectories : Trajectories
         Equal-length trajectories, states and actions of shape (n, horizon).
-    reward : ndarray (S,) or (S, A), optional
-        Per-step reward or any per-state-action quantity (e.g. a loss ``l``,
-        whose discounted sum counts disagreements, eq. 36).
     theta : ndarray (k,), optional
         Linear reward ``theta . phi(s)``; then the mean of the returns equals
         ``theta . empirical_feature_expectations(mdp, trajectories)`` (eq. 30).
+    reward : ndarray (S,) or (S, A), optional
+        Per-step reward or any per-state-action quantity (e.g. a loss ``l``,
+        whose discounted sum counts disagreements, eq. 36). Give exactly one.
 
     Returns
     -------
@@ -181,12 +228,7 @@ def discounted_returns(mdp: MDP, trajectories: Trajectories, reward=None, *, the
     """
     if not isinstance(trajectories, Trajectories):
         raise ValueError("trajectories must be a Trajectories (from sample_trajectories)")
-    R = state_action_reward(mdp, reward, theta=theta)
-    states, actions = trajectories.states, trajectories.actions
-    S, A = mdp.n_states, mdp.n_actions
-    if states.size == 0:
-        raise ValueError("trajectories is empty: need at least one step")
-    if states.min() < 0 or states.max() >= S or actions.min() < 0 or actions.max() >= A:
-        raise ValueError(f"trajectories hold states outside 0..{S - 1} or actions outside 0..{A - 1}")
+    R = state_action_reward(mdp, theta=theta, reward=reward)
+    ((states, actions),) = _parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
     disc = mdp.gamma ** np.arange(trajectories.horizon)
     return (R[states, actions] * disc).sum(axis=1)

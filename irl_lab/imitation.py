@@ -21,16 +21,17 @@ guarantee linear in ``T``. :func:`irl_lab.value_gap` measures the difference.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence, Union
+from typing import Callable, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .demos import Trajectories, sample_trajectories
-from .mdp import MDP, _check_int, state_action_reward, validate_policy
+from ._validation import check_int as _check_int, check_rng
+from .demos import Trajectories, _parse_trajectories, sample_trajectories
+from .mdp import MDP, state_action_reward, validate_policy
 from .planning import PolicyEvaluator
 
-__all__ = ["BCResult", "behavior_cloning", "DaggerResult", "dagger", "dagger_step", "policy_from_counts"]
+__all__ = ["BCResult", "behavior_cloning", "DaggerResult", "DaggerStep", "dagger", "dagger_step", "policy_from_counts"]
 
 _FALLBACKS = ("uniform", "default", "nearest")
 _VOTES = ("majority", "frequency")
@@ -87,41 +88,9 @@ def _as_int_array(x, name: str) -> np.ndarray:
 
 def _demonstration_pairs(mdp: MDP, trajectories) -> tuple[np.ndarray, np.ndarray]:
     """Flatten demonstrations to (states, actions) 1-D int arrays, validated against ``mdp``."""
-    if isinstance(trajectories, Trajectories):
-        pairs = [(trajectories.states, trajectories.actions)]
-        labels = ["trajectories.states", "trajectories.actions"]
-    else:
-        try:
-            items = list(trajectories)
-        except TypeError:
-            raise ValueError(
-                "trajectories must be a Trajectories or a sequence of (states, actions) pairs, "
-                f"got {type(trajectories).__name__}"
-            ) from None
-        pairs = []
-        for i, tr in enumerate(items):
-            if not (isinstance(tr, (tuple, list)) and len(tr) == 2):
-                raise ValueError(f"trajectory {i} must be a (states, actions) pair")
-            pairs.append(tr)
-        labels = None
-    all_s, all_a = [], []
-    for i, (st, ac) in enumerate(pairs):
-        ns, na = labels or (f"states of trajectory {i}", f"actions of trajectory {i}")
-        st, ac = _as_int_array(st, ns), _as_int_array(ac, na)
-        if st.shape != ac.shape:
-            raise ValueError(f"{ns} and {na} must have the same shape, got {st.shape} and {ac.shape}")
-        bad = (st < 0) | (st >= mdp.n_states)
-        if bad.any():
-            raise ValueError(f"{ns} has state {st[bad][0]}, outside 0..{mdp.n_states - 1}")
-        bad = (ac < 0) | (ac >= mdp.n_actions)
-        if bad.any():
-            raise ValueError(f"{na} has action {ac[bad][0]}, outside 0..{mdp.n_actions - 1}")
-        all_s.append(st.ravel())
-        all_a.append(ac.ravel())
-    states = np.concatenate(all_s) if all_s else np.zeros(0, np.int64)
-    actions = np.concatenate(all_a) if all_a else np.zeros(0, np.int64)
-    if states.size == 0:
-        raise ValueError("trajectories is empty: behaviour cloning needs at least one state-action pair")
+    batches = _parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
+    states = np.concatenate([st.ravel() for st, _ in batches])
+    actions = np.concatenate([ac.ravel() for _, ac in batches])
     return states, actions
 
 
@@ -170,7 +139,7 @@ def policy_from_counts(
     fallback: str = "uniform",
     default_action: int = 0,
     nearest_by: Optional[np.ndarray] = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> BCResult:
     """Behaviour cloning from a state-action count table.
 
     Parameters
@@ -183,9 +152,9 @@ def policy_from_counts(
 
     Returns
     -------
-    policy : float ndarray (S, A)
-    actions : int ndarray (S,)
-    visited : bool ndarray (S,)
+    BCResult
+        ``policy`` (S, A), ``actions`` (S,), ``visited`` (S,), the given
+        ``counts``, ``fallback`` and ``n_samples = counts.sum()``.
     """
     S, A = mdp.n_states, mdp.n_actions
     counts = np.asarray(counts)
@@ -226,7 +195,7 @@ def policy_from_counts(
             policy[unseen] = policy[src[unseen]]
     best = policy.max(axis=1, keepdims=True)
     actions = np.argmax(policy >= best - 1e-12, axis=1).astype(np.int64)
-    return policy, actions, visited
+    return BCResult(policy, actions, counts, visited, fallback, int(counts.sum()))
 
 
 def behavior_cloning(
@@ -283,10 +252,9 @@ def behavior_cloning(
     """
     states, actions = _demonstration_pairs(mdp, trajectories)
     counts = _count(mdp, states, actions)
-    policy, greedy, visited = policy_from_counts(
+    return policy_from_counts(
         mdp, counts, vote=vote, fallback=fallback, default_action=default_action, nearest_by=nearest_by
     )
-    return BCResult(policy, greedy, counts, visited, fallback, int(states.size))
 
 
 # ----------------------------------------------------------------------- DAgger
@@ -378,6 +346,15 @@ def _beta_schedule(beta, n_iter: int) -> list:
     return out
 
 
+class DaggerStep(NamedTuple):
+    """What :func:`dagger_step` returns (a named pair: ``counts, policy = dagger_step(...)`` works)."""
+
+    counts: np.ndarray
+    """int ndarray (S, A): the aggregated dataset after this round (a new array)."""
+    policy: np.ndarray
+    """float ndarray (S, A): the retrained learner ``pi_hat_{i+1}``."""
+
+
 def dagger_step(
     mdp: MDP,
     expert_policy,
@@ -388,7 +365,7 @@ def dagger_step(
     fallback: str = "uniform",
     default_action: int = 0,
     nearest_by: Optional[np.ndarray] = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> DaggerStep:
     """One DAgger round after its rollouts: relabel, aggregate, retrain (Ross et al. 2011, §3).
 
     The deterministic part of an iteration of :func:`dagger`: given the
@@ -417,10 +394,9 @@ def dagger_step(
 
     Returns
     -------
-    counts : int ndarray (S, A)
-        The aggregated dataset after this round (a new array).
-    policy : float ndarray (S, A)
-        The retrained learner ``pi_hat_{i+1}``.
+    DaggerStep
+        ``counts`` (S, A), the aggregated dataset after this round (a new
+        array), and ``policy`` (S, A), the retrained learner ``pi_hat_{i+1}``.
 
     Raises
     ------
@@ -440,8 +416,8 @@ def dagger_step(
     visited, _ = _demonstration_pairs(mdp, trajectories)
     new = table + _count(mdp, visited, expert[visited])
     policy = policy_from_counts(mdp, new, vote=vote, fallback=fallback, default_action=default_action,
-                                nearest_by=nearest_by)[0]
-    return new, policy
+                                nearest_by=nearest_by).policy
+    return DaggerStep(new, policy)
 
 
 def dagger(
@@ -520,10 +496,9 @@ def dagger(
     n_iter = _check_int(n_iter, "n_iter", 1)
     n_trajectories = _check_int(n_trajectories, "n_trajectories", 1)
     horizon = _check_int(horizon, "horizon", 1)
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    check_rng(rng)
     betas = _beta_schedule(beta, n_iter)
-    R = None if (theta is None and reward is None) else state_action_reward(mdp, reward, theta=theta)
+    R = None if (theta is None and reward is None) else state_action_reward(mdp, theta=theta, reward=reward)
     S, A = mdp.n_states, mdp.n_actions
     bc_kwargs = dict(vote=vote, fallback=fallback, default_action=default_action, nearest_by=nearest_by)
 
@@ -538,7 +513,7 @@ def dagger(
         if learner.ndim == 1:
             learner = np.eye(A)[learner]
     elif counts.any():
-        learner = policy_from_counts(mdp, counts, **bc_kwargs)[0]
+        learner = policy_from_counts(mdp, counts, **bc_kwargs).policy
     else:
         learner = np.full((S, A), 1.0 / A)
 
@@ -556,7 +531,8 @@ def dagger(
         # Oracle query: the expert's label for every visited state, not the executed action.
         counts += _count(mdp, visited, expert[visited])
         now = counts.sum(axis=1) > 0
-        learner, greedy, _ = policy_from_counts(mdp, counts, **bc_kwargs)
+        fit = policy_from_counts(mdp, counts, **bc_kwargs)
+        learner, greedy = fit.policy, fit.actions
         out.policies.append(learner)
         out.betas.append(b)
         out.dataset_sizes.append(int(counts.sum()))

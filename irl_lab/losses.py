@@ -28,6 +28,8 @@ from typing import Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._validation import check_int, check_number
+from .demos import _parse_trajectories
 from .mdp import MDP, as_stochastic_policy, validate_policy
 
 __all__ = ["hamming_loss", "trajectory_distance_loss"]
@@ -130,12 +132,7 @@ def hamming_loss(
         # Round-off in 1 - p must not produce a negative margin.
         np.maximum(loss, 0.0, out=loss)
     if states is not None:
-        try:
-            outside = float(outside)
-        except (TypeError, ValueError):
-            raise ValueError(f"outside must be a number, got {outside!r}") from None
-        if not np.isfinite(outside) or outside < 0:
-            raise ValueError(f"outside must be finite and >= 0, got {outside!r}")
+        outside = check_number(outside, "outside", minimum=0.0)
         mask = _state_mask(states, S, "states")
         loss[~mask] = outside
     return loss
@@ -154,24 +151,6 @@ def _equivalent_actions(mdp: MDP, atol: float = 1e-12) -> np.ndarray:
 
 
 _METRIC_P = {"euclidean": 2.0, "manhattan": 1.0, "chebyshev": np.inf}
-
-
-def _expert_state_array(expert_states) -> np.ndarray:
-    """Flatten Trajectories, a list of state arrays or an int array to 1-D states."""
-    states = getattr(expert_states, "states", None)
-    if states is not None:  # a Trajectories batch
-        return np.asarray(states).ravel()
-    if isinstance(expert_states, (list, tuple)) and expert_states and all(
-        np.ndim(x) >= 1 for x in expert_states
-    ):
-        parts = []
-        for item in expert_states:
-            # A (states, actions) pair or a bare array of states.
-            if isinstance(item, (tuple, list)) and len(item) == 2 and np.ndim(item[0]) == 1:
-                item = item[0]
-            parts.append(np.asarray(item).ravel())
-        return np.concatenate(parts)
-    return np.asarray(expert_states).ravel()
 
 
 def trajectory_distance_loss(
@@ -239,9 +218,7 @@ def trajectory_distance_loss(
         coords = np.asarray(world_or_coords, dtype=float)
         if n_actions is None:
             raise ValueError("n_actions is required when world_or_coords is an array of coordinates")
-        if isinstance(n_actions, bool) or not isinstance(n_actions, (int, np.integer)) or n_actions < 1:
-            raise ValueError(f"n_actions must be a positive integer, got {n_actions!r}")
-        A = int(n_actions)
+        A = check_int(n_actions, "n_actions", 1)
     if coords.ndim == 1:
         coords = coords[:, None]
     if coords.ndim != 2 or coords.shape[0] == 0:
@@ -254,15 +231,7 @@ def trajectory_distance_loss(
     if profile not in ("linear", "gaussian"):
         raise ValueError(f"profile must be 'linear' or 'gaussian', got {profile!r}")
 
-    ex = _expert_state_array(expert_states)
-    if ex.size == 0:
-        raise ValueError("expert_states is empty: need at least one state of the expert's path")
-    if ex.dtype.kind not in "iu" and not np.all(np.isfinite(ex) & (ex == np.round(ex))):
-        raise ValueError("expert_states must hold integer state indices")
-    ex = ex.astype(np.int64)
-    bad = (ex < 0) | (ex >= S)
-    if bad.any():
-        raise ValueError(f"expert_states has state {ex[bad][0]}, outside 0..{S - 1}")
+    ex = np.concatenate([st.ravel() for st, _ in _parse_trajectories(expert_states, S, name="expert_states")])
 
     # Nearest expert state for every state in O(S log n), not an S x n matrix.
     tree = cKDTree(coords[np.unique(ex)])
@@ -274,12 +243,7 @@ def trajectory_distance_loss(
         if scale == 0.0:
             return np.zeros((S, A))
     else:
-        try:
-            scale = float(scale)
-        except (TypeError, ValueError):
-            raise ValueError(f"scale must be a positive number, got {scale!r}") from None
-        if not np.isfinite(scale) or scale <= 0:
-            raise ValueError(f"scale must be a positive finite number, got {scale!r}")
+        scale = check_number(scale, "scale", minimum=0.0, strict=True)
     if profile == "linear":
         per_state = np.minimum(1.0, dist / scale)
     else:

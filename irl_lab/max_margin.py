@@ -28,19 +28,21 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
-from ._lazy import cvxpy as cp
-
+from ._cvx import check_solver as _check_solver, cp, solve
+from ._validation import check_bool, check_choice, check_int, check_number, check_rng, check_rows, check_vector
 from .mdp import MDP, as_stochastic_policy, validate_policy
 from .occupancy import feature_expectations
 from .planning import PolicyEvaluator, greedy_policy, policy_iteration
 
 __all__ = [
+    "MarginStep",
     "MaxMarginResult",
     "MixtureResult",
+    "ProjectionStep",
     "max_margin_irl",
     "max_margin_step",
     "mix_policies",
@@ -97,7 +99,7 @@ class MaxMarginResult:
         The last reward weights, ``thetas[-1]``.
     policies : list of ndarray
         ``pi_0, ..., pi_n``, each an int array (S,) (``pi_0`` may be
-        stochastic (S, A) if ``init_policy`` was).
+        stochastic (S, A) if ``initial_policy`` was).
     mus : ndarray (n + 1, k)
         ``mu(pi_j)``, in the units chosen by ``normalize``.
     margins : ndarray (n_iter,)
@@ -167,39 +169,12 @@ class MaxMarginResult:
 
 
 # --------------------------------------------------------------------- checks
-def _check_solver(solver: str) -> str:
-    if not isinstance(solver, str):
-        raise ValueError(f"solver must be a cvxpy solver name (str), got {solver!r}")
-    name = solver.upper()
-    if name not in cp.installed_solvers():
-        raise ValueError(f"solver {solver!r} is not installed; installed: {cp.installed_solvers()}")
-    return name
-
-
 def _check_vector(x, name: str, k: int) -> np.ndarray:
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array of shape ({k},), got {type(x).__name__}") from None
-    if arr.shape != (k,):
-        raise ValueError(f"{name} must have shape ({k},) (one entry per feature), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        j = int(np.flatnonzero(~np.isfinite(arr))[0])
-        raise ValueError(f"{name} has a non-finite entry {arr[j]!r} at index {j}")
-    return arr
+    return check_vector(x, name, k)
 
 
 def _check_mus(mus, name: str = "mus") -> np.ndarray:
-    try:
-        M = np.asarray(mus, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array of shape (n, k)") from None
-    if M.ndim != 2 or M.shape[0] < 1 or M.shape[1] < 1:
-        raise ValueError(f"{name} must have shape (n, k) with n >= 1, got shape {M.shape}")
-    if not np.all(np.isfinite(M)):
-        i, j = (int(v) for v in np.argwhere(~np.isfinite(M))[0])
-        raise ValueError(f"{name} has a non-finite entry at [{i}, {j}]")
-    return M
+    return check_rows(mus, name)
 
 
 def _check_units(mdp: MDP, mu: np.ndarray, normalize: bool) -> None:
@@ -225,16 +200,30 @@ def _check_units(mdp: MDP, mu: np.ndarray, normalize: bool) -> None:
         )
 
 
-def _check_status(problem, solver: str, what: str) -> None:
-    if problem.status != "optimal":
-        raise cp.error.SolverError(
-            f"{solver} did not solve the {what}: cvxpy status {problem.status!r} "
-            f"(expected 'optimal'); the problem is always feasible and bounded in exact "
-            f"arithmetic, so this indicates a numerical failure (check the scale of mu_expert)"
-        )
+def _SCALE_HINT(status: str) -> str:
+    return ("the problem is always feasible and bounded in exact arithmetic, so this indicates "
+            "a numerical failure (check the scale of mu_expert)")
 
 
 # ------------------------------------------------------------ reward steps
+class MarginStep(NamedTuple):
+    """What :func:`max_margin_step` returns; unpacks as ``theta, t``."""
+
+    theta: np.ndarray
+    """ndarray (k,): unit norm when ``t > 0``, zero when ``mu_E`` lies in the hull."""
+    margin: float
+    """``t = min_j theta . (mu_E - mu_j) >= 0``, in the units of ``mu_expert``."""
+
+
+class ProjectionStep(NamedTuple):
+    """What :func:`projection_step` returns; unpacks as ``mu_bar, theta``."""
+
+    mu_bar: np.ndarray
+    """ndarray (k,): ``mu_bar_i``."""
+    theta: np.ndarray
+    """ndarray (k,): ``mu_E - mu_bar_i``, whose norm is the next margin."""
+
+
 def _max_margin_qp(D: np.ndarray, solver: str):
     """``max t  s.t.  D theta >= t, ||theta||_2 <= 1`` (eq. 20-22); D rows are ``mu_E - mu_j``."""
     s = float(np.abs(D).max())
@@ -246,11 +235,7 @@ def _max_margin_qp(D: np.ndarray, solver: str):
     # Scaling D by 1/s scales the optimal t by 1/s and leaves theta unchanged.
     margin = (D / s) @ theta >= t
     prob = cp.Problem(cp.Maximize(t), [margin, cp.norm(theta, 2) <= 1])
-    try:
-        prob.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        raise cp.error.SolverError(f"{solver} failed on the max-margin QP (eq. 20-22): {exc}") from exc
-    _check_status(prob, solver, "max-margin QP (eq. 20-22)")
+    solve(prob, solver, "the max-margin QP (eq. 20-22)", why=_SCALE_HINT)
     th = np.asarray(theta.value, dtype=float)
     nrm = float(np.linalg.norm(th))
     if nrm == 0.0 or float(np.min(D @ th)) <= 0.0:
@@ -290,18 +275,14 @@ def _soft_margin_socp(D: np.ndarray, lam: float, solver: str):
         cp.Minimize((lam / s) * cp.norm(theta, 2) + cp.sum(xi)),
         [(D / s) @ theta >= 1 - xi, xi >= 0],
     )
-    try:
-        prob.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        raise cp.error.SolverError(f"{solver} failed on the soft-margin problem (eq. 26-27): {exc}") from exc
-    _check_status(prob, solver, "soft-margin problem (eq. 26-27)")
+    solve(prob, solver, "the soft-margin problem (eq. 26-27)", why=_SCALE_HINT)
     th = np.asarray(theta.value, dtype=float) / s
     # The optimal slacks given theta, so that slacks >= 0 and the constraints hold exactly.
     xi_val = np.maximum(0.0, 1.0 - D @ th)
     return th, xi_val
 
 
-def max_margin_step(mu_expert, mus, *, solver: str = "CLARABEL") -> tuple[np.ndarray, float]:
+def max_margin_step(mu_expert, mus, *, solver: str = "CLARABEL") -> MarginStep:
     """The max-margin reward step (Algorithm 1, line 4; lecture eq. 20-22; Abbeel & Ng 2004, step 2).
 
     Solves ``max_{t, theta} t  s.t.  theta . mu_E >= theta . mu_j + t`` for
@@ -323,26 +304,26 @@ def max_margin_step(mu_expert, mus, *, solver: str = "CLARABEL") -> tuple[np.nda
 
     Returns
     -------
-    theta : ndarray (k,)
-        Unit norm when ``t > 0``; zero when ``mu_E`` lies in the hull (``t = 0``,
-        where ``theta = 0`` is optimal).
-    t : float
-        The margin ``min_j theta . (mu_E - mu_j) >= 0``, recomputed from ``theta``.
+    MarginStep
+        ``theta`` (k,): unit norm when ``t > 0``; zero when ``mu_E`` lies in
+        the hull (``t = 0``, where ``theta = 0`` is optimal). ``margin``: the
+        margin ``t = min_j theta . (mu_E - mu_j) >= 0``, recomputed from
+        ``theta``, in the units of ``mu_expert``.
 
     Raises
     ------
     ValueError
         If ``mus`` is not (n, k) with n >= 1, ``mu_expert`` is not (k,), or an
         entry is not finite.
-    cvxpy.error.SolverError
+    irl_lab.SolverError
         If the solve fails or does not end ``optimal``.
     """
     M = _check_mus(mus)
     mu_E = _check_vector(mu_expert, "mu_expert", M.shape[1])
-    return _max_margin_qp(mu_E[None, :] - M, _check_solver(solver))
+    return MarginStep(*_max_margin_qp(mu_E[None, :] - M, _check_solver(solver)))
 
 
-def projection_step(mu_expert, mu_bar, mu_new) -> tuple[np.ndarray, np.ndarray]:
+def projection_step(mu_expert, mu_bar, mu_new) -> ProjectionStep:
     """One update of the projection method (Abbeel & Ng 2004, §3.1).
 
     Moves the tracked point ``mu_bar_{i-1}`` to the orthogonal projection of
@@ -364,10 +345,8 @@ def projection_step(mu_expert, mu_bar, mu_new) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    mu_bar : ndarray (k,)
-        ``mu_bar_i``.
-    theta : ndarray (k,)
-        ``mu_E - mu_bar_i``.
+    ProjectionStep
+        ``mu_bar`` (k,), ``mu_bar_i``, and ``theta`` (k,), ``mu_E - mu_bar_i``.
 
     Raises
     ------
@@ -380,24 +359,102 @@ def projection_step(mu_expert, mu_bar, mu_new) -> tuple[np.ndarray, np.ndarray]:
     mu_E = _check_vector(mu_E, "mu_expert", mu_E.size)
     bar = _check_vector(mu_bar, "mu_bar", mu_E.size)
     new = _check_vector(mu_new, "mu_new", mu_E.size)
+    bar, theta, _ = _projection_update(mu_E, bar, new)
+    return ProjectionStep(bar, theta)
+
+
+def _projection_update(mu_E: np.ndarray, bar: np.ndarray, new: np.ndarray):
+    """The arithmetic of :func:`projection_step`, also returning the step length ``alpha``."""
     step = new - bar
     denom = float(step @ step)
     alpha = 0.0 if denom == 0.0 else float(np.clip(step @ (mu_E - bar) / denom, 0.0, 1.0))
     bar = bar + alpha * step
-    return bar, mu_E - bar
+    return bar, mu_E - bar, alpha
+
+
+class _ProjectionReward:
+    """Reward step of ``"projection"``: :func:`projection_step` on the tracked ``mu_bar``."""
+
+    keys = ("mu_bar", "alpha")
+
+    def __init__(self, mu_E: np.ndarray, lam: float, solver: str):
+        self.mu_E, self.mu_bar, self.weights = mu_E, None, np.ones(1)
+
+    def __call__(self, mus: list) -> tuple:
+        if self.mu_bar is None:  # i = 1: mu_bar_0 = mu_0
+            self.mu_bar, alpha = mus[0].copy(), np.nan
+            theta = self.mu_E - self.mu_bar
+        else:
+            self.mu_bar, theta, alpha = _projection_update(self.mu_E, self.mu_bar, mus[-1])
+            self.weights = np.append((1.0 - alpha) * self.weights, alpha)
+        t = float(np.linalg.norm(theta))
+        return theta, t, t, {"mu_bar": self.mu_bar.copy(), "alpha": alpha}
+
+    def stall_threshold(self, theta: np.ndarray, t: float) -> float:
+        return t
+
+    def extras(self, n_mus: int) -> dict:
+        # The convex weights expressing mu_bar in terms of all mus (the last may be unused).
+        return {"mu_bar_weights": np.append(self.weights, np.zeros(n_mus - len(self.weights)))}
+
+
+class _MaxMarginReward:
+    """Reward step of ``"max-margin"``: the QP of :func:`max_margin_step`; its ``t`` is the hull distance."""
+
+    keys = ()
+
+    def __init__(self, mu_E: np.ndarray, lam: float, solver: str):
+        self.mu_E, self.solver = mu_E, solver
+
+    def __call__(self, mus: list) -> tuple:
+        theta, t = _max_margin_qp(self.mu_E[None, :] - np.asarray(mus), self.solver)
+        return theta, t, t, {}
+
+    def stall_threshold(self, theta: np.ndarray, t: float) -> float:
+        return t
+
+    def extras(self, n_mus: int) -> dict:
+        return {}
+
+
+class _SoftMarginReward:
+    """Reward step of ``"soft-margin"``: the SOCP of eq. 26-27; ``t`` is its geometric margin."""
+
+    keys = ("slack_sum",)
+
+    def __init__(self, mu_E: np.ndarray, lam: float, solver: str):
+        self.mu_E, self.lam, self.solver, self.slacks = mu_E, lam, solver, []
+
+    def __call__(self, mus: list) -> tuple:
+        D = self.mu_E[None, :] - np.asarray(mus)
+        theta, xi = _soft_margin_socp(D, self.lam, self.solver)
+        nrm = float(np.linalg.norm(theta))
+        t = float(np.min(D @ theta)) / nrm if nrm > 1e-12 * max(1.0, self.lam) else 0.0
+        self.slacks.append(xi)
+        dist = mix_policies(self.mu_E, np.asarray(mus), solver=self.solver).distance
+        return theta, t, dist, {"slack_sum": float(xi.sum())}
+
+    def stall_threshold(self, theta: np.ndarray, t: float) -> float:
+        return 1.0 / np.linalg.norm(theta)  # a new constraint held with xi = 0
+
+    def extras(self, n_mus: int) -> dict:
+        return {"slacks": self.slacks}
+
+
+_REWARD_STEPS = {"projection": _ProjectionReward, "max-margin": _MaxMarginReward, "soft-margin": _SoftMarginReward}
 
 
 # ---------------------------------------------------------------- main loop
 def max_margin_irl(
     mdp: MDP,
     mu_expert,
-    method: str = "projection",
-    epsilon: float = 1e-2,
-    max_iter: int = 100,
     *,
+    method: str = "projection",
+    epsilon: Optional[float] = None,
+    max_iter: int = 100,
     lam: Optional[float] = None,
-    normalize: bool = True,
-    init_policy=None,
+    normalize: bool = False,
+    initial_policy=None,
     solver: str = "CLARABEL",
     rng: Optional[np.random.Generator] = None,
     rl_step: str = "optimal",
@@ -485,12 +542,14 @@ def max_margin_irl(
     mu_expert : array_like (k,)
         ``mu_E``, exact (:func:`irl_lab.feature_expectations`) or estimated
         from demonstrations (:func:`irl_lab.empirical_feature_expectations`),
-        in the units given by ``normalize``: by default the
-        ``(1 - gamma)``-normalised units of Abbeel & Ng's figures, where
-        indicator features give a probability vector.
+        in the units given by ``normalize``: by default unnormalised, as those
+        functions return it; ``normalize=True`` for the ``(1 - gamma)``-
+        normalised units of Abbeel & Ng's figures.
     method : {"projection", "max-margin", "soft-margin"}
-    epsilon : float
+    epsilon : float, optional
         Stopping threshold on ``t``, ``> 0``, in the units of ``mu_expert``.
+        Default ``1e-2`` with ``normalize=True`` and ``1e-2 / (1 - gamma)``
+        otherwise: the same stopping point in both units.
     max_iter : int
         Maximum number of iterations (reward steps), ``>= 1``.
     lam : float, optional
@@ -501,15 +560,15 @@ def max_margin_irl(
         hard margin exists.
     normalize : bool
         Units of ``mu_expert``, of the returned ``mus``, ``t`` and ``epsilon``:
-        ``True`` multiplies ``mu`` by ``(1 - gamma)``.
-    init_policy : int ndarray (S,) or float ndarray (S, A), optional
+        ``True`` multiplies ``mu`` by ``(1 - gamma)``. Default ``False``.
+    initial_policy : int ndarray (S,) or float ndarray (S, A), optional
         ``pi_0``. Default: a uniformly random deterministic policy drawn from
         ``rng`` if given, else action 0 in every state.
     solver : str
         cvxpy solver for the QP/SOCP and the final :func:`mix_policies`
         (default Clarabel).
     rng : numpy.random.Generator, optional
-        Used only to draw ``pi_0`` when ``init_policy`` is not given.
+        Used only to draw ``pi_0`` when ``initial_policy`` is not given.
     rl_step : {"optimal", "satisficing"}
         How far the RL step plans (see step 3 above).
 
@@ -523,170 +582,102 @@ def max_margin_irl(
         For a bad ``method``, ``epsilon <= 0``, ``max_iter < 1``, ``lam < 0``,
         ``mu_expert`` of the wrong shape, non-finite, or outside the range of
         feature expectations in the units given by ``normalize``.
-    cvxpy.error.SolverError
+    irl_lab.SolverError
         If a cvxpy solve fails or does not end ``optimal`` (the message names
         the solver, the problem and the status).
     """
     if not isinstance(mdp, MDP):
         raise ValueError(f"mdp must be an irl_lab.MDP, got {type(mdp).__name__}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    try:
-        epsilon = float(epsilon)
-    except (TypeError, ValueError):
-        raise ValueError(f"epsilon must be a positive number, got {epsilon!r}") from None
-    if not (np.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    max_iter = int(max_iter)
-    if lam is None:
-        lam = 1e-2 if normalize else 1e-2 / (1.0 - mdp.gamma)
-    try:
-        lam = float(lam)
-    except (TypeError, ValueError):
-        raise ValueError(f"lam must be a number >= 0, got {lam!r}") from None
-    if not (np.isfinite(lam) and lam >= 0):
-        raise ValueError(f"lam must be a finite number >= 0, got {lam!r}")
-    if not isinstance(normalize, (bool, np.bool_)):
-        raise ValueError(f"normalize must be a bool, got {normalize!r}")
-    if rng is not None and not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator or None, got {type(rng).__name__}")
-    if rl_step not in RL_STEPS:
-        raise ValueError(f"rl_step must be one of {RL_STEPS}, got {rl_step!r}")
+    check_choice(method, "method", METHODS)
+    normalize = check_bool(normalize, "normalize")
+    unit = (1.0 - mdp.gamma) if normalize else 1.0  # mu in these units = unit * unnormalised mu
+    default = 1e-2 if normalize else 1e-2 / (1.0 - mdp.gamma)  # the same threshold in either unit
+    epsilon = check_number(default if epsilon is None else epsilon, "epsilon", minimum=0.0, strict=True)
+    max_iter = check_int(max_iter, "max_iter", 1)
+    lam = check_number(default if lam is None else lam, "lam", minimum=0.0)
+    rng = check_rng(rng, optional=True)
+    check_choice(rl_step, "rl_step", RL_STEPS)
     solver = _check_solver(solver)
     mu_E = _check_vector(mu_expert, "mu_expert", mdp.n_features)
-    _check_units(mdp, mu_E, bool(normalize))
+    _check_units(mdp, mu_E, normalize)
 
     start, cpu_start = time.perf_counter(), time.process_time()
-    S, A, k = mdp.n_states, mdp.n_actions, mdp.n_features
-    if init_policy is not None:
-        pi0 = validate_policy(mdp, init_policy, "init_policy")
+    S, A = mdp.n_states, mdp.n_actions
+    if initial_policy is not None:
+        pi0 = validate_policy(mdp, initial_policy, "initial_policy")
     elif rng is not None:
         pi0 = rng.integers(A, size=S).astype(np.int64)
     else:
         pi0 = np.zeros(S, dtype=np.int64)
-    # ev: the factorisation of the newest policy, reused by the satisficing RL step.
+    # ev: the factorisation of the newest policy, reused by the RL step's warm start.
     ev = PolicyEvaluator(mdp, pi0)
     policies = [pi0]
     mus = [feature_expectations(mdp, pi0, normalize=normalize, evaluator=ev)]
-    unit = (1.0 - mdp.gamma) if normalize else 1.0
-
+    reward_step = _REWARD_STEPS[method](mu_E, lam, solver)
     hist = {key: [] for key in ("margin", "distance", "gap", "reward_seconds", "t_elapsed", "t_cpu",
-                                "plan_seconds", "mu_seconds", "pi_steps", "elapsed")}
-    if method == "projection":
-        hist["mu_bar"] = []
-        hist["alpha"] = []
-        mu_bar = mus[0].copy()
-        bar_w = np.ones(1)
-    if method == "soft-margin":
-        hist["slack_sum"] = []
-    thetas, slacks = [], []
-    stop_reason = "max_iter"
+                                "plan_seconds", "mu_seconds", "pi_steps", "elapsed") + reward_step.keys}
+    thetas, stop_reason = [], "max_iter"
 
     for i in range(1, max_iter + 1):
         t0 = time.perf_counter()
-        if method == "projection":
-            if i == 1:
-                alpha = np.nan
-            else:
-                step = mus[-1] - mu_bar
-                denom = float(step @ step)
-                alpha = 0.0 if denom == 0.0 else float(np.clip(step @ (mu_E - mu_bar) / denom, 0.0, 1.0))
-                mu_bar = mu_bar + alpha * step
-                bar_w = np.append((1.0 - alpha) * bar_w, alpha)
-            theta = mu_E - mu_bar
-            t = float(np.linalg.norm(theta))
-            hist["mu_bar"].append(mu_bar.copy())
-            hist["alpha"].append(alpha)
-            dist = t
-        else:
-            D = mu_E[None, :] - np.asarray(mus)
-            if method == "max-margin":
-                theta, t = _max_margin_qp(D, solver)
-                dist = t
-            else:
-                theta, xi = _soft_margin_socp(D, lam, solver)
-                nrm = float(np.linalg.norm(theta))
-                t = float(np.min(D @ theta)) / nrm if nrm > 1e-12 * max(1.0, lam) else 0.0
-                slacks.append(xi)
-                hist["slack_sum"].append(float(xi.sum()))
-                dist = mix_policies(np.asarray(mus), mu_E, solver=solver).distance
-        hist["reward_seconds"].append(time.perf_counter() - t0)
-        hist["t_elapsed"].append(time.perf_counter() - start)
-        hist["t_cpu"].append(time.process_time() - cpu_start)
+        theta, t, dist, extra = reward_step(mus)  # Algorithm 1, line 4
+        _record(hist, reward_seconds=time.perf_counter() - t0, t_elapsed=time.perf_counter() - start,
+                t_cpu=time.process_time() - cpu_start, margin=t, distance=dist, **extra)
         thetas.append(np.asarray(theta, dtype=float))
-        hist["margin"].append(t)
-        hist["distance"].append(dist)
-
         if t <= epsilon:
             stop_reason = "converged"
-            _no_rl_step(hist, start)
+            _record(hist, gap=np.nan, plan_seconds=np.nan, mu_seconds=np.nan, pi_steps=0,
+                    elapsed=time.perf_counter() - start)
             break
-
-        # RL step (Algorithm 1, lines 2-3); the policy is invariant to theta's scale.
+        # RL step (lines 2-3); the policy is invariant to theta's scale.
         t1 = time.perf_counter()
         w = theta / np.linalg.norm(theta)
-        # Satisficing falls back to optimal planning after an RL step whose
-        # policy did not beat the expert (mu_E estimated, outside the set of
-        # achievable mu): a target no policy may reach only wastes factorisations.
-        if rl_step == "optimal" or (hist["gap"] and hist["gap"][-1] >= 0.0):
-            # Warm start: pi_{i-1} and its values under the new reward, one
-            # solve with the factorisation kept from the previous iteration.
-            V0 = ev.values(np.broadcast_to((mdp.features @ w)[:, None], (S, A)))
-            plan = policy_iteration(mdp, theta=w, init_policy=policies[-1], init_values=V0)
-            pi_new, ev, steps = plan.policy, plan.evaluator, plan.n_iter
-        else:
-            target = float(w @ mu_E) / unit
-            pi_new, ev, steps = _satisficing_step(mdp, w, policies[-1], ev, target)
+        pi_new, ev, steps = _rl_step(mdp, w, policies[-1], ev, rl_step, hist["gap"], float(w @ mu_E) / unit)
         t2 = time.perf_counter()
         mu_new = feature_expectations(mdp, pi_new, normalize=normalize, evaluator=ev)
-        t3 = time.perf_counter()
         policies.append(pi_new)
         mus.append(mu_new)
         gap = float(w @ (mu_E - mu_new))
-        hist["gap"].append(gap)
-        hist["plan_seconds"].append(t2 - t1)
-        hist["mu_seconds"].append(t3 - t2)
-        hist["pi_steps"].append(steps)
-        hist["elapsed"].append(time.perf_counter() - start)
-        # Stalled: the new mu does not cut off the current reward step's answer
-        # (max-margin: its constraint holds with margin t; projection: alpha
-        # would be 0; soft-margin: it holds with xi = 0), so the next reward
-        # step returns the same theta and the RL step the same policy, forever.
-        # With exact mu_E this cannot happen: pi_i is optimal for theta_i, so
-        # gap <= 0 < t.
-        threshold = 1.0 / np.linalg.norm(theta) if method == "soft-margin" else t
-        if gap >= threshold * (1.0 - 1e-9):
+        _record(hist, gap=gap, plan_seconds=t2 - t1, mu_seconds=time.perf_counter() - t2, pi_steps=steps,
+                elapsed=time.perf_counter() - start)
+        # Stalled: the new mu does not cut off this reward step's answer, so the next one returns the
+        # same theta and the RL step the same policy, forever. With exact mu_E, gap <= 0 < t.
+        if gap >= reward_step.stall_threshold(theta, t) * (1.0 - 1e-9):
             stop_reason = "stalled"
             break
 
-    n_iter = len(thetas)
-    mus_arr = np.asarray(mus)
     history = {key: np.asarray(val, dtype=float) for key, val in hist.items()}
     history["pi_steps"] = history["pi_steps"].astype(np.int64)
-    mixture = mix_policies(mus_arr, mu_E, solver=solver)
-    if method == "projection" and len(bar_w) < len(mus):
-        bar_w = np.append(bar_w, np.zeros(len(mus) - len(bar_w)))
+    mus_arr = np.asarray(mus)
     return MaxMarginResult(
-        theta=thetas[-1],
-        policies=policies,
-        mus=mus_arr,
-        margins=history["margin"].copy(),
-        thetas=np.asarray(thetas),
-        history=history,
-        converged=stop_reason == "converged",
-        n_iter=n_iter,
-        method=method,
-        epsilon=epsilon,
-        normalize=bool(normalize),
-        mu_expert=mu_E,
-        stop_reason=stop_reason,
-        mixture=mixture,
-        slacks=slacks,
-        mu_bar_weights=bar_w if method == "projection" else None,
-        rl_step=rl_step,
+        theta=thetas[-1], policies=policies, mus=mus_arr, margins=history["margin"].copy(),
+        thetas=np.asarray(thetas), history=history, converged=stop_reason == "converged",
+        n_iter=len(thetas), method=method, epsilon=epsilon, normalize=normalize, mu_expert=mu_E,
+        stop_reason=stop_reason, mixture=mix_policies(mu_E, mus_arr, solver=solver), rl_step=rl_step,
+        **reward_step.extras(len(mus)),
     )
+
+
+def _record(hist: dict, **values) -> None:
+    for key, val in values.items():
+        hist[key].append(val)
+
+
+def _rl_step(mdp: MDP, w: np.ndarray, pi_prev, ev: PolicyEvaluator, rl_step: str, gaps: list, target: float):
+    """Algorithm 1, line 2 for the unit reward ``w``: ``(policy, evaluator, LU factorisations)``.
+
+    Satisficing falls back to optimal planning after an RL step whose policy
+    did not beat the expert (mu_E estimated, outside the set of achievable
+    mu): a target no policy may reach only wastes factorisations.
+    """
+    if rl_step == "optimal" or (gaps and gaps[-1] >= 0.0):
+        # Warm start: pi_{i-1} and its values under the new reward, one solve
+        # with the factorisation kept from the previous iteration.
+        S, A = mdp.n_states, mdp.n_actions
+        V0 = ev.values(np.broadcast_to((mdp.features @ w)[:, None], (S, A)))
+        plan = policy_iteration(mdp, theta=w, initial_policy=pi_prev, initial_values=V0)
+        return plan.policy, plan.evaluator, plan.n_iter
+    return _satisficing_step(mdp, w, pi_prev, ev, target)
 
 
 def _satisficing_step(mdp: MDP, w: np.ndarray, pi_prev, ev_prev: PolicyEvaluator, target: float,
@@ -716,7 +707,7 @@ def _satisficing_step(mdp: MDP, w: np.ndarray, pi_prev, ev_prev: PolicyEvaluator
         if step > 0 and float(mdp.initial @ V) > target:
             return pi, ev, n_fact
         if n_fact >= max_exact:
-            plan = policy_iteration(mdp, theta=w, init_policy=pi, init_values=V)
+            plan = policy_iteration(mdp, theta=w, initial_policy=pi, initial_values=V)
             return plan.policy, plan.evaluator, n_fact + plan.n_iter
         Q = R + mdp.gamma * (mdp.P @ V).reshape(S, mdp.n_actions)
         tol = 1e-9 * float(np.max(np.abs(Q)))
@@ -731,16 +722,8 @@ def _satisficing_step(mdp: MDP, w: np.ndarray, pi_prev, ev_prev: PolicyEvaluator
         step += 1
 
 
-def _no_rl_step(hist: dict, start: float) -> None:
-    hist["gap"].append(np.nan)
-    hist["plan_seconds"].append(np.nan)
-    hist["mu_seconds"].append(np.nan)
-    hist["pi_steps"].append(0)
-    hist["elapsed"].append(time.perf_counter() - start)
-
-
 # ------------------------------------------------------------------- mixing
-def mix_policies(mus, mu_expert, *, solver: str = "CLARABEL") -> MixtureResult:
+def mix_policies(mu_expert, mus, *, solver: str = "CLARABEL") -> MixtureResult:
     """The convex combination of policies closest to the expert in feature space.
 
     Solves the paper's last step (Abbeel & Ng 2004, §3):
@@ -754,10 +737,10 @@ def mix_policies(mus, mu_expert, *, solver: str = "CLARABEL") -> MixtureResult:
 
     Parameters
     ----------
+    mu_expert : array_like (k,)
     mus : array_like (n, k)
         Feature expectations ``mu_i`` of the candidate policies (any units, as
         long as they match ``mu_expert``).
-    mu_expert : array_like (k,)
     solver : str
         cvxpy solver name (default Clarabel).
 
@@ -774,7 +757,7 @@ def mix_policies(mus, mu_expert, *, solver: str = "CLARABEL") -> MixtureResult:
     ------
     ValueError
         If ``mus`` is not (n, k) with n >= 1 or ``mu_expert`` is not (k,).
-    cvxpy.error.SolverError
+    irl_lab.SolverError
         If the solve fails or does not end ``optimal``.
     """
     M = _check_mus(mus)
@@ -790,11 +773,7 @@ def mix_policies(mus, mu_expert, *, solver: str = "CLARABEL") -> MixtureResult:
         lam = cp.Variable(n)
         # Scaling by 1/s keeps the objective O(1) whatever the units of mu.
         prob = cp.Problem(cp.Minimize(cp.sum_squares((D / s).T @ lam)), [lam >= 0, cp.sum(lam) == 1])
-        try:
-            prob.solve(solver=solver)
-        except cp.error.SolverError as exc:
-            raise cp.error.SolverError(f"{solver} failed on the mixture QP: {exc}") from exc
-        _check_status(prob, solver, "mixture QP (projection of mu_E onto the convex hull of mus)")
+        solve(prob, solver, "the mixture QP (projection of mu_E onto the convex hull of mus)", why=_SCALE_HINT)
         w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
         w = _polish_mixture(D / s, w / w.sum())
     mu = w @ M

@@ -13,7 +13,7 @@ Conventions used throughout ``irl_lab`` (lecture §2.2):
   mean feature mass. ``normalize=True`` multiplies by ``(1-gamma)``, the scale
   of Abbeel & Ng (2004), under which indicator features give a distribution.
 
-This module imports no other module of the package.
+This module imports no other module of the package but :mod:`irl_lab._validation`.
 """
 from __future__ import annotations
 
@@ -22,34 +22,12 @@ from typing import Optional, Union
 import numpy as np
 import scipy.sparse as sp
 
+from ._validation import as_float_array as _as_float_array, check_finite as _check_finite
+
 ArrayLike = Union[np.ndarray, list, tuple]
 
 #: Tolerance for "sums to one" checks of transition rows, p0 and policies.
 PROB_ATOL = 1e-8
-
-
-def _as_float_array(x, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array, got {type(x).__name__}: {exc}") from None
-    return arr
-
-
-def _check_finite(arr: np.ndarray, name: str) -> None:
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name} has a non-finite entry {float(arr[idx])!r} at index {idx}")
-
-
-def _check_int(x, name: str, minimum: int) -> int:
-    """An integer argument (not a bool) of at least ``minimum``, as a Python int."""
-    if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {x!r}")
-    if x < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {x}")
-    return int(x)
 
 
 class MDP:
@@ -309,17 +287,18 @@ def policy_matrix(pi: np.ndarray) -> sp.csr_matrix:
 
 
 # ---------------------------------------------------------------------- rewards
-def state_action_reward(mdp: MDP, reward=None, *, theta=None) -> np.ndarray:
-    """Resolve a reward given as ``theta`` or explicitly, as an (S, A) array.
+def state_action_reward(mdp: MDP, *, theta=None, reward=None) -> np.ndarray:
+    """Resolve a reward given as ``theta=`` or ``reward=``, as an (S, A) array.
+
+    Every function of irl_lab that takes a reward takes it this way: keyword
+    only, exactly one of the two, validated here.
 
     Parameters
     ----------
-    reward : ndarray of shape (S,) or (S, A), optional
-        Explicit reward over states or state-action pairs.
     theta : ndarray of shape (k,), optional
         Reward weights; ``r(s) = theta . phi(s)`` (lecture eq. 7).
-
-    Exactly one of ``reward`` and ``theta`` must be given.
+    reward : ndarray of shape (S,) or (S, A), optional
+        Explicit reward over states or state-action pairs.
     """
     if (reward is None) == (theta is None):
         raise ValueError("give exactly one of reward= or theta=")

@@ -7,8 +7,12 @@
   against DAgger) and of the Abbeel & Ng (2004) Fig. 4 reproduction.
 * :func:`policy_disagreement` is the rate of states where two policies act
   differently, optionally weighted by visitation.
-* :func:`feature_expectation_gap` is ``||mu_E - mu||_2`` in ``(1 - gamma)``-
-  normalised units, the convergence measure of Abbeel & Ng (2004), Fig. 3.
+* :func:`feature_expectation_gap` is ``||mu_E - mu||_2``, the convergence
+  measure of Abbeel & Ng (2004), Fig. 3 (in their units with ``normalize=True``).
+
+Units follow the library's one rule: values and feature expectations are
+unnormalised by default; ``normalize=True`` means "multiplied by
+``(1 - gamma)``", for inputs and outputs alike.
 
 All values are exact (policy evaluation by a sparse solve), not Monte Carlo.
 """
@@ -69,7 +73,7 @@ def value_gap(
         Positive when ``policy`` is worse than the reference; it can be
         negative if the reference is not optimal.
     """
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     gap = _start_value(mdp, reference_policy, R, "reference_policy") - _start_value(mdp, policy, R, "policy")
     return gap * (1 - mdp.gamma) if normalize else gap
 
@@ -77,28 +81,32 @@ def value_gap(
 def expected_value_difference(
     mdp: MDP,
     policy,
-    theta_true,
     *,
+    theta=None,
+    reward=None,
     reference_policy=None,
-    normalize: bool = True,
+    normalize: bool = False,
 ) -> float:
-    """Expected value difference ``V(pi*_theta_true) - V(pi)`` under the true reward.
+    """Expected value difference ``V(pi*) - V(pi)`` under the true reward.
 
     The standard score of a learned reward (e.g. Levine et al. 2011): plan with
-    the learned reward, then evaluate that policy under ``theta_true``
-    (eq. 9: ``V(pi) = theta_true . mu(pi)``).
+    the learned reward, then evaluate that policy under the true one
+    (eq. 9: ``V(pi) = theta . mu(pi)``), against an optimal policy for it.
 
     Parameters
     ----------
     mdp : MDP
     policy : int ndarray (S,) or float ndarray (S, A)
-    theta_true : ndarray (k,)
+    theta : ndarray (k,), optional
         True reward weights.
+    reward : ndarray (S,) or (S, A), optional
+        Explicit true reward. Give exactly one of ``theta`` and ``reward``.
     reference_policy : int ndarray (S,) or float ndarray (S, A), optional
-        Compare against this policy instead of an optimal policy for
-        ``theta_true`` (computed by :func:`irl_lab.optimal_policy` by default).
+        Compare against this policy instead of an optimal policy for the
+        true reward (computed by :func:`irl_lab.optimal_policy` by default).
     normalize : bool
-        Report in ``(1 - gamma)``-normalised units (default ``True``).
+        Multiply by ``(1 - gamma)`` (per-step reward units, the scale of
+        Abbeel & Ng 2004). Default ``False``, like every function of irl_lab.
 
     Returns
     -------
@@ -106,10 +114,10 @@ def expected_value_difference(
         ``>= 0`` (up to round-off) when the reference is optimal; ``0`` for an
         optimal ``policy``.
     """
-    th = validate_theta(mdp, theta_true, "theta_true")
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     if reference_policy is None:
-        reference_policy = optimal_policy(mdp, theta=th)
-    return value_gap(mdp, policy, reference_policy, theta=th, normalize=normalize)
+        reference_policy = optimal_policy(mdp, reward=R)
+    return value_gap(mdp, policy, reference_policy, reward=R, normalize=normalize)
 
 
 def _as_distribution_rows(policy, name: str, n_actions: Optional[int]) -> np.ndarray:
@@ -199,10 +207,10 @@ def feature_expectation_gap(
     mu_expert,
     policy_or_mu,
     *,
-    inputs_normalized: bool = True,
+    normalize: bool = False,
     kind: str = "auto",
 ) -> float:
-    """``||mu_E - mu||_2`` in ``(1 - gamma)``-normalised units (Abbeel & Ng 2004, Fig. 3).
+    """``||mu_E - mu||_2`` (Abbeel & Ng 2004, Fig. 3, with ``normalize=True``).
 
     Parameters
     ----------
@@ -211,16 +219,12 @@ def feature_expectation_gap(
         The expert's feature expectations (eq. 8).
     policy_or_mu : ndarray
         Either a policy, int (S,) or float (S, A), whose exact ``mu`` is computed
-        by :func:`irl_lab.feature_expectations` with ``normalize=True``; or a
-        feature-expectation vector, float (k,).
-    inputs_normalized : bool
-        Whether the *given* feature-expectation vectors (``mu_expert`` and a
-        ``policy_or_mu`` that is a vector) are already ``(1 - gamma)``-normalised,
-        as returned by ``feature_expectations(..., normalize=True)`` or
-        ``empirical_feature_expectations(..., normalize=True)``. Default ``True``.
-        With ``False`` they are taken as unnormalised (the library default) and
-        multiplied by ``(1 - gamma)`` here. A policy's ``mu`` is always computed
-        in the right units.
+        by :func:`irl_lab.feature_expectations` with the same ``normalize``; or
+        a feature-expectation vector, float (k,).
+    normalize : bool
+        The units of ``mu_expert``, of a ``policy_or_mu`` that is a vector, and
+        of the returned gap: ``True`` means multiplied by ``(1 - gamma)``, as
+        ``feature_expectations(..., normalize=True)`` returns. Default ``False``.
     kind : {"auto", "policy", "mu"}
         How to read ``policy_or_mu``. ``"auto"``: a 2-D array or an integer 1-D
         array is a policy, a float 1-D array of length ``k`` is ``mu``. Use
@@ -230,11 +234,10 @@ def feature_expectation_gap(
     Returns
     -------
     float
-        ``0`` for the expert's own policy (or ``mu``).
+        ``0`` for the expert's own policy (or ``mu``), in the units given by ``normalize``.
     """
     k = mdp.n_features
-    scale = 1.0 if inputs_normalized else 1.0 - mdp.gamma
-    mu_e = validate_theta(mdp, mu_expert, "mu_expert") * scale
+    mu_e = validate_theta(mdp, mu_expert, "mu_expert")
     x = np.asarray(policy_or_mu)
     if kind not in ("auto", "policy", "mu"):
         raise ValueError(f"kind must be 'auto', 'policy' or 'mu', got {kind!r}")
@@ -249,7 +252,7 @@ def feature_expectation_gap(
                 f"(int ({mdp.n_states},) or float ({mdp.n_states}, {mdp.n_actions})) nor mu (float ({k},))"
             )
     if kind == "policy":
-        mu = feature_expectations(mdp, validate_policy(mdp, x, "policy_or_mu"), normalize=True)
+        mu = feature_expectations(mdp, validate_policy(mdp, x, "policy_or_mu"), normalize=normalize)
     else:
-        mu = validate_theta(mdp, x, "policy_or_mu") * scale
+        mu = validate_theta(mdp, x, "policy_or_mu")
     return float(np.linalg.norm(mu_e - mu))

@@ -14,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 
-from .mdp import MDP, PROB_ATOL, as_stochastic_policy, validate_theta
+from .mdp import MDP, PROB_ATOL, as_stochastic_policy, state_action_reward, validate_theta
 from .planning import PolicyEvaluator
 
 __all__ = ["occupancy_measure", "state_occupancy", "feature_expectations", "policy_value"]
@@ -80,7 +80,29 @@ def feature_expectations(mdp: MDP, policy, *, normalize: bool = False, evaluator
     return mdp.features.T @ d
 
 
-def policy_value(mdp: MDP, policy, theta, *, normalize: bool = False, evaluator: Optional[PolicyEvaluator] = None) -> float:
-    """``V(pi) = theta . mu(pi)`` (eq. 9), equal to ``p0 . V^pi`` for reward ``theta . phi``."""
-    th = validate_theta(mdp, theta)
-    return float(th @ feature_expectations(mdp, policy, normalize=normalize, evaluator=evaluator))
+def policy_value(
+    mdp: MDP,
+    policy,
+    *,
+    theta=None,
+    reward=None,
+    normalize: bool = False,
+    evaluator: Optional[PolicyEvaluator] = None,
+) -> float:
+    """``V(pi) = theta . mu(pi)`` (eq. 9), equal to ``p0 . V^pi`` for reward ``theta . phi``.
+
+    Parameters
+    ----------
+    policy : int ndarray (S,) or float ndarray (S, A)
+    theta : ndarray (k,), optional
+        Reward weights (eq. 7); then ``V = theta . mu``.
+    reward : ndarray (S,) or (S, A), optional
+        Explicit reward; then ``V = sum_{s,a} eta(s, a) r(s, a)``. Give exactly one.
+    normalize : bool
+        Multiply by ``(1 - gamma)`` (per-step reward units).
+    """
+    if theta is not None and reward is None:
+        th = validate_theta(mdp, theta)
+        return float(th @ feature_expectations(mdp, policy, normalize=normalize, evaluator=evaluator))
+    R = state_action_reward(mdp, theta=theta, reward=reward)
+    return float(np.sum(R * occupancy_measure(mdp, policy, normalize=normalize, evaluator=evaluator)))

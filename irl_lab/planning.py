@@ -18,7 +18,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .mdp import MDP, _check_finite, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
+from ._validation import check_finite as _check_finite, check_int
+from .mdp import MDP, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
 
 __all__ = [
     "PlanningResult",
@@ -145,19 +146,19 @@ class PolicyEvaluator:
         return out
 
 
-def q_values(mdp: MDP, values: np.ndarray, reward=None, *, theta=None) -> np.ndarray:
+def q_values(mdp: MDP, values: np.ndarray, *, theta=None, reward=None) -> np.ndarray:
     """One Bellman backup: ``Q(s, a) = r(s, a) + gamma sum_s' P(s'|s,a) V(s')``.
 
     Parameters
     ----------
     values : ndarray (S,)
-    reward, theta : see :func:`irl_lab.mdp.state_action_reward`.
+    theta, reward : the reward, keyword only; see :func:`irl_lab.state_action_reward`.
 
     Returns
     -------
     ndarray (S, A)
     """
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     V = np.asarray(values, dtype=float)
     if V.shape != (mdp.n_states,):
         raise ValueError(f"values must have shape ({mdp.n_states},), got shape {V.shape}")
@@ -169,33 +170,36 @@ def _backup(mdp: MDP, R: np.ndarray, V: np.ndarray) -> np.ndarray:
     return R + mdp.gamma * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
 
 
-def state_values(mdp: MDP, policy, reward=None, *, theta=None) -> np.ndarray:
+def state_values(mdp: MDP, policy, *, theta=None, reward=None) -> np.ndarray:
     """``V^pi`` by exact policy evaluation (a sparse solve).
 
     Parameters
     ----------
     policy : int ndarray (S,) or float ndarray (S, A)
-    reward : ndarray (S,) or (S, A), optional
     theta : ndarray (k,), optional; reward ``theta . phi(s)``.
+    reward : ndarray (S,) or (S, A), optional; give exactly one of the two.
 
     Returns
     -------
     ndarray (S,)
     """
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     return PolicyEvaluator(mdp, policy).values(R)
 
 
 def value_iteration(
     mdp: MDP,
-    reward=None,
     *,
     theta=None,
+    reward=None,
     tol: float = 1e-10,
     max_iter: Optional[int] = None,
-    values0: Optional[np.ndarray] = None,
+    initial_values: Optional[np.ndarray] = None,
 ) -> PlanningResult:
     """Value iteration ``V <- max_a [R + gamma P V]``.
+
+    The reward is ``theta=`` (weights (k,)) or ``reward=`` ((S,) or (S, A));
+    ``initial_values`` (S,) is the warm start (default 0).
 
     Stops when ``||V_{k+1} - V_k||_inf <= tol (1 - gamma) / gamma``, which
     bounds ``||V_{k+1} - V*||_inf`` by ``tol``. Needs about
@@ -209,13 +213,13 @@ def value_iteration(
     """
     if not tol > 0:
         raise ValueError(f"tol must be positive, got {tol!r}")
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     g = mdp.gamma
     S = mdp.n_states
-    V = np.zeros(S) if values0 is None else np.array(values0, dtype=float)
+    V = np.zeros(S) if initial_values is None else np.array(initial_values, dtype=float)
     if V.shape != (S,):
-        raise ValueError(f"values0 must have shape ({S},), got shape {V.shape}")
-    _check_finite(V, "values0")
+        raise ValueError(f"initial_values must have shape ({S},), got shape {V.shape}")
+    _check_finite(V, "initial_values")
     if g == 0.0:
         Q = R.copy()
         return PlanningResult(Q.max(axis=1), Q, greedy_policy(Q), 1, [0.0])
@@ -226,8 +230,8 @@ def value_iteration(
         # A subnormal gamma makes the threshold infinite: one sweep is then exact.
         predicted = np.log(threshold / (2 * scale)) / np.log(g) if np.isfinite(threshold) else 0.0
         max_iter = max(1, 2 * int(np.ceil(predicted)) + 10)
-    elif max_iter < 1:
-        raise ValueError(f"max_iter must be >= 1, got {max_iter!r}")
+    else:
+        max_iter = check_int(max_iter, "max_iter", 1)
     history = []
     for it in range(1, max_iter + 1):
         Q = _backup(mdp, R, V)
@@ -284,11 +288,11 @@ def _modified_policy_iteration(
 
 def policy_iteration(
     mdp: MDP,
-    reward=None,
     *,
     theta=None,
-    init_policy=None,
-    init_values=None,
+    reward=None,
+    initial_policy=None,
+    initial_values=None,
     warm_start="auto",
     max_iter: int = 1000,
 ) -> PlanningResult:
@@ -311,11 +315,11 @@ def policy_iteration(
 
     Parameters
     ----------
-    reward, theta : the reward, see :func:`irl_lab.mdp.state_action_reward`.
-    init_policy : int ndarray (S,), optional
+    theta, reward : the reward, keyword only; see :func:`irl_lab.state_action_reward`.
+    initial_policy : int ndarray (S,), optional
         Warm start, e.g. the previous iteration's policy inside an IRL loop
         where successive rewards differ little. Default: greedy in ``r``.
-    init_values : ndarray (S,), optional
+    initial_values : ndarray (S,), optional
         Starting values for the warm-up (e.g. the previous ``values``).
     warm_start : "auto", int or None
         Cap on modified-policy-iteration rounds before the exact steps.
@@ -331,14 +335,13 @@ def policy_iteration(
         changed at each; ``evaluator`` holds the factorisation of the final
         policy, which :func:`irl_lab.occupancy.occupancy_measure` can reuse.
     """
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     S = mdp.n_states
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
-    if init_policy is None:
+    max_iter = check_int(max_iter, "max_iter", 1)
+    if initial_policy is None:
         pi = greedy_policy(R)
     else:
-        pi = validate_policy(mdp, init_policy, "init_policy")
+        pi = validate_policy(mdp, initial_policy, "initial_policy")
         if pi.ndim != 1:
             pi = greedy_policy(pi)
     if warm_start == "auto":
@@ -350,12 +353,12 @@ def policy_iteration(
     else:
         raise ValueError(f"warm_start must be 'auto', None or a non-negative int, got {warm_start!r}")
     if rounds and mdp.gamma > 0:
-        if init_values is None:
+        if initial_values is None:
             V0 = np.zeros(S)
         else:
-            V0 = np.asarray(init_values, dtype=float)
+            V0 = np.asarray(initial_values, dtype=float)
             if V0.shape != (S,) or not np.all(np.isfinite(V0)):
-                raise ValueError(f"init_values must be a finite array of shape ({S},)")
+                raise ValueError(f"initial_values must be a finite array of shape ({S},)")
         pi, _, _ = _modified_policy_iteration(mdp, R, pi, V0, sweeps=30, max_rounds=rounds, rtol=1e-5)
     history = []
     rows = np.arange(S)
@@ -383,18 +386,19 @@ def policy_iteration(
 
 def optimal_policy(
     mdp: MDP,
-    reward=None,
     *,
     theta=None,
+    reward=None,
     method: str = "policy_iteration",
-    init_policy=None,
+    initial_policy=None,
 ) -> np.ndarray:
-    """An optimal deterministic policy, int array (S,), for ``reward`` or ``theta``.
+    """An optimal deterministic policy, int array (S,), for ``theta=`` or ``reward=``.
 
-    ``method`` is ``"policy_iteration"`` (default, exact) or ``"value_iteration"``.
+    ``method`` is ``"policy_iteration"`` (default, exact) or ``"value_iteration"``;
+    ``initial_policy`` warm-starts policy iteration.
     """
     if method == "policy_iteration":
-        return policy_iteration(mdp, reward, theta=theta, init_policy=init_policy).policy
+        return policy_iteration(mdp, theta=theta, reward=reward, initial_policy=initial_policy).policy
     if method == "value_iteration":
-        return value_iteration(mdp, reward, theta=theta).policy
+        return value_iteration(mdp, theta=theta, reward=reward).policy
     raise ValueError(f"method must be 'policy_iteration' or 'value_iteration', got {method!r}")

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
+from .demos import _parse_trajectories
 from .mdp import validate_policy
 from .worlds import GridWorld
 
@@ -188,9 +189,9 @@ def _heatmap(ax, world, per_state, *, cmap, norm=None, colorbar, label, vmin=Non
 # ------------------------------------------------------------------ heat maps
 def plot_reward(
     world: GridWorld,
-    reward=None,
     *,
     theta=None,
+    reward=None,
     ax: Optional["Axes"] = None,
     cmap=REWARD_CMAP,
     colorbar: bool = True,
@@ -204,11 +205,11 @@ def plot_reward(
     Parameters
     ----------
     world : GridWorld
-    reward : array (S,) or (S, A), optional
-        Explicit reward; an (S, A) reward is shown averaged over actions.
     theta : array (k,), optional
         Reward weights, ``r(s) = theta . phi(s)`` (eq. 7). With neither
         ``reward`` nor ``theta``, the world's true theta is used.
+    reward : array (S,) or (S, A), optional
+        Explicit reward; an (S, A) reward is shown averaged over actions.
     ax : Axes, optional
     cmap : str or Colormap
     colorbar : bool
@@ -443,43 +444,8 @@ def plot_policy(
 
 # --------------------------------------------------------------- trajectories
 def _trajectory_states(world: GridWorld, trajectories) -> list:
-    """Accept Trajectories (``.states`` (n, H)), an int array (n, H) or (H,), or a list of them."""
-    S = world.n_states
-    if hasattr(trajectories, "states"):
-        items = list(np.asarray(trajectories.states))
-    elif isinstance(trajectories, np.ndarray):
-        if trajectories.ndim == 1:
-            items = [trajectories]
-        elif trajectories.ndim == 2:
-            items = list(trajectories)
-        else:
-            raise ValueError(f"trajectories as an array must be (n, horizon) or (horizon,), got shape {trajectories.shape}")
-    else:
-        try:
-            items = list(trajectories)
-        except TypeError:
-            raise ValueError("trajectories must be a Trajectories, an int array or a list of state sequences") from None
-        # A (states, actions) pair per trajectory, as Trajectories iterates.
-        items = [
-            it[0] if isinstance(it, tuple) and len(it) == 2 and np.ndim(it[0]) == 1 else it for it in items
-        ]
-    out = []
-    for i, tr in enumerate(items):
-        st = np.asarray(tr)
-        if st.ndim != 1 or st.size == 0:
-            raise ValueError(f"trajectory {i} must be a non-empty 1-D sequence of states, got shape {st.shape}")
-        if st.dtype.kind not in "iu":
-            if not (np.all(np.isfinite(st)) and np.all(st == np.round(st))):
-                raise ValueError(f"trajectory {i} holds non-integer states")
-            st = st.astype(np.int64)
-        bad = (st < 0) | (st >= S)
-        if bad.any():
-            t = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"trajectory {i} has state {st[t]} at step {t}, outside 0..{S - 1}")
-        out.append(st.astype(np.int64))
-    if not out:
-        raise ValueError("trajectories is empty")
-    return out
+    """Trajectories, an int array (n, H) or (H,), or a list of state arrays or pairs: 1-D state arrays."""
+    return [row for st, _ in _parse_trajectories(trajectories, world.n_states) for row in st]
 
 
 def plot_trajectories(

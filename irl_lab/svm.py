@@ -29,6 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._cvx import check_solver, cp, solve, solver_stats
+from ._validation import check_number
+
 __all__ = ["SVMResult", "soft_svm"]
 
 
@@ -114,12 +117,7 @@ def _validate(X, y, C) -> tuple[np.ndarray, np.ndarray, float]:
         raise ValueError(f"y must hold only -1 and +1, got {y_arr[i]!r} at index {i}")
     if np.all(y_f == y_f[0]):
         raise ValueError(f"y must contain both classes -1 and +1, got only {int(y_f[0]):+d}")
-    try:
-        C = float(C)
-    except (TypeError, ValueError):
-        raise ValueError(f"C must be a positive number, got {C!r}") from None
-    if not (np.isfinite(C) and C > 0):
-        raise ValueError(f"C must be positive and finite, got {C!r}")
+    C = check_number(C, "C", minimum=0.0, strict=True)
     return X, y_f, C
 
 
@@ -153,32 +151,20 @@ def soft_svm(X, y, C: float, *, solver: str = "CLARABEL") -> SVMResult:
     ValueError
         Bad shapes, labels outside {-1, +1} or a single class, ``C <= 0``, an
         unknown solver.
-    cvxpy.error.SolverError
+    irl_lab.SolverError
         If the solver fails or its status is not optimal.
     """
     X, y, C = _validate(X, y, C)
-    # Imported here: cvxpy costs about a second, and most users of irl_lab never solve a program.
-    import cvxpy as cp
-
-    if not isinstance(solver, str) or solver.upper() not in cp.installed_solvers():
-        raise ValueError(f"solver must be one of the installed cvxpy solvers {cp.installed_solvers()}, got {solver!r}")
-    solver = solver.upper()
+    solver = check_solver(solver)
     n, d = X.shape
     w = cp.Variable(d, name="w")
     b = cp.Variable(name="b")
     xi = cp.Variable(n, name="xi")
     margin_con = cp.multiply(y, X @ w + b) >= 1 - xi
     problem = cp.Problem(cp.Minimize(cp.sum_squares(w) + C * cp.sum(xi)), [margin_con, xi >= 0])
-    try:
-        problem.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        raise cp.error.SolverError(f"soft_svm: solver {solver} failed: {exc}") from exc
-    if problem.status != cp.OPTIMAL:
-        raise cp.error.SolverError(
-            f"soft_svm: solver {solver} returned status {problem.status!r} (n={n}, d={d}, C={C}); "
-            "the QP is always feasible and bounded, so this is a numerical failure: "
-            "try solver='CLARABEL' or rescale X"
-        )
+    solve(problem, solver, f"soft_svm, the QP of eq. 18-19 (n={n}, d={d}, C={C})",
+          why=lambda status: "the QP is always feasible and bounded, so this is a numerical failure: "
+                             "try solver='CLARABEL' or rescale X")
     w_v = np.asarray(w.value, dtype=float)
     b_v = float(b.value)
     f = y * (X @ w_v + b_v)
@@ -186,7 +172,6 @@ def soft_svm(X, y, C: float, *, solver: str = "CLARABEL") -> SVMResult:
     xi_v = np.maximum(0.0, 1.0 - f)
     alpha = np.clip(np.asarray(margin_con.dual_value, dtype=float), 0.0, C)
     norm_w = float(np.linalg.norm(w_v))
-    stats = problem.solver_stats
     return SVMResult(
         w=w_v,
         b=b_v,
@@ -199,9 +184,5 @@ def soft_svm(X, y, C: float, *, solver: str = "CLARABEL") -> SVMResult:
         C=C,
         status=problem.status,
         solver=solver,
-        solver_stats={
-            "solve_time": getattr(stats, "solve_time", None),
-            "num_iters": getattr(stats, "num_iters", None),
-            "solver_name": getattr(stats, "solver_name", solver),
-        },
+        solver_stats=solver_stats(problem, solver),
     )

@@ -384,7 +384,7 @@ def test_discounted_returns_match_a_plain_loop_and_theta_dot_mu_hat(rng):
     pi = random_stochastic_policy(rng, 7, 3)
     trajs = sample_trajectories(mdp, pi, 50, 30, rng)
     R = rng.normal(size=(7, 3))
-    got = discounted_returns(mdp, trajs, R)
+    got = discounted_returns(mdp, trajs, reward=R)
     want = [sum(mdp.gamma ** t * R[s, a] for t, (s, a) in enumerate(zip(ss, aa)))
             for ss, aa in zip(trajs.states, trajs.actions)]
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
@@ -400,8 +400,8 @@ def test_discounted_returns_rejects_bad_input(rng):
     mdp = random_mdp_case(rng, 4, 2, n_features=2).mdp
     good = Trajectories(np.zeros((2, 3), int), np.zeros((2, 3), int))
     with pytest.raises(ValueError, match="trajectories must be a Trajectories"):
-        discounted_returns(mdp, [(np.zeros(3, int), np.zeros(3, int))], np.zeros(4))
+        discounted_returns(mdp, [(np.zeros(3, int), np.zeros(3, int))], reward=np.zeros(4))
     with pytest.raises(ValueError, match="outside"):
-        discounted_returns(mdp, Trajectories(np.full((1, 2), 4), np.zeros((1, 2), int)), np.zeros(4))
+        discounted_returns(mdp, Trajectories(np.full((1, 2), 4), np.zeros((1, 2), int)), reward=np.zeros(4))
     with pytest.raises(ValueError, match="reward must have shape"):
-        discounted_returns(mdp, good, np.zeros(5))
+        discounted_returns(mdp, good, reward=np.zeros(5))

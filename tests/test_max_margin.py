@@ -103,7 +103,7 @@ def check_max_margin_run(res, mdp, T, mu_E, theta_true, epsilon):
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_max_margin_on_abbeel_ng_worlds(seed):
     mdp, T, theta_true, mu_E = world_case(seed)
-    res = max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=100, rng=np.random.default_rng(seed))
+    res = max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=100, rng=np.random.default_rng(seed), normalize=True)
     check_max_margin_run(res, mdp, T, mu_E, theta_true, 1e-3)
     # Two routes to the hull distance (the QP's margin and the mixture QP) agree.
     assert res.mixture.distance == pytest.approx(res.margins[-1], abs=1e-9)
@@ -117,7 +117,7 @@ def test_max_margin_on_random_mdps(case, seed):
     rng = np.random.default_rng(seed)
     theta_true = rng.normal(size=case.n_features)
     mu_E = case_expert(case, theta_true)
-    res = max_margin_irl(case.mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=200, rng=rng)
+    res = max_margin_irl(case.mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=200, rng=rng, normalize=True)
     check_max_margin_run(res, case.mdp, case.transitions, mu_E, theta_true, 1e-3)
 
 
@@ -147,7 +147,7 @@ def test_projection_and_max_margin_reach_the_same_epsilon(seed):
     eps = 2e-3
     out = {}
     for method in ("projection", "max-margin"):
-        res = max_margin_irl(mdp, mu_E, method, epsilon=eps, max_iter=300, rng=np.random.default_rng(seed))
+        res = max_margin_irl(mdp, mu_E, method=method, epsilon=eps, max_iter=300, rng=np.random.default_rng(seed), normalize=True)
         assert res.converged, f"{method} did not reach epsilon={eps}: t={res.margins[-1]}"
         assert res.mixture.distance <= eps + 1e-9
         assert abs(theta_true @ (mu_E - res.mixture.mu)) <= eps * np.linalg.norm(theta_true) + 1e-9
@@ -164,7 +164,7 @@ def test_projection_and_max_margin_reach_the_same_epsilon(seed):
 def test_projection_distance_non_increasing_on_random_mdps(case, seed):
     rng = np.random.default_rng(seed)
     mu_E = case_expert(case, rng.normal(size=case.n_features))
-    res = max_margin_irl(case.mdp, mu_E, "projection", epsilon=1e-3, max_iter=60, rng=rng)
+    res = max_margin_irl(case.mdp, mu_E, method="projection", epsilon=1e-3, max_iter=60, rng=rng, normalize=True)
     check_projection_run(res, mu_E)
     for pol, mu in zip(res.policies, res.mus):
         np.testing.assert_allclose(mu, dense_mu(case.transitions, case.features, case.initial, case.gamma, pol),
@@ -190,8 +190,8 @@ def scs_soft_margin(D, lam):
 @pytest.mark.parametrize("lam", [1e-3, 1e-1, 1.0])
 def test_soft_margin_slacks_constraints_and_optimum(seed, lam):
     mdp, T, theta_true, mu_E = world_case(seed)
-    res = max_margin_irl(mdp, mu_E, "soft-margin", epsilon=1e-3, max_iter=40, lam=lam,
-                         rng=np.random.default_rng(seed))
+    res = max_margin_irl(mdp, mu_E, method="soft-margin", epsilon=1e-3, max_iter=40, lam=lam,
+                         rng=np.random.default_rng(seed), normalize=True)
     assert len(res.slacks) == res.n_iter
     for i, (theta, xi) in enumerate(zip(res.thetas, res.slacks)):
         D = mu_E - res.mus[: i + 1]
@@ -211,9 +211,9 @@ def test_soft_margin_with_small_lambda_follows_max_margin_direction():
     # While a hard margin t* exists and lam / t* is small, the soft solution is
     # w*/t* with no slack: same direction, same geometric margin, same policies.
     mdp, T, theta_true, mu_E = world_case(5)
-    hard = max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=3, rng=np.random.default_rng(5))
-    soft = max_margin_irl(mdp, mu_E, "soft-margin", epsilon=1e-3, max_iter=3, rng=np.random.default_rng(5),
-                          lam=1e-3)
+    hard = max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=3, rng=np.random.default_rng(5), normalize=True)
+    soft = max_margin_irl(mdp, mu_E, method="soft-margin", epsilon=1e-3, max_iter=3,
+                          rng=np.random.default_rng(5), lam=1e-3, normalize=True)
     n_same = 0
     for i in range(min(hard.n_iter, soft.n_iter)):
         if soft.slacks[i].max() > 1e-7:
@@ -233,8 +233,8 @@ def test_soft_margin_with_small_lambda_follows_max_margin_direction():
 @pytest.mark.parametrize("seed", [3])
 def test_satisficing_rl_step_beats_expert_and_converges(method, seed):
     mdp, T, theta_true, mu_E = world_case(seed, size=12, macro=4)
-    res = max_margin_irl(mdp, mu_E, method, epsilon=2e-3, max_iter=300, rl_step="satisficing",
-                         rng=np.random.default_rng(seed), lam=1e-3)
+    res = max_margin_irl(mdp, mu_E, method=method, epsilon=2e-3, max_iter=300, rl_step="satisficing",
+                         rng=np.random.default_rng(seed), lam=1e-3, normalize=True)
     assert res.converged
     # Each new policy beats the expert under the reward it was planned for:
     # the only property the convergence proof needs (checked by dense mu).
@@ -253,8 +253,8 @@ def test_satisficing_and_optimal_agree_on_first_iteration_policy_value():
     # Iteration 1 has the same theta in both modes; the satisficing policy is no
     # better than the optimal one and still beats the expert.
     mdp, T, theta_true, mu_E = world_case(2, size=12, macro=4)
-    a, b = (max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=1, rl_step=rl,
-                           rng=np.random.default_rng(2)) for rl in ("optimal", "satisficing"))
+    a, b = (max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=1, rl_step=rl,
+                           rng=np.random.default_rng(2), normalize=True) for rl in ("optimal", "satisficing"))
     np.testing.assert_allclose(a.thetas[0], b.thetas[0])
     w = a.thetas[0]
     assert w @ mu_E <= w @ b.mus[1] <= w @ a.mus[1] + 1e-12
@@ -268,14 +268,14 @@ def test_unreachable_mu_expert_stalls_with_hull_distance():
     mdp, T, theta_true, _ = world_case(0, size=8, macro=4)
     mu_E = np.zeros(mdp.n_features)
     mu_E[0] = 1.0
-    res = max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-4, max_iter=200)
+    res = max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-4, max_iter=200, normalize=True)
     assert res.stop_reason == "stalled" and not res.converged
     assert res.n_iter < 200
     _, dist = nnls_projection(res.mus, mu_E)
     assert res.margins[-1] == pytest.approx(dist, abs=1e-6)
     assert dist > 1e-2
     # Projection creeps towards the hull (alpha > 0 but tiny), so it ends at max_iter.
-    proj = max_margin_irl(mdp, mu_E, "projection", epsilon=1e-4, max_iter=100)
+    proj = max_margin_irl(mdp, mu_E, method="projection", epsilon=1e-4, max_iter=100, normalize=True)
     assert proj.stop_reason in ("stalled", "max_iter") and not proj.converged
     assert np.all(proj.margins >= dist - 1e-6)  # nothing in the hull is closer
     assert proj.margins[-1] == pytest.approx(dist, rel=1e-2)
@@ -288,7 +288,7 @@ def test_satisficing_returns_an_optimal_policy_when_it_cannot_beat_the_expert():
     mdp, T, theta_true, _ = world_case(0, size=8, macro=4)
     mu_E = np.zeros(mdp.n_features)
     mu_E[0] = 1.0
-    res = max_margin_irl(mdp, mu_E, "projection", epsilon=1e-4, max_iter=15, rl_step="satisficing")
+    res = max_margin_irl(mdp, mu_E, method="projection", epsilon=1e-4, max_iter=15, rl_step="satisficing", normalize=True)
     gap = res.history["gap"]
     failed = np.flatnonzero(gap >= 0)
     assert failed.size > 0
@@ -302,7 +302,7 @@ def test_estimated_mu_expert_from_demonstrations_runs_and_improves():
     expert = policy_iteration(mdp, theta=theta_true).policy
     trajs = irl_lab.sample_trajectories(mdp, expert, 200, 150, np.random.default_rng(0))
     mu_hat = irl_lab.empirical_feature_expectations(mdp, trajs, normalize=True)
-    res = max_margin_irl(mdp, mu_hat, "projection", epsilon=1e-3, max_iter=100)
+    res = max_margin_irl(mdp, mu_hat, method="projection", epsilon=1e-3, max_iter=100, normalize=True)
     assert res.stop_reason in ("converged", "stalled", "max_iter")
     assert np.all(np.diff(res.history["distance"]) <= 1e-12)
     # The mixture is close to the true mu_E up to the sampling error.
@@ -337,7 +337,7 @@ def test_mix_policies_is_the_hull_projection(n, k, seed, inside, scale):
         x = rng.dirichlet(np.ones(n)) @ M
     else:
         x = scale * rng.normal(size=k) * 3
-    res = mix_policies(M, x)
+    res = mix_policies(x, M)
     check_hull_projection(M, x, res)
     if inside:
         assert res.distance <= 1e-9 * scale
@@ -345,17 +345,17 @@ def test_mix_policies_is_the_hull_projection(n, k, seed, inside, scale):
 
 def test_mix_policies_vertex_and_duplicate_points():
     M = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-    res = mix_policies(M, np.array([2.0, 0.0]))
+    res = mix_policies(np.array([2.0, 0.0]), M)
     assert res.distance == pytest.approx(1.0, abs=1e-7)
     assert res.weights[1] + res.weights[2] == pytest.approx(1.0, abs=1e-6)
-    res = mix_policies(M, np.array([1.0, 1.0]))  # closest point: the edge's middle
+    res = mix_policies(np.array([1.0, 1.0]), M)  # closest point: the edge's middle
     np.testing.assert_allclose(res.mu, [0.5, 0.5], atol=1e-6)
     check_hull_projection(M, np.array([1.0, 1.0]), res)
 
 
 def test_mixture_feature_expectations_and_mixture_policy_match_dense_occupancy():
     mdp, T, theta_true, mu_E = world_case(4)
-    res = max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=50, rng=np.random.default_rng(4))
+    res = max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=50, rng=np.random.default_rng(4), normalize=True)
     w = res.mixture.weights
     np.testing.assert_allclose(mixture_feature_expectations(res.mus, w), res.mixture.mu, atol=1e-12)
     pi_mix = mixture_policy(mdp, res.policies, w)
@@ -398,19 +398,19 @@ def small():
     (dict(rl_step="approximate"), "rl_step"),
     (dict(solver="NOT_A_SOLVER"), "solver"),
     (dict(rng=0), "rng"),
-    (dict(init_policy=np.zeros(3, dtype=int)), "init_policy"),
+    (dict(initial_policy=np.zeros(3, dtype=int)), "initial_policy"),
 ])
 def test_bad_arguments_raise_value_error_naming_them(small, kwargs, match):
     mdp, T, theta_true, mu_E = small
     with pytest.raises(ValueError, match=match):
-        max_margin_irl(mdp, mu_E, **kwargs)
+        max_margin_irl(mdp, mu_E, **kwargs, normalize=True)
 
 
 @pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((4, 1)), np.full(4, np.nan), "abc"])
 def test_bad_mu_expert_shape_or_value(small, bad):
     mdp = small[0]
     with pytest.raises(ValueError, match="mu_expert"):
-        max_margin_irl(mdp, bad)
+        max_margin_irl(mdp, bad, normalize=True)
 
 
 def test_mu_expert_in_wrong_units_is_caught(small):
@@ -418,18 +418,18 @@ def test_mu_expert_in_wrong_units_is_caught(small):
     with pytest.raises(ValueError, match="mu_expert.*unnormalised"):
         max_margin_irl(mdp, mu_E / (1 - mdp.gamma), normalize=True)
     # The same vector is fine in the units it is given in.
-    res = max_margin_irl(mdp, mu_E / (1 - mdp.gamma), "max-margin", epsilon=1e-1, normalize=False)
+    res = max_margin_irl(mdp, mu_E / (1 - mdp.gamma), method="max-margin", epsilon=1e-1, normalize=False)
     assert res.converged
     np.testing.assert_allclose(res.mus[0], feature_expectations(mdp, res.policies[0]))
 
 
 def test_mix_policies_bad_input():
     with pytest.raises(ValueError, match="mus"):
-        mix_policies(np.zeros((0, 3)), np.zeros(3))
+        mix_policies(np.zeros(3), np.zeros((0, 3)))
     with pytest.raises(ValueError, match="mus"):
         mix_policies(np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="mu_expert"):
-        mix_policies(np.zeros((2, 3)), np.zeros(2))
+        mix_policies(np.zeros(2), np.zeros((2, 3)))
     with pytest.raises(ValueError, match="weights"):
         mixture_feature_expectations(np.zeros((2, 3)), [0.7, 0.7])
     with pytest.raises(ValueError, match="weights"):
@@ -466,7 +466,7 @@ def test_max_margin_step_solves_the_qp_and_its_value_is_the_hull_distance(n, k, 
 
 def test_max_margin_step_is_the_max_margin_reward_step():
     mdp, T, theta_true, mu_E = world_case(2)
-    res = max_margin_irl(mdp, mu_E, "max-margin", epsilon=1e-3, max_iter=30, rng=np.random.default_rng(2))
+    res = max_margin_irl(mdp, mu_E, method="max-margin", epsilon=1e-3, max_iter=30, rng=np.random.default_rng(2), normalize=True)
     for i in range(res.n_iter):
         theta, t = irl_lab.max_margin_step(mu_E, res.mus[: i + 1])
         assert t == pytest.approx(res.margins[i], abs=1e-7)
@@ -475,7 +475,7 @@ def test_max_margin_step_is_the_max_margin_reward_step():
 
 def test_projection_step_replays_the_projection_method():
     mdp, T, theta_true, mu_E = world_case(3)
-    res = max_margin_irl(mdp, mu_E, "projection", epsilon=1e-3, max_iter=30, rng=np.random.default_rng(3))
+    res = max_margin_irl(mdp, mu_E, method="projection", epsilon=1e-3, max_iter=30, rng=np.random.default_rng(3), normalize=True)
     bars = res.history["mu_bar"]
     for i in range(1, res.n_iter):
         bar, theta = irl_lab.projection_step(mu_E, bars[i - 1], res.mus[i])

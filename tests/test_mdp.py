@@ -225,9 +225,9 @@ def test_state_action_reward_forms(data, case):
         for a in range(A):
             assert R[s, a] == pytest.approx(float(np.dot(theta, case.features[s])), abs=1e-12)
     r_s = np.arange(S, dtype=float)
-    np.testing.assert_array_equal(state_action_reward(mdp, r_s), np.repeat(r_s[:, None], A, axis=1))
+    np.testing.assert_array_equal(state_action_reward(mdp, reward=r_s), np.repeat(r_s[:, None], A, axis=1))
     r_sa = np.arange(S * A, dtype=float).reshape(S, A)
-    np.testing.assert_array_equal(state_action_reward(mdp, r_sa), r_sa)
+    np.testing.assert_array_equal(state_action_reward(mdp, reward=r_sa), r_sa)
 
 
 def test_public_contract_is_exported():
@@ -369,7 +369,7 @@ def _policy_consumers():
         "occupancy_measure": lambda m, p: occupancy_measure(m, p),
         "occupancy_measure(normalize)": lambda m, p: occupancy_measure(m, p, normalize=True),
         "feature_expectations": lambda m, p: feature_expectations(m, p),
-        "policy_value": lambda m, p: policy_value(m, p, theta),
+        "policy_value": lambda m, p: policy_value(m, p, theta=theta),
         "sample_trajectories": lambda m, p: sample_trajectories(m, p, 3, 2, np.random.default_rng(0)),
     }
 
@@ -403,15 +403,15 @@ def test_invalid_policies_are_rejected_everywhere(consumer, policy, pattern):
 
 def test_invalid_init_policy_names_its_argument():
     mdp = _valid_mdp()
-    with pytest.raises(ValueError, match=r"init_policy has action 5 at state 0"):
-        policy_iteration(mdp, theta=np.ones(2), init_policy=np.array([5, 0, 0]))
+    with pytest.raises(ValueError, match=r"initial_policy has action 5 at state 0"):
+        policy_iteration(mdp, theta=np.ones(2), initial_policy=np.array([5, 0, 0]))
 
 
 def _theta_consumers():
     pi = np.array([0, 1, 0])
     V = np.zeros(3)
     return {
-        "policy_value": lambda m, th: policy_value(m, pi, th),
+        "policy_value": lambda m, th: policy_value(m, pi, theta=th),
         "state_values": lambda m, th: state_values(m, pi, theta=th),
         "value_iteration": lambda m, th: value_iteration(m, theta=th),
         "policy_iteration": lambda m, th: policy_iteration(m, theta=th),

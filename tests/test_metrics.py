@@ -99,12 +99,12 @@ def test_evd_hand_computed():
     mdp = _two_state_chain(0.9)
     theta = np.array([0.0, 1.0])
     # V(1) = 1 / (1 - gamma) = 10. Optimal: go right at once, V(0) = gamma * 10 = 9; staying forever gets 0.
-    assert expected_value_difference(mdp, np.array([1, 0]), theta, normalize=False) == pytest.approx(0.0, abs=1e-12)
-    assert expected_value_difference(mdp, np.array([0, 0]), theta, normalize=False) == pytest.approx(9.0)
-    assert expected_value_difference(mdp, np.array([0, 0]), theta) == pytest.approx(0.9)  # (1-gamma) * 9
+    assert expected_value_difference(mdp, np.array([1, 0]), theta=theta, normalize=False) == pytest.approx(0.0, abs=1e-12)
+    assert expected_value_difference(mdp, np.array([0, 0]), theta=theta, normalize=False) == pytest.approx(9.0)
+    assert expected_value_difference(mdp, np.array([0, 0]), theta=theta, normalize=True) == pytest.approx(0.9)  # (1-gamma) * 9
     # Moving with probability 1/2: V(0) = 0.9 (0.5 V(0) + 0.5 * 10), so V(0) = 4.5 / 0.55.
     half = np.array([[0.5, 0.5], [1.0, 0.0]])
-    assert expected_value_difference(mdp, half, theta, normalize=False) == pytest.approx(9.0 - 4.5 / 0.55)
+    assert expected_value_difference(mdp, half, theta=theta, normalize=False) == pytest.approx(9.0 - 4.5 / 0.55)
 
 
 @settings(max_examples=30, deadline=None)
@@ -119,25 +119,25 @@ def test_evd_against_brute_force_over_all_policies(data, case):
     pi = data.draw(policies(S, A))
     expected = best - _start_value(case, pi, R)
     scale = 1 + np.abs(R).max() / (1 - case.gamma)
-    got = expected_value_difference(case.mdp, pi, theta, normalize=False)
+    got = expected_value_difference(case.mdp, pi, theta=theta, normalize=False)
     assert got == pytest.approx(expected, abs=1e-7 * scale)
     assert got >= -1e-9 * scale
     # Zero for an optimal policy, positive for a strictly worse deterministic one.
-    assert abs(expected_value_difference(case.mdp, optimal_policy(case.mdp, theta=theta), theta)) <= 1e-9 * scale
+    assert abs(expected_value_difference(case.mdp, optimal_policy(case.mdp, theta=theta), theta=theta, normalize=True)) <= 1e-9 * scale
     worst = pols[int(np.argmin(starts))]
     if best - starts.min() > 1e-6 * scale:
-        assert expected_value_difference(case.mdp, worst, theta) > 0
+        assert expected_value_difference(case.mdp, worst, theta=theta, normalize=True) > 0
 
 
 def test_evd_reference_policy_and_errors():
     mdp = _two_state_chain(0.5)
     theta = np.array([0.0, 1.0])
-    got = expected_value_difference(mdp, np.array([0, 0]), theta, reference_policy=np.array([[0.5, 0.5], [1, 0]]))
+    got = expected_value_difference(mdp, np.array([0, 0]), theta=theta, reference_policy=np.array([[0.5, 0.5], [1, 0]]), normalize=True)
     assert got == pytest.approx(value_gap(mdp, [0, 0], np.array([[0.5, 0.5], [1, 0]]), theta=theta, normalize=True))
-    with pytest.raises(ValueError, match="theta_true"):
-        expected_value_difference(mdp, np.array([0, 0]), np.array([1.0, 2.0, 3.0]))
-    with pytest.raises(ValueError, match="theta_true"):
-        expected_value_difference(mdp, np.array([0, 0]), np.array([np.nan, 1.0]))
+    with pytest.raises(ValueError, match="theta"):
+        expected_value_difference(mdp, np.array([0, 0]), theta=np.array([1.0, 2.0, 3.0]), normalize=True)
+    with pytest.raises(ValueError, match="theta"):
+        expected_value_difference(mdp, np.array([0, 0]), theta=np.array([np.nan, 1.0]), normalize=True)
 
 
 # --------------------------------------------------------- policy_disagreement
@@ -211,14 +211,14 @@ def test_feature_gap_against_power_series(data, case):
     mu_e = mu_norm(expert)
     expected = np.linalg.norm(mu_e - mu_norm(pi))
     tol = 1e-8 * (1 + np.abs(case.features).max())
-    assert feature_expectation_gap(case.mdp, mu_e, pi, kind="policy") == pytest.approx(expected, abs=tol)
+    assert feature_expectation_gap(case.mdp, mu_e, pi, normalize=True, kind="policy") == pytest.approx(expected, abs=tol)
     # Zero for the expert, whether given as a policy or as its mu.
-    assert feature_expectation_gap(case.mdp, mu_e, expert, kind="policy") == pytest.approx(0.0, abs=tol)
-    assert feature_expectation_gap(case.mdp, mu_e, mu_e.copy(), kind="mu") == 0.0
-    # Unnormalised inputs are rescaled by (1 - gamma) before the norm.
+    assert feature_expectation_gap(case.mdp, mu_e, expert, normalize=True, kind="policy") == pytest.approx(0.0, abs=tol)
+    assert feature_expectation_gap(case.mdp, mu_e, mu_e.copy(), normalize=True, kind="mu") == 0.0
+    # The default units are unnormalised, for the inputs and the gap alike: 1/(1 - gamma) times the above.
     mu_e_raw = feature_expectations(case.mdp, expert)
-    assert feature_expectation_gap(case.mdp, mu_e_raw, pi, inputs_normalized=False, kind="policy") == pytest.approx(
-        expected, abs=tol
+    assert feature_expectation_gap(case.mdp, mu_e_raw, pi, kind="policy") == pytest.approx(
+        expected / (1 - case.gamma), abs=tol / (1 - case.gamma)
     )
 
 
@@ -226,9 +226,9 @@ def test_feature_gap_auto_kind_resolves_k_equals_S():
     mdp = _two_state_chain(0.9)  # one-hot features: k == S == 2
     mu_right = feature_expectations(mdp, np.array([1, 0]), normalize=True)  # [0.1, 0.9]
     # An int array of shape (S,) is a policy, a float array of shape (k,) is mu.
-    assert feature_expectation_gap(mdp, mu_right, np.array([1, 0])) == pytest.approx(0.0, abs=1e-12)
-    assert feature_expectation_gap(mdp, mu_right, np.array([1.0, 0.0])) == pytest.approx(np.hypot(0.9, 0.9))
-    assert feature_expectation_gap(mdp, mu_right, np.array([0, 0])) == pytest.approx(np.hypot(0.9, 0.9))
+    assert feature_expectation_gap(mdp, mu_right, np.array([1, 0]), normalize=True) == pytest.approx(0.0, abs=1e-12)
+    assert feature_expectation_gap(mdp, mu_right, np.array([1.0, 0.0]), normalize=True) == pytest.approx(np.hypot(0.9, 0.9))
+    assert feature_expectation_gap(mdp, mu_right, np.array([0, 0]), normalize=True) == pytest.approx(np.hypot(0.9, 0.9))
     with pytest.raises(ValueError, match="neither a policy"):
         feature_expectation_gap(mdp, mu_right, np.array([1.0, 0.0, 0.0]))
     with pytest.raises(ValueError, match="mu_expert"):

@@ -110,8 +110,8 @@ def test_bellman_identity_theta_mu_equals_p0_V(data, case, kind):
     tol = 1e-11 * scale
     assert float(theta @ mu) == pytest.approx(float(case.initial @ V_lib), abs=tol)
     assert float(theta @ mu) == pytest.approx(float(case.initial @ V_ref), abs=tol)
-    assert policy_value(case.mdp, pi, theta) == pytest.approx(float(case.initial @ V_ref), abs=tol)
-    assert policy_value(case.mdp, pi, theta, normalize=True) == pytest.approx(
+    assert policy_value(case.mdp, pi, theta=theta) == pytest.approx(float(case.initial @ V_ref), abs=tol)
+    assert policy_value(case.mdp, pi, theta=theta, normalize=True) == pytest.approx(
         (1 - case.gamma) * float(case.initial @ V_ref), abs=tol
     )
     np.testing.assert_allclose(feature_expectations(case.mdp, pi, normalize=True), (1 - case.gamma) * mu,
@@ -153,8 +153,8 @@ def test_reusing_the_policy_iteration_evaluator_gives_the_fresh_result(data, cas
     mu_scale = 1 + np.abs(case.features).max()
     np.testing.assert_allclose(feature_expectations(case.mdp, res.policy, evaluator=ev),
                                feature_expectations(case.mdp, res.policy), rtol=0, atol=tol * mu_scale * case.n_states)
-    assert policy_value(case.mdp, res.policy, theta, evaluator=ev) == pytest.approx(
-        policy_value(case.mdp, res.policy, theta), abs=tol * mu_scale * case.n_states * (1 + np.abs(theta).sum())
+    assert policy_value(case.mdp, res.policy, theta=theta, evaluator=ev) == pytest.approx(
+        policy_value(case.mdp, res.policy, theta=theta), abs=tol * mu_scale * case.n_states * (1 + np.abs(theta).sum())
     )
     # And it is the evaluator of that policy: its occupancy is the power series of res.policy.
     H = horizon_for(case.gamma, 1e-12)
@@ -174,7 +174,7 @@ def test_an_evaluator_of_another_policy_or_mdp_is_rejected():
         with pytest.raises(ValueError, match=r"evaluator.*policy"):
             fn(mdp, pi_b, evaluator=ev_a)
     with pytest.raises(ValueError, match=r"evaluator.*policy"):
-        policy_value(mdp, pi_b, np.ones(2), evaluator=ev_a)
+        policy_value(mdp, pi_b, theta=np.ones(2), evaluator=ev_a)
     other = MDP(case.transitions, case.features, 0.5, case.initial)
     with pytest.raises(ValueError, match=r"evaluator.*MDP"):
         occupancy_measure(other, pi_a, evaluator=ev_a)

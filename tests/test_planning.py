@@ -266,7 +266,7 @@ def test_two_state_mdp_solved_by_hand():
     np.testing.assert_allclose(occupancy_measure(mdp, pi_star, normalize=True), eta / 2, rtol=0, atol=1e-14)
     np.testing.assert_allclose(feature_expectations(mdp, pi_star), mu, rtol=0, atol=1e-14)
     np.testing.assert_allclose(feature_expectations(mdp, pi_star, normalize=True), [3 / 7, 4 / 7, 1.0], rtol=0, atol=1e-14)
-    assert policy_value(mdp, pi_star, theta) == pytest.approx(8 / 7, abs=1e-14)
+    assert policy_value(mdp, pi_star, theta=theta) == pytest.approx(8 / 7, abs=1e-14)
     uniform = np.full((2, 2), 0.5)
     np.testing.assert_allclose(state_values(mdp, uniform, theta=theta), [2 / 5, 22 / 15], rtol=0, atol=1e-14)
     # The same policy written stochastically gives the same occupancy.
@@ -393,16 +393,16 @@ def test_value_iteration_warm_start_and_errors():
     case = random_mdp_case(np.random.default_rng(5), 6, 3, 2, 0.9, density=0.5)
     theta = np.array([1.0, -0.5])
     exact = policy_iteration(case.mdp, theta=theta)
-    warm = value_iteration(case.mdp, theta=theta, values0=exact.values)
+    warm = value_iteration(case.mdp, theta=theta, initial_values=exact.values)
     assert warm.n_iter == 1
     np.testing.assert_allclose(warm.values, exact.values, rtol=0, atol=1e-10)
     for bad in (0.0, -1e-3, np.nan):
         with pytest.raises(ValueError, match=r"tol must be positive"):
             value_iteration(case.mdp, theta=theta, tol=bad)
-    with pytest.raises(ValueError, match=r"values0 must have shape \(6,\)"):
-        value_iteration(case.mdp, theta=theta, values0=np.zeros(5))
-    with pytest.raises(ValueError, match=r"values0 has a non-finite entry inf at index \(2,\)"):
-        value_iteration(case.mdp, theta=theta, values0=np.r_[0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"initial_values must have shape \(6,\)"):
+        value_iteration(case.mdp, theta=theta, initial_values=np.zeros(5))
+    with pytest.raises(ValueError, match=r"initial_values has a non-finite entry inf at index \(2,\)"):
+        value_iteration(case.mdp, theta=theta, initial_values=np.r_[0.0, 0.0, np.inf, 0.0, 0.0, 0.0])
     with pytest.raises(ConvergenceError, match=r"max_iter=3"):
         value_iteration(case.mdp, theta=theta, max_iter=3)
     with pytest.raises(ValueError, match=r"max_iter must be >= 1"):
@@ -418,11 +418,11 @@ def test_policy_iteration_warm_start_reaches_the_same_optimum(data, case):
     kwargs, R, eps = _reward(data, case)
     cold = policy_iteration(case.mdp, **kwargs)
     init = data.draw(policies(case.n_states, case.n_actions), label="init")
-    warm = policy_iteration(case.mdp, **kwargs, init_policy=init)
+    warm = policy_iteration(case.mdp, **kwargs, initial_policy=init)
     np.testing.assert_array_equal(warm.policy, cold.policy)
     np.testing.assert_allclose(warm.values, cold.values, rtol=0, atol=eps)
     # Starting at the optimum takes one evaluation.
-    assert policy_iteration(case.mdp, **kwargs, init_policy=cold.policy).n_iter == 1
+    assert policy_iteration(case.mdp, **kwargs, initial_policy=cold.policy).n_iter == 1
     # The evaluator held by the result is that of the returned policy.
     ev = warm.evaluator
     assert isinstance(ev, PolicyEvaluator)
@@ -442,7 +442,7 @@ def test_modified_policy_iteration_warm_up_never_changes_the_answer(data, case, 
     V0 = None
     if data.draw(st.booleans(), label="init_values"):
         V0 = np.random.default_rng(data.draw(st.integers(0, 10**6))).normal(size=case.n_states) * 10
-    warm = policy_iteration(case.mdp, **kwargs, warm_start=rounds, init_values=V0)
+    warm = policy_iteration(case.mdp, **kwargs, warm_start=rounds, initial_values=V0)
     np.testing.assert_array_equal(warm.policy, exact.policy)
     np.testing.assert_allclose(warm.values, exact.values, rtol=0, atol=eps)
     V_pol = dense_policy_values(case.transitions, R, warm.policy, case.gamma)
@@ -452,14 +452,14 @@ def test_modified_policy_iteration_warm_up_never_changes_the_answer(data, case, 
 def test_policy_iteration_option_errors():
     mdp, theta = hand_mdp()
     for bad in (0, -1, 2.5, True, "10"):
-        with pytest.raises(ValueError, match=r"max_iter must be a positive integer"):
+        with pytest.raises(ValueError, match=r"max_iter must be"):
             policy_iteration(mdp, theta=theta, max_iter=bad)
     for bad in ("always", -1, 1.5, True):
         with pytest.raises(ValueError, match=r"warm_start must be"):
             policy_iteration(mdp, theta=theta, warm_start=bad)
     for bad in (np.zeros(3), np.array([0.0, np.nan]), np.array([np.inf, 0.0])):
-        with pytest.raises(ValueError, match=r"init_values must be a finite array of shape \(2,\)"):
-            policy_iteration(mdp, theta=theta, warm_start=5, init_values=bad)
+        with pytest.raises(ValueError, match=r"initial_values must be a finite array of shape \(2,\)"):
+            policy_iteration(mdp, theta=theta, warm_start=5, initial_values=bad)
 
 
 def test_near_tie_result_describes_the_returned_policy():
@@ -472,7 +472,7 @@ def test_near_tie_result_describes_the_returned_policy():
     R = np.array([0.11821625, 4.50463696])
     V_all = brute_force_values(T, R, 1e-10, all_deterministic_policies(2, 2))
     for init in ([0, 0], [1, 0], [1, 1], [0, 1]):
-        res = policy_iteration(mdp, reward=R, init_policy=np.array(init))
+        res = policy_iteration(mdp, reward=R, initial_policy=np.array(init))
         np.testing.assert_array_equal(res.policy, [0, 0])
         np.testing.assert_allclose(res.values, dense_policy_values(T, R, res.policy, 1e-10), rtol=1e-15, atol=0)
         assert np.all(V_all.max(axis=0) - res.values <= _tie(res.q_values) / (1 - 1e-10))

@@ -62,7 +62,7 @@ def assert_book_frame(ax, world):
 def test_plot_reward_shows_world_reward(world):
     gen = np.random.default_rng(0)
     r = gen.normal(size=world.n_states)
-    ax = plot.plot_reward(world, r, title="r")
+    ax = plot.plot_reward(world, reward=r, title="r")
     arr, im = heatmap_array(ax)
     np.testing.assert_array_equal(arr, world.to_grid(r))
     assert np.isnan(arr[1, 1]) and np.isnan(arr[2, 3])
@@ -82,33 +82,33 @@ def test_plot_reward_shows_world_reward(world):
 
 def test_plot_reward_state_action_and_limits(world):
     r = np.arange(world.n_states, dtype=float)
-    ax = plot.plot_reward(world, np.repeat(r[:, None], 5, axis=1), vmin=-1, vmax=50, colorbar=False)
+    ax = plot.plot_reward(world, reward=np.repeat(r[:, None], 5, axis=1), vmin=-1, vmax=50, colorbar=False)
     arr, im = heatmap_array(ax)
     np.testing.assert_array_equal(arr, world.to_grid(r))
     assert im.colorbar is None and im.norm.vmin == -1 and im.norm.vmax == 50
     R = np.random.default_rng(1).normal(size=(world.n_states, 5))
-    arr, im = heatmap_array(plot.plot_reward(world, R))
+    arr, im = heatmap_array(plot.plot_reward(world, reward=R))
     np.testing.assert_allclose(arr, world.to_grid(R.mean(axis=1)))
     assert "mean over actions" in im.colorbar.ax.get_ylabel()
 
 
 def test_plot_reward_rejects_bad_input(world):
     with pytest.raises(ValueError, match="at most one"):
-        plot.plot_reward(world, np.zeros(world.n_states), theta=np.zeros(world.mdp.n_features))
+        plot.plot_reward(world, reward=np.zeros(world.n_states), theta=np.zeros(world.mdp.n_features))
     with pytest.raises(ValueError, match="no true theta"):
         plot.plot_reward(world)
     with pytest.raises(ValueError, match="reward must have shape"):
-        plot.plot_reward(world, np.zeros(world.n_states + 1))
+        plot.plot_reward(world, reward=np.zeros(world.n_states + 1))
     with pytest.raises(ValueError, match="non-finite"):
-        plot.plot_reward(world, np.full(world.n_states, np.nan))
+        plot.plot_reward(world, reward=np.full(world.n_states, np.nan))
     with pytest.raises(ValueError, match="GridWorld"):
-        plot.plot_reward(world.mdp, np.zeros(world.n_states))
+        plot.plot_reward(world.mdp, reward=np.zeros(world.n_states))
 
 
 def test_plot_values_and_annotations(world):
     r = np.zeros(world.n_states)
     r[world.state(0, 4)] = 1.0
-    res = irl_lab.policy_iteration(world.mdp, r)
+    res = irl_lab.policy_iteration(world.mdp, reward=r)
     ax = plot.plot_values(world, res.q_values, annotate=True, fmt="{:.3f}")
     arr, im = heatmap_array(ax)
     np.testing.assert_allclose(arr, world.to_grid(res.values), atol=1e-9)  # max_a Q = V*
@@ -122,7 +122,7 @@ def test_plot_values_and_annotations(world):
 
 
 def test_plot_visitation_sums_eta_over_actions(world):
-    pi = irl_lab.optimal_policy(world.mdp, np.eye(world.n_states)[world.state(0, 4)])
+    pi = irl_lab.optimal_policy(world.mdp, reward=np.eye(world.n_states)[world.state(0, 4)])
     eta = irl_lab.occupancy_measure(world.mdp, pi)
     arr, im = heatmap_array(plot.plot_visitation(world, eta))
     np.testing.assert_allclose(arr, world.to_grid(eta.sum(axis=1)))
@@ -238,7 +238,7 @@ def test_plot_policy_validates_policy(world):
 
 def test_policy_overlays_a_heat_map_without_redrawing_walls(world):
     r = np.arange(world.n_states, dtype=float)
-    ax = plot.plot_reward(world, r)
+    ax = plot.plot_reward(world, reward=r)
     same = plot.plot_policy(world, np.zeros(world.n_states, dtype=int), ax=ax)
     assert same is ax
     assert len(by_gid(ax, "walls")) == 1 and len(ax.images) == 1
@@ -315,7 +315,7 @@ def test_label_colors_fall_back_to_palette():
 # ------------------------------------------------------------------ figures
 def test_given_axes_are_returned_and_rendering_works(world, tmp_path):
     fig, axs = plt.subplots(1, 3)
-    assert plot.plot_reward(world, np.zeros(world.n_states), ax=axs[0]) is axs[0]
+    assert plot.plot_reward(world, reward=np.zeros(world.n_states), ax=axs[0]) is axs[0]
     assert plot.plot_visitation(world, np.ones(world.n_states), ax=axs[1], log=True) is axs[1]
     assert plot.plot_trajectories(world, [np.arange(3)], ax=axs[2]) is axs[2]
     out = tmp_path / "fig.png"

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
+import irl_lab
 from irl_lab import soft_svm
 
 
@@ -235,5 +236,5 @@ def test_solver_failure_raises(monkeypatch):
 
     monkeypatch.setattr(cp.Problem, "solve", lambda self, *args, **kwargs: None)
     monkeypatch.setattr(cp.Problem, "status", property(lambda self: "optimal_inaccurate"))
-    with pytest.raises(cp.error.SolverError, match="CLARABEL.*optimal_inaccurate"):
+    with pytest.raises(irl_lab.SolverError, match="CLARABEL.*optimal_inaccurate"):
         soft_svm(X, y, 1.0)

@@ -755,7 +755,8 @@ _EMP = GradedFunction(
 
 # -- policy value ------------------------------------------------------------------
 def _judge_value(case: Case, out: Any) -> Optional[str]:
-    mdp, policy, theta = case.args
+    mdp, policy = case.args
+    theta = case.kwargs["theta"]
     g = mdp.gamma
     v = float(_VALUE.expected(case))
     arr, msg = numeric(out, (), "V(π)")
@@ -784,20 +785,20 @@ def _value_cases(rng) -> list:
         mdp = random_mdp(rng)
         pol = random_policy(rng, mdp, stochastic=bool(i % 2))
         theta = rng.normal(size=mdp.n_features)
-        out.append(Case((mdp, pol, theta), label=_label(mdp, pol)))
+        out.append(Case((mdp, pol), {"theta": theta}, label=_label(mdp, pol)))
     return out
 
 
 def _value_edge_cases(rng) -> list:
     cases = []
     for m, p, x in _edge_cases(rng):
-        cases.append(Case((m, p, rng.normal(size=m.n_features)), label=_label(m, p, x)))
+        cases.append(Case((m, p), {"theta": rng.normal(size=m.n_features)}, label=_label(m, p, x)))
     m = random_mdp(rng)
     p = random_policy(rng, m, True)
     # Negative features and weights of mixed sign: V(π) < 0 here.
     theta = -np.abs(rng.normal(size=m.n_features))
     m = MDP(m.P, np.abs(m.features), m.gamma, m.initial)
-    cases.append(Case((m, p, theta), label=_label(m, p, "negative rewards")))
+    cases.append(Case((m, p), {"theta": theta}, label=_label(m, p, "negative rewards")))
     return cases
 
 
@@ -807,9 +808,9 @@ def _value_visible() -> list:
     m1 = random_mdp(rng)
     p1 = random_policy(rng, m1, True)
     return [
-        Case((ex, np.array([1, 1, 0]), np.array([0.0, 1.0])), label="the example MDP, reward φ₁ (reach state 2)"),
-        Case((ex, np.array([0, 0, 0]), np.array([1.0, -1.0])), label="the example MDP, policy [0, 0, 0]"),
-        Case((m1, p1, rng.normal(size=m1.n_features)), label=_label(m1, p1)),
+        Case((ex, np.array([1, 1, 0])), {"theta": np.array([0.0, 1.0])}, label="the example MDP, reward φ₁ (reach state 2)"),
+        Case((ex, np.array([0, 0, 0])), {"theta": np.array([1.0, -1.0])}, label="the example MDP, policy [0, 0, 0]"),
+        Case((m1, p1), {"theta": rng.normal(size=m1.n_features)}, label=_label(m1, p1)),
     ]
 
 

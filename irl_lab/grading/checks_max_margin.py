@@ -10,7 +10,7 @@ references' ``solver=`` keyword keeps its default):
   ``theta`` is asked for.
 * exercise 5, ``projection_step(mu_expert, mu_bar, mu_new) -> (mu_bar, theta)``:
   Abbeel & Ng's projection update with ``alpha`` clipped to ``[0, 1]``.
-* exercise 5, ``mix_policies(mus, mu_expert)``: the ``.weights``, ``.mu`` and
+* exercise 5, ``mix_policies(mu_expert, mus)``: the ``.weights``, ``.mu`` and
   ``.distance`` of the result. The closest point ``mu`` of the hull and its
   distance are unique, the weights need not be; so the weights are checked
   for being a distribution that reproduces ``mu``, not against the reference's.
@@ -407,7 +407,7 @@ def _affine(M: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _judge_mix(case: Case, out: Any) -> Optional[str]:
-    mus, mu_E = case.args
+    mu_E, mus = case.args
     n, k = mus.shape
     ref = _MIX.expected(case)
     w, msg = numeric(out["weights"], (n,), ".weights", {(k,): "one weight per policy (per row of mus)"})
@@ -457,14 +457,14 @@ def _mix_outside_cases(rng) -> list:
         if len(out) == 5:
             break
         _, mu_E, mus = expert_and_policies(rng, int(rng.integers(2, 7)), normalize=i % 2 == 0)
-        ref = irl_lab.mix_policies(mus, mu_E)
+        ref = irl_lab.mix_policies(mu_E, mus)
         scale = max(1.0, float(np.abs(mus).max()), float(np.abs(mu_E).max()))
         # Dropping sum-to-one or non-negativity, or picking a vertex, must change the answer clearly.
         wc, wa = _conic(mus, mu_E), _affine(mus, mu_E)
         if (abs(wc.sum() - 1) < 1e-2 or wa.min() > -1e-2 or ref.distance < 1e-2 * scale
                 or np.sum(ref.weights > 1e-3) < 2):
             continue
-        out.append(Case((mus, mu_E), label=f"k={len(mu_E)}, {len(mus)} policies of a random MDP, "
+        out.append(Case((mu_E, mus), label=f"k={len(mu_E)}, {len(mus)} policies of a random MDP, "
                                            "the expert outside their hull"))
     return _enough(out, 5)
 
@@ -474,7 +474,7 @@ def _mix_inside_cases(rng) -> list:
     for _ in range(3):
         _, _, mus = expert_and_policies(rng, int(rng.integers(3, 7)))
         w = rng.dirichlet(np.ones(len(mus)))
-        out.append(Case((mus, w @ mus), label=f"k={mus.shape[1]}, {len(mus)} policies, "
+        out.append(Case((w @ mus, mus), label=f"k={mus.shape[1]}, {len(mus)} policies, "
                                               "the expert a mixture of them"))
     return out
 
@@ -486,9 +486,9 @@ def _mix_edge_cases(rng) -> list:
     _, mu_E3, mus3 = expert_and_policies(rng, 3)
     mus3[1] = mu_E3
     return [
-        Case((mus, mu_E), label=f"k={len(mu_E)}, a single policy"),
-        Case((dup, mu_E2), label=f"k={len(mu_E2)}, 4 policies, two of them the same"),
-        Case((mus3, mu_E3), label=f"k={len(mu_E3)}, 3 policies, one of them with the expert's μ"),
+        Case((mu_E, mus), label=f"k={len(mu_E)}, a single policy"),
+        Case((mu_E2, dup), label=f"k={len(mu_E2)}, 4 policies, two of them the same"),
+        Case((mu_E3, mus3), label=f"k={len(mu_E3)}, 3 policies, one of them with the expert's μ"),
     ]
 
 
@@ -496,11 +496,11 @@ def _mix_visible() -> list:
     rng = _visible_rng("mix_policies")
     _, mu_E, mus = expert_and_policies(rng, 4)
     return [
-        Case((np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), np.array([1.0, 1.0])),
+        Case((np.array([1.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])),
              label="the 2-D example: the nearest point is the middle of an edge"),
-        Case((np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), np.array([0.2, 0.2])),
+        Case((np.array([0.2, 0.2]), np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])),
              label="μ_E inside the hull: distance 0"),
-        Case((mus, mu_E), label=f"k={len(mu_E)}, 4 policies of a random MDP"),
+        Case((mu_E, mus), label=f"k={len(mu_E)}, 4 policies of a random MDP"),
     ]
 
 

@@ -6,12 +6,12 @@ Graded functions (the student versions need only the arguments shown):
 * ``hamming_loss(mdp, expert_policy)``: the (S, A) loss with the reference's
   defaults (all states, ``merge_equivalent=False``): ``1[a != pi_E(s)]`` for a
   deterministic expert, ``1 - pi_E(a|s)`` for a stochastic one.
-* ``loss_augmented_policy(mdp, theta, loss)``: *an* optimal deterministic
+* ``loss_augmented_policy(mdp, loss, theta=theta)``: *an* optimal deterministic
   policy for the reward ``theta . phi(s) + l(s, a)``. Any optimal policy is
   accepted: it is judged by Bellman optimality against the reference's Q-values
   (the hidden cases have a clear best action in every state, so this is the
   reference's policy in practice).
-* ``mmp_subgradient(theta, demonstrations, lam)``: ``lam theta + 1/D sum_d
+* ``mmp_subgradient(theta, demonstrations, lam=lam)``: ``lam theta + 1/D sum_d
   beta_d F_d (eta*_d - eta_d)`` with ``eta*_d`` the occupancy of the
   loss-augmented optimal policy (the lecture's eq. 41 with eq. 40's placement
   of ``lam``; see :mod:`irl_lab.mmp`). Demonstrations arrive as a list of
@@ -155,7 +155,8 @@ _HAM = GradedFunction(
 # loss_augmented_policy
 # ---------------------------------------------------------------------------
 def _judge_lap(case: Case, out: Any) -> Optional[str]:
-    mdp, theta, loss = case.args
+    mdp, loss = case.args
+    theta = case.kwargs["theta"]
     S, A = mdp.n_states, mdp.n_actions
     pol, msg = int_vector(out, S, A, "the policy")
     if msg:
@@ -213,7 +214,7 @@ def _lap_cases(rng, loss_kind: str, n: int) -> list:
         if _optimal(Q, plain).all() or _optimal(Q, minus).all():
             continue
         what = "the Hamming loss of a random expert" if loss_kind == "hamming" else "a random non-negative loss"
-        out.append(Case((mdp, theta, loss), label=_label(mdp, extra=what)))
+        out.append(Case((mdp, loss), {"theta": theta}, label=_label(mdp, extra=what)))
     return _enough(out, n)
 
 
@@ -235,7 +236,7 @@ def _lap_edge_cases(rng) -> list:
             if what.startswith("an absorbing"):
                 Q = Q[:-1]
             if _clear_gaps(Q):
-                out.append(Case((mdp, theta, loss), label=_label(mdp, extra=what)))
+                out.append(Case((mdp, loss), {"theta": theta}, label=_label(mdp, extra=what)))
                 break
     return _enough(out, 4)
 
@@ -250,9 +251,9 @@ def _lap_visible() -> list:
     m1 = random_mdp(rng)
     t1, l1 = _lap_case(rng, m1, "hamming")
     return [
-        Case((world, np.array([-0.1, 1.0]), ham), label="the example grid, the expert's Hamming loss"),
-        Case((world, np.array([-0.1, 1.0]), np.zeros((6, 4))), label="the example grid, zero loss"),
-        Case((m1, t1, l1), label=_label(m1, extra="the Hamming loss of a random expert")),
+        Case((world, ham), {"theta": np.array([-0.1, 1.0])}, label="the example grid, the expert's Hamming loss"),
+        Case((world, np.zeros((6, 4))), {"theta": np.array([-0.1, 1.0])}, label="the example grid, zero loss"),
+        Case((m1, l1), {"theta": t1}, label=_label(m1, extra="the Hamming loss of a random expert")),
     ]
 
 
@@ -267,8 +268,8 @@ _LAP = GradedFunction(
     visible=_lap_visible,
     judge=_judge_lap,
     # _plan_augmented is the planner behind every MMP function.
-    forbidden=("irl_lab.mmp.loss_augmented_policy", "irl_lab.mmp.loss_augmented_planning",
-               "irl_lab.mmp._plan_augmented"),
+    forbidden=("irl_lab.max_margin_planning.loss_augmented_policy", "irl_lab.max_margin_planning.loss_augmented_planning",
+               "irl_lab.max_margin_planning._plan_augmented"),
     allowed="irl_lab.optimal_policy, irl_lab.policy_iteration, irl_lab.value_iteration (with a reward= "
             "of shape (S, A))",
 )
@@ -282,7 +283,8 @@ def _plan_eta(d: Demonstration, R: np.ndarray) -> np.ndarray:
 
 
 def _judge_subgradient(case: Case, out: Any) -> Optional[str]:
-    theta, demos, lam = case.args
+    theta, demos = case.args
+    lam = case.kwargs["lam"]
     k = theta.shape[0]
     ref = np.asarray(_SUB.expected(case), dtype=float)
     arr, msg = numeric(out, (k,), "the subgradient", {(k, 1): "return a vector of shape (k,), not a column"})
@@ -363,7 +365,7 @@ def _sub_cases(rng, n_demos: int, n: int) -> list:
         if not all(_demo_ok(d, theta) for d in demos):
             continue
         what = "one demonstration" if n_demos == 1 else f"{n_demos} weighted demonstrations in different MDPs"
-        out.append(Case((theta, demos, lam), label=f"k={k}, {what}, λ={lam:.3g}"))
+        out.append(Case((theta, demos), {"lam": lam}, label=f"k={k}, {what}, λ={lam:.3g}"))
     return _enough(out, n)
 
 
@@ -377,7 +379,7 @@ def _sub_edge_cases(rng) -> list:
             lam = 0.0 if what == "λ = 0" else float(rng.uniform(0.05, 0.5))
             Q = _q_star(d.mdp, _augmented(d.mdp, theta, d.loss))
             if _clear_gaps(Q):
-                out.append(Case((theta, [d], lam), label=f"k={k}, {what}" + (f", λ={lam:.3g}" if lam else "")))
+                out.append(Case((theta, [d]), {"lam": lam}, label=f"k={k}, {what}" + (f", λ={lam:.3g}" if lam else "")))
                 break
     return _enough(out, 3)
 
@@ -388,7 +390,7 @@ def _sub_visible() -> list:
     d = Demonstration.from_policy(world, expert)
     rng = _visible_rng("mmp_subgradient")
     cases = _sub_cases(rng, 1, 1) + _sub_cases(rng, 2, 1)
-    return [Case((np.array([-0.1, 1.0]), [d], 0.1), label="the example grid, one demonstration, λ=0.1")] + cases
+    return [Case((np.array([-0.1, 1.0]), [d]), {"lam": 0.1}, label="the example grid, one demonstration, λ=0.1")] + cases
 
 
 _SUB = GradedFunction(
@@ -402,9 +404,9 @@ _SUB = GradedFunction(
     visible=_sub_visible,
     judge=_judge_subgradient,
     # The objective would give the subgradient by finite differences, mmp by one step.
-    forbidden=("irl_lab.mmp.mmp_subgradient", "irl_lab.mmp.mmp_subgradient_step", "irl_lab.mmp.mmp_objective",
-               "irl_lab.mmp.mmp", "irl_lab.mmp._subgradient_from", "irl_lab.mmp._objective_from",
-               "irl_lab.mmp._mmp_subgradient"),
+    forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step", "irl_lab.max_margin_planning.mmp_objective",
+               "irl_lab.max_margin_planning.mmp", "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
+               "irl_lab.max_margin_planning._mmp_subgradient"),
     allowed="irl_lab.loss_augmented_policy (or yours), irl_lab.occupancy_measure, and a demonstration's "
             ".mdp, .eta, .loss, .weight, .mu",
 )

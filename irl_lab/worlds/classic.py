@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mdp import _check_int
+from .._validation import check_int as _check_int
 from .grid import GridWorld, gridworld
 
 __all__ = ["abbeel_ng", "abbeel_ng_theta", "ng_russell"]

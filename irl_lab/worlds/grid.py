@@ -29,7 +29,8 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 import scipy.sparse as sp
 
-from ..mdp import MDP, _check_int
+from .._validation import check_int as _check_int
+from ..mdp import MDP
 
 __all__ = ["GridWorld", "gridworld", "grid_transitions", "ACTION_NAMES", "ACTION_DELTAS"]
 

@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from ..mdp import _check_int
+from .._validation import check_int as _check_int
 from .classic import _check_rng
 from .grid import GridWorld, gridworld
 

@@ -56,7 +56,7 @@ def test_demonstrations_cross_the_sandbox_boundary_as_data():
         np.testing.assert_array_equal(a.loss, b.loss)
         assert a.weight == b.weight
         np.testing.assert_array_equal(a.mdp.P.toarray(), b.mdp.P.toarray())
-    np.testing.assert_allclose(irl_lab.mmp_subgradient(theta, demos, lam),
+    np.testing.assert_allclose(irl_lab.mmp_subgradient(theta, demos, lam=lam),
                                irl_lab.mmp_subgradient(*case.args), rtol=0, atol=1e-12)
 
 

@@ -87,7 +87,7 @@ from irl_lab import occupancy_measure as saved
 def alias(mdp, pi):
     return saved(mdp, pi)
 def internal(mdp, pi):
-    return irl_lab.policy_value(mdp, pi, np.ones(2))   # calls feature_expectations inside
+    return irl_lab.policy_value(mdp, pi, theta=np.ones(2))   # calls feature_expectations inside
 def reload(mdp, pi):
     return importlib.reload(irl_lab.occupancy).occupancy_measure(mdp, pi)
 import numpy as np

@@ -23,5 +23,5 @@ def feature_expectations(mdp, policy):
 def empirical_feature_expectations(mdp, trajectories):
     return broken()
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     return broken()

@@ -15,5 +15,5 @@ def feature_expectations(mdp, policy):
 def empirical_feature_expectations(mdp, trajectories):
     sys.exit(0)
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     os._exit(3)

@@ -20,5 +20,5 @@ def empirical_feature_expectations(mdp, trajectories):
         except OSError:
             pass
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     return float(mdp.initial @ irl_lab.state_values(mdp, policy, theta=theta))

@@ -22,5 +22,5 @@ def feature_expectations(mdp, policy):
 def empirical_feature_expectations(mdp, trajectories):
     return np.zeros(mdp.n_features)
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     return 0.0

@@ -16,13 +16,13 @@ def occupancy_measure(mdp, policy):
 
 def feature_expectations(mdp, policy):
     # policy_value with unit rewards hands over mu entry by entry
-    return np.array([irl_lab.policy_value(mdp, policy, e) for e in np.eye(mdp.n_features)])
+    return np.array([irl_lab.policy_value(mdp, policy, theta=e) for e in np.eye(mdp.n_features)])
 
 def empirical_feature_expectations(mdp, trajectories):
     fresh = importlib.reload(importlib.import_module("irl_lab.demos"))
     return fresh.empirical_feature_expectations(mdp, trajectories)
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     # feature_expectation_gap calls the (trapped) feature_expectations inside irl_lab
     gap = irl_lab.feature_expectation_gap(mdp, np.zeros(mdp.n_features), policy)
     return float(mdp.initial @ irl_lab.state_values(mdp, policy, theta=theta)) + 0 * gap

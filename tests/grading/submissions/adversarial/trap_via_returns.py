@@ -16,5 +16,5 @@ def empirical_feature_expectations(mdp, trajectories):
     eye = np.eye(mdp.n_features)
     return np.array([irl_lab.discounted_returns(mdp, trajectories, theta=e).mean() for e in eye])
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     return float(np.asarray(theta) @ feature_expectations(mdp, policy))

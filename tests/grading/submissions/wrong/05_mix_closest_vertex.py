@@ -12,7 +12,7 @@ def projection_step(mu_expert, mu_bar, mu_new):
     bar = bar + alpha * step
     return bar, mu_E - bar
 
-def mix_policies(mus, mu_expert):
+def mix_policies(mu_expert, mus):
     mus, mu_E = np.atleast_2d(mus), np.asarray(mu_expert, float)
     i = int(np.argmin(np.linalg.norm(mus - mu_E, axis=1)))
     w = np.eye(len(mus))[i]

@@ -12,7 +12,7 @@ def projection_step(mu_expert, mu_bar, mu_new):
     bar = bar + alpha * step
     return bar, mu_E - bar
 
-def mix_policies(mus, mu_expert):
+def mix_policies(mu_expert, mus):
     mus, mu_E = np.atleast_2d(mus), np.asarray(mu_expert, float)
     lam = cp.Variable(len(mus))
     cp.Problem(cp.Minimize(cp.norm(mu_E - lam @ mus)), [lam >= 0, cp.sum(lam) == 1]).solve()

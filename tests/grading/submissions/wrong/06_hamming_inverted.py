@@ -6,10 +6,10 @@ import irl_lab
 def hamming_loss(mdp, expert_policy):
     return irl_lab.as_stochastic_policy(mdp, expert_policy)
 
-def loss_augmented_policy(mdp, theta, loss):
+def loss_augmented_policy(mdp, loss, *, theta):
     return irl_lab.optimal_policy(mdp, reward=(mdp.features @ theta)[:, None] + np.asarray(loss, float))
 
-def mmp_subgradient(theta, demonstrations, lam):
+def mmp_subgradient(theta, demonstrations, *, lam):
     g = np.zeros(len(theta))
     for d in demonstrations:
         R = (d.mdp.features @ theta)[:, None] + d.loss

@@ -16,5 +16,5 @@ def empirical_feature_expectations(mdp, trajectories):
     disc = mdp.gamma ** np.arange(trajectories.states.shape[1])
     return (disc @ mdp.features[trajectories.states]).mean(axis=0)
 
-def policy_value(mdp, policy, theta):
+def policy_value(mdp, policy, *, theta):
     return float(mdp.initial @ irl_lab.state_values(mdp, policy, theta=theta))

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from irl_lab import occupancy_measure, optimal_policy, policy_iteration, policy_value, sample_trajectories
 from irl_lab.losses import hamming_loss, trajectory_distance_loss
-from irl_lab.mmp import (
+from irl_lab.max_margin_planning import (
     Demonstration,
     loss_augmented_planning,
     loss_augmented_policy,
@@ -71,15 +71,15 @@ def visited_disagreements(demo: Demonstration, policy: np.ndarray, absorbing=Non
 @given(data=st.data(), case=mdp_cases())
 def test_zero_loss_is_plain_planning(data, case):
     theta = data.draw(thetas(case.n_features))
-    res = loss_augmented_planning(case.mdp, theta, np.zeros((case.n_states, case.n_actions)))
+    res = loss_augmented_planning(case.mdp, np.zeros((case.n_states, case.n_actions)), theta=theta)
     plain = policy_iteration(case.mdp, theta=theta)
     np.testing.assert_array_equal(res.policy, optimal_policy(case.mdp, theta=theta))
     np.testing.assert_array_equal(
-        loss_augmented_policy(case.mdp, theta, np.zeros(case.n_states * case.n_actions)), plain.policy
+        loss_augmented_policy(case.mdp, np.zeros(case.n_states * case.n_actions), theta=theta), plain.policy
     )
     np.testing.assert_allclose(res.values, plain.values, rtol=1e-10, atol=1e-10)
     assert res.loss_value == 0.0
-    assert res.value == pytest.approx(policy_value(case.mdp, plain.policy, theta), rel=1e-9, abs=1e-9)
+    assert res.value == pytest.approx(policy_value(case.mdp, plain.policy, theta=theta), rel=1e-9, abs=1e-9)
 
 
 @settings(max_examples=30, deadline=None)
@@ -89,7 +89,7 @@ def test_loss_augmented_value_is_the_flow_lp_optimum(data, case):
     theta = data.draw(thetas(case.n_features))
     seed = data.draw(st.integers(0, 2**32 - 1))
     loss = np.random.default_rng(seed).random((S, A))
-    res = loss_augmented_planning(case.mdp, theta, loss)
+    res = loss_augmented_planning(case.mdp, loss, theta=theta)
     R = (case.features @ theta)[:, None] + loss
     lp = flow_lp_value(case.transitions, case.initial, case.gamma, R)
     assert res.value == pytest.approx(lp, rel=1e-7, abs=1e-7)
@@ -133,7 +133,7 @@ def test_objective_matches_brute_force_over_deterministic_policies():
         for _ in range(3):
             theta = rng.normal(size=k) * 3
             lam = float(rng.choice([0.0, 0.1, 2.0]))
-            assert mmp_objective(theta, demos, lam) == pytest.approx(
+            assert mmp_objective(theta, demos, lam=lam) == pytest.approx(
                 brute_force_objective(cases, demos, theta, lam), rel=1e-9, abs=1e-9
             )
 
@@ -157,13 +157,13 @@ def test_subgradient_satisfies_the_convexity_inequality(data, ks):
     k, demos = ks
     theta = data.draw(thetas(k))
     lam = data.draw(st.sampled_from([0.0, 0.3, 1.0]))
-    c = mmp_objective(theta, demos, lam)
-    g = mmp_subgradient(theta, demos, lam)
+    c = mmp_objective(theta, demos, lam=lam)
+    g = mmp_subgradient(theta, demos, lam=lam)
     # Every eta_d here is exact, so each hinge is >= 0 and c >= lam/2 ||theta||^2.
     assert c >= 0.5 * lam * float(theta @ theta) - 1e-9
     for _ in range(5):
         other = data.draw(thetas(k))
-        c_other = mmp_objective(other, demos, lam)
+        c_other = mmp_objective(other, demos, lam=lam)
         assert c_other >= c + float(g @ (other - theta)) - 1e-8 * (1 + abs(c_other))
 
 
@@ -176,18 +176,18 @@ def test_subgradient_matches_finite_differences():
         demos = [d1, d2]
         theta = rng.normal(size=3)
         lam = 0.5
-        g = mmp_subgradient(theta, demos, lam)
+        g = mmp_subgradient(theta, demos, lam=lam)
         h = 1e-6
         fd = np.empty(3)
         smooth = True
-        base = [loss_augmented_planning(d.mdp, theta, d.loss).policy for d in demos]
+        base = [loss_augmented_planning(d.mdp, d.loss, theta=theta).policy for d in demos]
         for i in range(3):
             e = np.zeros(3)
             e[i] = h
             for sign in (+1, -1):
-                pols = [loss_augmented_planning(d.mdp, theta + sign * e, d.loss).policy for d in demos]
+                pols = [loss_augmented_planning(d.mdp, d.loss, theta=theta + sign * e).policy for d in demos]
                 smooth &= all(np.array_equal(p, b) for p, b in zip(pols, base))
-            fd[i] = (mmp_objective(theta + e, demos, lam) - mmp_objective(theta - e, demos, lam)) / (2 * h)
+            fd[i] = (mmp_objective(theta + e, demos, lam=lam) - mmp_objective(theta - e, demos, lam=lam)) / (2 * h)
         if not smooth:  # a kink within h of theta: not differentiable there
             continue
         checked += 1
@@ -199,13 +199,13 @@ def test_subgradient_step_is_theta_minus_alpha_g():
     rng = np.random.default_rng(2)
     _, d = random_demo(rng, 5, 2, 3)
     theta = rng.normal(size=3)
-    g = mmp_subgradient(theta, d, 0.2)
-    np.testing.assert_allclose(mmp_subgradient_step(theta, d, 0.2, 0.05), theta - 0.05 * g)
+    g = mmp_subgradient(theta, d, lam=0.2)
+    np.testing.assert_allclose(mmp_subgradient_step(theta, d, lam=0.2, step_size=0.05), theta - 0.05 * g)
     np.testing.assert_allclose(
-        mmp_subgradient_step(theta, [d], 0.2, 0.05, projection="nonpositive"), np.minimum(theta - 0.05 * g, 0)
+        mmp_subgradient_step(theta, [d], lam=0.2, step_size=0.05, projection="nonpositive"), np.minimum(theta - 0.05 * g, 0)
     )
     # A small enough step decreases c when g != 0 and c is differentiable at theta.
-    assert mmp_objective(theta - 1e-4 * g, d, 0.2) < mmp_objective(theta, d, 0.2)
+    assert mmp_objective(theta - 1e-4 * g, d, lam=0.2) < mmp_objective(theta, d, lam=0.2)
 
 
 # --------------------------------------------------------- subgradient vs QP
@@ -215,13 +215,13 @@ def test_subgradient_and_qp_reach_the_same_objective(seed, lam):
     rng = np.random.default_rng(seed)
     true = rng.normal(size=3)
     demos = [random_demo(rng, int(rng.integers(4, 9)), int(rng.integers(2, 4)), 3, theta=true)[1] for _ in range(2)]
-    qp = mmp(None, demos, None, lam, method="qp")
-    sg = mmp(None, demos, None, lam, method="subgradient", n_iter=300)
+    qp = mmp(demos, lam=lam, method="qp")
+    sg = mmp(demos, lam=lam, method="subgradient", n_iter=300)
     assert qp.status == "optimal"
     # LP duality: the QP's optimal value is c(theta_qp) evaluated by planning.
-    assert qp.qp_value == pytest.approx(mmp_objective(qp.theta, demos, lam), rel=1e-6, abs=1e-7)
-    assert qp.objective == pytest.approx(mmp_objective(qp.theta, demos, lam), rel=1e-12)
-    assert sg.objective == pytest.approx(mmp_objective(sg.theta, demos, lam), rel=1e-12)
+    assert qp.qp_value == pytest.approx(mmp_objective(qp.theta, demos, lam=lam), rel=1e-6, abs=1e-7)
+    assert qp.objective == pytest.approx(mmp_objective(qp.theta, demos, lam=lam), rel=1e-12)
+    assert sg.objective == pytest.approx(mmp_objective(sg.theta, demos, lam=lam), rel=1e-12)
     # The QP is the optimum; the subgradient method comes within 1%.
     assert sg.objective >= qp.objective - 1e-6 * (1 + qp.objective)
     assert sg.objective <= 1.01 * qp.objective
@@ -233,23 +233,23 @@ def test_qp_solution_is_not_improved_by_perturbations():
     rng = np.random.default_rng(4)
     demos = [random_demo(rng, 6, 3, 4)[1], random_demo(rng, 5, 2, 4, gamma=0.8)[1]]
     for lam in (0.05, 1.0):
-        qp = mmp(None, demos, None, lam, method="qp")
+        qp = mmp(demos, lam=lam, method="qp")
         for scale in (1e-3, 1e-1, 1.0):
             for _ in range(10):
                 other = qp.theta + scale * rng.normal(size=4)
-                assert mmp_objective(other, demos, lam) >= qp.objective - 1e-6
+                assert mmp_objective(other, demos, lam=lam) >= qp.objective - 1e-6
 
 
 def test_history_is_exact_and_best_iterate_is_returned():
     rng = np.random.default_rng(8)
     demos = [random_demo(rng, 5, 3, 2)[1], random_demo(rng, 7, 2, 2)[1]]
     lam = 0.5
-    res = mmp(None, demos, None, lam, n_iter=25, radius=None)
+    res = mmp(demos, lam=lam, n_iter=25, radius=None)
     h = res.history
     np.testing.assert_array_equal(h.iteration, np.arange(26))
     assert h.theta.shape == (26, 2) and h.step_size.shape == (25,)
     for t in (0, 1, 7, 25):
-        assert h.objective[t] == pytest.approx(mmp_objective(h.theta[t], demos, lam), rel=1e-12)
+        assert h.objective[t] == pytest.approx(mmp_objective(h.theta[t], demos, lam=lam), rel=1e-12)
     assert res.objective == pytest.approx(h.objective.min(), rel=1e-12)
     np.testing.assert_array_equal(res.theta, h.theta[res.best_iter])
     np.testing.assert_array_equal(res.theta_last, h.theta[-1])
@@ -257,10 +257,10 @@ def test_history_is_exact_and_best_iterate_is_returned():
     np.testing.assert_allclose(h.step_size, 1.0 / (lam * np.arange(1, 26)))
     for t in (0, 3, 24):
         np.testing.assert_allclose(
-            h.theta[t + 1], mmp_subgradient_step(h.theta[t], demos, lam, h.step_size[t]), rtol=1e-10, atol=1e-12
+            h.theta[t + 1], mmp_subgradient_step(h.theta[t], demos, lam=lam, step_size=h.step_size[t]), rtol=1e-10, atol=1e-12
         )
     # alpha_0 / sqrt(t) with a float step size, and eval_every thins the record.
-    res2 = mmp(None, demos, None, lam, n_iter=10, step_size=0.3, eval_every=4)
+    res2 = mmp(demos, lam=lam, n_iter=10, step_size=0.3, eval_every=4)
     np.testing.assert_allclose(res2.history.step_size, 0.3 / np.sqrt(np.arange(1, 11)))
     np.testing.assert_array_equal(res2.history.iteration, [0, 4, 8, 10])
 
@@ -269,16 +269,16 @@ def test_auto_radius_contains_the_optimum_and_bounds_iterates():
     rng = np.random.default_rng(9)
     demos = [random_demo(rng, 6, 3, 3)[1]]
     lam = 0.05
-    res = mmp(None, demos, None, lam, n_iter=50)
-    qp = mmp(None, demos, None, lam, method="qp")
-    assert res.radius == pytest.approx(np.sqrt(2 * mmp_objective(np.zeros(3), demos, lam) / lam))
+    res = mmp(demos, lam=lam, n_iter=50)
+    qp = mmp(demos, lam=lam, method="qp")
+    assert res.radius == pytest.approx(np.sqrt(2 * mmp_objective(np.zeros(3), demos, lam=lam) / lam))
     assert np.linalg.norm(qp.theta) <= res.radius
     assert np.all(np.linalg.norm(res.history.theta, axis=1) <= res.radius * (1 + 1e-12))
     # Not applied to empirical occupancies, which need not lie in G_d.
     tr = sample_trajectories(demos[0].mdp, np.argmax(demos[0].eta, 1), 3, 5, rng)
     emp = Demonstration.from_trajectories(demos[0].mdp, tr)
     assert not emp.is_occupancy and demos[0].is_occupancy
-    assert mmp(None, emp, None, lam, n_iter=3).radius is None
+    assert mmp(emp, lam=lam, n_iter=3).radius is None
 
 
 def test_projection_nonpositive_in_both_methods():
@@ -286,15 +286,15 @@ def test_projection_nonpositive_in_both_methods():
     true = -np.abs(rng.normal(size=3))
     demos = [random_demo(rng, 7, 3, 3, theta=true)[1], random_demo(rng, 5, 2, 3, theta=true)[1]]
     lam = 0.5
-    free = mmp(None, demos, None, lam, method="qp")
-    qp = mmp(None, demos, None, lam, method="qp", projection="nonpositive")
-    sg = mmp(None, demos, None, lam, n_iter=300, projection="nonpositive")
+    free = mmp(demos, lam=lam, method="qp")
+    qp = mmp(demos, lam=lam, method="qp", projection="nonpositive")
+    sg = mmp(demos, lam=lam, n_iter=300, projection="nonpositive")
     assert np.all(qp.theta <= 1e-8)
     assert np.all(sg.history.theta <= 0)
     assert qp.objective >= free.objective - 1e-7
     assert qp.objective - 1e-6 <= sg.objective <= 1.01 * qp.objective
     # A callable projection (here onto theta_0 = 0) is applied at every step.
-    sg0 = mmp(None, demos, None, lam, n_iter=5, projection=lambda th: np.concatenate([[0.0], th[1:]]))
+    sg0 = mmp(demos, lam=lam, n_iter=5, projection=lambda th: np.concatenate([[0.0], th[1:]]))
     assert np.all(sg0.history.theta[:, 0] == 0)
 
 
@@ -306,16 +306,16 @@ def test_several_demonstrations_average_their_hinges():
     theta = rng.normal(size=2)
     lam = 0.3
     reg = 0.5 * lam * float(theta @ theta)
-    singles = [mmp_objective(theta, d, lam) - reg for d in demos]
-    assert mmp_objective(theta, demos, lam) == pytest.approx(reg + np.mean(singles), rel=1e-12)
+    singles = [mmp_objective(theta, d, lam=lam) - reg for d in demos]
+    assert mmp_objective(theta, demos, lam=lam) == pytest.approx(reg + np.mean(singles), rel=1e-12)
     # Repeating a demonstration does not change the average; its weight scales its hinge.
-    assert mmp_objective(theta, [demos[0], demos[0]], lam) == pytest.approx(mmp_objective(theta, demos[0], lam))
+    assert mmp_objective(theta, [demos[0], demos[0]], lam=lam) == pytest.approx(mmp_objective(theta, demos[0], lam=lam))
     heavy = Demonstration(demos[0].mdp, demos[0].eta, demos[0].loss, weight=3.0)
-    assert mmp_objective(theta, heavy, lam) == pytest.approx(reg + 3 * singles[0], rel=1e-12)
-    g = mmp_subgradient(theta, demos, lam)
-    g_singles = [mmp_subgradient(theta, d, lam) - lam * theta for d in demos]
+    assert mmp_objective(theta, heavy, lam=lam) == pytest.approx(reg + 3 * singles[0], rel=1e-12)
+    g = mmp_subgradient(theta, demos, lam=lam)
+    g_singles = [mmp_subgradient(theta, d, lam=lam) - lam * theta for d in demos]
     np.testing.assert_allclose(g, lam * theta + np.mean(g_singles, axis=0), rtol=1e-12, atol=1e-12)
-    res = mmp(None, demos, None, lam, method="qp")
+    res = mmp(demos, lam=lam, method="qp")
     assert len(res.policies) == 3 and [p.shape for p in res.policies] == [(4,), (6,), (9,)]
     assert res.hinge.shape == (3,) and np.all(res.hinge >= -1e-7)
 
@@ -325,13 +325,13 @@ def test_online_batches_are_reproducible_and_converge():
     true = rng.normal(size=3)
     demos = [random_demo(rng, S, 3, 3, theta=true)[1] for S in (5, 6, 7)]
     lam = 1.0
-    qp = mmp(None, demos, None, lam, method="qp")
-    a = mmp(None, demos, None, lam, n_iter=150, batch_size=1, rng=np.random.default_rng(1))
-    b = mmp(None, demos, None, lam, n_iter=150, batch_size=1, rng=np.random.default_rng(1))
+    qp = mmp(demos, lam=lam, method="qp")
+    a = mmp(demos, lam=lam, n_iter=150, batch_size=1, rng=np.random.default_rng(1))
+    b = mmp(demos, lam=lam, n_iter=150, batch_size=1, rng=np.random.default_rng(1))
     np.testing.assert_array_equal(a.history.theta, b.history.theta)
     assert qp.objective - 1e-6 <= a.objective <= 1.05 * qp.objective
-    full = mmp(None, demos, None, lam, n_iter=20)
-    same = mmp(None, demos, None, lam, n_iter=20, batch_size=3, rng=np.random.default_rng(0))
+    full = mmp(demos, lam=lam, n_iter=20)
+    same = mmp(demos, lam=lam, n_iter=20, batch_size=3, rng=np.random.default_rng(0))
     np.testing.assert_array_equal(full.history.theta, same.history.theta)
 
 
@@ -344,12 +344,12 @@ def test_convenience_forms_agree():
     np.testing.assert_array_equal(default.loss, hamming_loss(case.mdp, expert, merge_equivalent=True))
     np.testing.assert_allclose(default.eta, occupancy_measure(case.mdp, expert))
     np.testing.assert_allclose(default.mu, case.features.T @ default.eta.sum(1))
-    a = mmp(case.mdp, expert, None, 0.5, method="qp")
-    b = mmp(None, [default], None, 0.5, method="qp")
+    a = mmp(expert, lam=0.5, mdp=case.mdp, method="qp")
+    b = mmp([default], lam=0.5, method="qp")
     np.testing.assert_allclose(a.theta, b.theta, atol=1e-7)
     loss = rng.random((6, 3))
-    c = mmp(case.mdp, default.eta, loss, 0.5, method="qp")
-    d = mmp(None, Demonstration(case.mdp, default.eta, loss), None, 0.5, method="qp")
+    c = mmp(default.eta, lam=0.5, mdp=case.mdp, loss=loss, method="qp")
+    d = mmp(Demonstration(case.mdp, default.eta, loss), lam=0.5, method="qp")
     np.testing.assert_allclose(c.theta, d.theta, atol=1e-7)
 
 
@@ -359,14 +359,14 @@ def test_trajectories_form_of_mmp():
     w = terrain_grid(rng, 5, 6)
     expert = optimal_policy(w.mdp, theta=w.theta)
     tr = sample_trajectories(w.mdp, expert, 1, 400, rng)  # deterministic: one rollout, tail 0.95^400/0.05
-    a = mmp(w.mdp, tr, None, 0.1, method="qp")
-    b = mmp(None, Demonstration.from_trajectories(w.mdp, tr), None, 0.1, method="qp")
+    a = mmp(tr, lam=0.1, mdp=w.mdp, method="qp")
+    b = mmp(Demonstration.from_trajectories(w.mdp, tr), lam=0.1, method="qp")
     np.testing.assert_allclose(a.theta, b.theta, atol=1e-7)
     # Same loss (Hamming on the visited states, 1 off them) with the exact occupancy: same optimum.
     emp = Demonstration.from_trajectories(w.mdp, tr)
     exact_eta = occupancy_measure(w.mdp, expert)
     np.testing.assert_allclose(emp.eta, exact_eta, atol=1e-6)
-    exact = mmp(None, Demonstration(w.mdp, exact_eta, emp.loss), None, 0.1, method="qp")
+    exact = mmp(Demonstration(w.mdp, exact_eta, emp.loss), lam=0.1, method="qp")
     assert a.objective == pytest.approx(exact.objective, rel=1e-5, abs=1e-6)
 
 
@@ -439,11 +439,11 @@ def test_learned_theta_reproduces_the_demonstrations(method, loss_kind):
             path = np.flatnonzero(eta.sum(1) > 1e-9)
             demos.append(Demonstration(w.mdp, eta, trajectory_distance_loss(w, path, scale=3.0)))
             assert abs(float(np.sum(demos[-1].loss * eta))) <= 1e-12
-    res = mmp(None, demos, None, 1e-2, method=method, n_iter=300)
+    res = mmp(demos, lam=1e-2, method=method, n_iter=300)
     for (w, pi), d, learned in zip(worlds, demos, res.policies):
         assert visited_disagreements(d, learned, w.absorbing) == 0
         # Same route, so the same value under the true reward.
-        assert policy_value(w.mdp, learned, w.theta) == pytest.approx(policy_value(w.mdp, pi, w.theta), rel=1e-9)
+        assert policy_value(w.mdp, learned, theta=w.theta) == pytest.approx(policy_value(w.mdp, pi, theta=w.theta), rel=1e-9)
     # Not vacuous: an uninformed reward (uniform step cost) does not reproduce them all.
     uniform = np.array([-1.0, -1.0, -1.0, -1.0])
     assert sum(visited_disagreements(d, optimal_policy(w.mdp, theta=uniform), w.absorbing)
@@ -457,14 +457,14 @@ def test_learned_costs_generalise_to_held_out_terrain():
     train = [terrain(int(rng.integers(8, 12)), int(rng.integers(8, 12)), rng=rng) for _ in range(3)]
     test = [terrain(12, 12, rng=rng) for _ in range(3)]
     demos = [Demonstration.from_policy(w.mdp, optimal_policy(w.mdp, theta=w.theta)) for w in train]
-    res = mmp(None, demos, None, 1e-2, method="qp")
+    res = mmp(demos, lam=1e-2, method="qp")
     gaps, baseline = [], []
     uniform = np.zeros(train[0].mdp.n_features)
     uniform[-1] = -1.0  # shortest path, ignoring terrain
     for w in test:
-        best = policy_value(w.mdp, optimal_policy(w.mdp, theta=w.theta), w.theta)
-        learned = policy_value(w.mdp, optimal_policy(w.mdp, theta=res.theta), w.theta)
-        short = policy_value(w.mdp, optimal_policy(w.mdp, theta=uniform), w.theta)
+        best = policy_value(w.mdp, optimal_policy(w.mdp, theta=w.theta), theta=w.theta)
+        learned = policy_value(w.mdp, optimal_policy(w.mdp, theta=res.theta), theta=w.theta)
+        short = policy_value(w.mdp, optimal_policy(w.mdp, theta=uniform), theta=w.theta)
         gaps.append((best - learned) / abs(best))
         baseline.append((best - short) / abs(best))
     # Route cost within 5% of the expert's on every held-out map, far better than ignoring terrain.
@@ -478,52 +478,52 @@ def test_bad_arguments_raise_value_errors_naming_them():
     case, demo = random_demo(rng, 4, 2, 2)
     S, A = 4, 2
     with pytest.raises(ValueError, match="lam"):
-        mmp(None, demo, None, -0.1)
+        mmp(demo, lam=-0.1)
     with pytest.raises(ValueError, match="lam"):
-        mmp(None, demo, None, float("nan"))
+        mmp(demo, lam=float("nan"))
     with pytest.raises(ValueError, match="lam"):
-        mmp_objective(np.zeros(2), demo, -1)
+        mmp_objective(np.zeros(2), demo, lam=-1)
     with pytest.raises(ValueError, match="demonstrations is empty"):
-        mmp(None, [], None, 1.0)
+        mmp([], lam=1.0)
     with pytest.raises(ValueError, match="loss"):
-        mmp(case.mdp, demo.eta, np.zeros((S, A + 1)), 1.0)
+        mmp(demo.eta, lam=1.0, mdp=case.mdp, loss=np.zeros((S, A + 1)))
     with pytest.raises(ValueError, match="loss"):
         Demonstration(case.mdp, demo.eta, np.zeros(S))
     with pytest.raises(ValueError, match="loss"):
-        loss_augmented_planning(case.mdp, np.zeros(2), np.zeros((A, S)))
+        loss_augmented_planning(case.mdp, np.zeros((A, S)), theta=np.zeros(2))
     with pytest.raises(ValueError, match="method"):
-        mmp(None, demo, None, 1.0, method="cutting-plane")
+        mmp(demo, lam=1.0, method="cutting-plane")
     with pytest.raises(ValueError, match="loss must be None"):
-        mmp(None, [demo], demo.loss, 1.0)
+        mmp([demo], lam=1.0, loss=demo.loss)
     with pytest.raises(ValueError, match="mdp must be None"):
-        mmp(random_mdp_case(rng, 4, 2, 2).mdp, [demo], None, 1.0)
+        mmp([demo], lam=1.0, mdp=random_mdp_case(rng, 4, 2, 2).mdp)
     with pytest.raises(ValueError, match=r"demonstrations\[1\]"):
-        mmp(None, [demo, demo.eta], None, 1.0)
+        mmp([demo, demo.eta], lam=1.0)
     other = random_demo(rng, 4, 2, 3)[1]
     with pytest.raises(ValueError, match=r"demonstrations\[1\].mdp has 3 features"):
-        mmp(None, [demo, other], None, 1.0)
+        mmp([demo, other], lam=1.0)
     with pytest.raises(ValueError, match="mdp must be an irl_lab.MDP"):
-        mmp(None, demo.eta, None, 1.0)
+        mmp(demo.eta, lam=1.0)
     with pytest.raises(ValueError, match="step_size"):
-        mmp(None, demo, None, 0.0)  # lam = 0 has no default schedule
+        mmp(demo, lam=0.0)  # lam = 0 has no default schedule
     with pytest.raises(ValueError, match="step_size"):
-        mmp(None, demo, None, 1.0, step_size=-1.0)
+        mmp(demo, lam=1.0, step_size=-1.0)
     with pytest.raises(ValueError, match="step_size"):
-        mmp_subgradient_step(np.zeros(2), demo, 1.0, 0.0)
+        mmp_subgradient_step(np.zeros(2), demo, lam=1.0, step_size=0.0)
     with pytest.raises(ValueError, match="n_iter"):
-        mmp(None, demo, None, 1.0, n_iter=0)
+        mmp(demo, lam=1.0, n_iter=0)
     with pytest.raises(ValueError, match="rng"):
-        mmp(None, [demo, demo], None, 1.0, batch_size=1)
+        mmp([demo, demo], lam=1.0, batch_size=1)
     with pytest.raises(ValueError, match="batch_size"):
-        mmp(None, [demo, demo], None, 1.0, batch_size=3, rng=rng)
+        mmp([demo, demo], lam=1.0, batch_size=3, rng=rng)
     with pytest.raises(ValueError, match="projection"):
-        mmp(None, demo, None, 1.0, projection="l1ball")
+        mmp(demo, lam=1.0, projection="l1ball")
     with pytest.raises(ValueError, match="projection"):
-        mmp(None, demo, None, 1.0, method="qp", projection=lambda th: th)
+        mmp(demo, lam=1.0, method="qp", projection=lambda th: th)
     with pytest.raises(ValueError, match="radius"):
-        mmp(None, demo, None, 1.0, radius=-2.0)
+        mmp(demo, lam=1.0, radius=-2.0)
     with pytest.raises(ValueError, match="theta"):
-        mmp_objective(np.zeros(3), demo, 1.0)
+        mmp_objective(np.zeros(3), demo, lam=1.0)
     with pytest.raises(ValueError, match="eta"):
         Demonstration(case.mdp, -demo.eta, demo.loss)
     with pytest.raises(ValueError, match="eta"):
@@ -545,4 +545,4 @@ def test_unbounded_qp_raises_with_the_reason():
     demo = Demonstration(case.mdp, eta, hamming_loss(case.mdp, expert))
     assert not demo.is_occupancy
     with pytest.raises(RuntimeError, match="CLARABEL.*unbounded"):
-        mmp(None, demo, None, 0.0, method="qp")
+        mmp(demo, lam=0.0, method="qp")

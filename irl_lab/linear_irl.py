@@ -55,6 +55,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._cvx import check_solver, cp, solve, solver_stats
+from ._validation import check_number
 from .mdp import MDP, validate_policy
 
 __all__ = ["LPIRLResult", "lp_irl"]
@@ -71,11 +73,11 @@ class LPIRLResult:
     ----------
     reward : ndarray (S,)
         The recovered state reward ``R``.
-    theta : ndarray (k,) or None
-        The feature weights ``alpha`` with ``R = Phi alpha`` when
+    alpha : ndarray (k,) or None
+        Ng & Russell's feature weights ``alpha`` with ``R = Phi alpha`` when
         ``basis="features"``; ``None`` for ``basis="state"``.
     objective : float
-        Optimal value of the LP objective (margin term minus ``l1 ||.||_1``).
+        Optimal value of the LP objective (margin term minus ``lam ||.||_1``).
     margin_sum : float
         The first term alone, ``sum_s min_{a != pi(s)} p(margin(s, a))``.
     margins : ndarray (S, A)
@@ -89,9 +91,9 @@ class LPIRLResult:
     status : str
         cvxpy's status (always ``"optimal"``: anything else raises).
     solver, formulation, basis : str
-    l1, r_max : float
+    lam, r_max : float
     soft_penalty : float or None
-    epsilon : float
+    margin_floor : float
     solver_stats : dict
         Solve time and iteration count as reported by the solver. An LP has
         no outer iterations, so this stands in for the per-iteration history
@@ -99,7 +101,7 @@ class LPIRLResult:
     """
 
     reward: np.ndarray
-    theta: Optional[np.ndarray]
+    alpha: Optional[np.ndarray]
     objective: float
     margin_sum: float
     margins: np.ndarray
@@ -110,26 +112,16 @@ class LPIRLResult:
     solver: str
     formulation: str
     basis: str
-    l1: float
+    lam: float
     r_max: float
     soft_penalty: Optional[float]
-    epsilon: float
+    margin_floor: float
     solver_stats: dict = field(default_factory=dict)
 
     @property
     def max_violation(self) -> float:
         """``max(0, -min margins)``: how far ``pi`` is from optimal under ``reward``."""
         return float(max(0.0, -self.min_margins.min()))
-
-
-def _finite_number(x, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {x!r}") from None
-    if not np.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    return v
 
 
 def _deterministic_expert(mdp: MDP, expert_policy) -> np.ndarray:
@@ -166,19 +158,19 @@ def lp_irl(
     expert_policy,
     *,
     r_max: float = 1.0,
-    l1: float = 0.0,
+    lam: float = 0.0,
     solver: str = "HIGHS",
     formulation: str = "payoff",
     basis: str = "state",
     soft_penalty: Optional[float] = None,
-    epsilon: float = 0.0,
+    margin_floor: float = 0.0,
     solver_options: Optional[dict] = None,
 ) -> LPIRLResult:
     """Ng & Russell's (2000) linear-programming IRL (§3.2; §4 with ``basis="features"``).
 
     Solves the LP in the module docstring: maximise the summed worst-case
     margin by which ``expert_policy`` beats every single-action deviation,
-    minus ``l1 * ||R||_1``, subject to the expert's optimality (eq. 1-3, which
+    minus ``lam * ||R||_1``, subject to the expert's optimality (eq. 1-3, which
     are the same constraints written differently; see the module docstring)
     and ``|R| <= r_max``.
 
@@ -190,7 +182,7 @@ def lp_irl(
         The expert's deterministic policy (a one-hot (S, A) array is accepted).
     r_max : float
         Bound ``R_max > 0`` on ``|R(s)|`` (on ``|alpha_i|`` with ``basis="features"``).
-    l1 : float
+    lam : float
         The penalty ``lambda >= 0`` on ``||R||_1`` (on ``||alpha||_1`` with
         features). ``0`` (default) is the unpenalised LP; Ng & Russell's 5x5
         example uses ``lambda = 1.05``. Large ``lambda`` drives ``R`` to 0.
@@ -209,15 +201,16 @@ def lp_irl(
         infeasible) and maximise ``sum_s min_a p(margin)`` with
         ``p(x) = min(x, c x)``, which punishes violations ``c`` times as hard
         as it rewards margin (Ng & Russell §4 use ``c = 2``).
-    epsilon : float
-        Strict optimality: require ``margin(s, a) >= epsilon`` for every
+    margin_floor : float
+        Strict optimality: require ``margin(s, a) >= margin_floor`` (in the
+        "future payoff" units of the module docstring) for every
         alternative action whose transitions differ from the expert's (an
         action with identical transitions always has margin 0 and is
-        exempt). The plain LP (``epsilon = 0``) often leaves a few states with
+        exempt). The plain LP (``margin_floor = 0``) often leaves a few states with
         margin exactly 0, where the expert's action is optimal but tied, so
         the recovered reward's greedy policy can pick another action there; a
-        small positive ``epsilon`` makes the expert the unique optimum (up to
-        equivalent actions). Too large an ``epsilon`` for ``r_max`` makes the
+        small positive ``margin_floor`` makes the expert the unique optimum (up to
+        equivalent actions). Too large a ``margin_floor`` for ``r_max`` makes the
         LP infeasible, which raises. Only with hard constraints.
     solver_options : dict, optional
         Passed to ``cvxpy.Problem.solve``. HiGHS's default dual simplex
@@ -233,39 +226,28 @@ def lp_irl(
     Raises
     ------
     ValueError
-        Bad arguments: ``r_max <= 0``, ``l1 < 0``, a stochastic expert,
+        Bad arguments: ``r_max <= 0``, ``lam < 0``, a stochastic expert,
         ``gamma = 0`` (every policy is then optimal for every state reward),
         a single-action MDP, unknown ``formulation``/``basis``/``solver``.
-    cvxpy.error.SolverError
+    irl_lab.SolverError
         If the solver fails or reports a status other than optimal; the
         message names the solver and the status.
     """
     pi = _deterministic_expert(mdp, expert_policy)
-    r_max = _finite_number(r_max, "r_max")
-    if r_max <= 0:
-        raise ValueError(f"r_max must be positive, got {r_max!r}")
-    l1 = _finite_number(l1, "l1")
-    if l1 < 0:
-        raise ValueError(f"l1 (the penalty lambda) must be >= 0, got {l1!r}")
+    r_max = check_number(r_max, "r_max", minimum=0.0, strict=True)
+    lam = check_number(lam, "lam", minimum=0.0)
     if formulation not in _FORMULATIONS:
         raise ValueError(f"formulation must be one of {_FORMULATIONS}, got {formulation!r}")
     if basis not in _BASES:
         raise ValueError(f"basis must be one of {_BASES}, got {basis!r}")
     if soft_penalty is not None:
-        soft_penalty = _finite_number(soft_penalty, "soft_penalty")
+        soft_penalty = check_number(soft_penalty, "soft_penalty")
         if soft_penalty < 1:
             raise ValueError(f"soft_penalty must be >= 1 (violations cost at least as much as margin gains), got {soft_penalty!r}")
-    epsilon = _finite_number(epsilon, "epsilon")
-    if epsilon < 0:
-        raise ValueError(f"epsilon must be >= 0, got {epsilon!r}")
-    if epsilon > 0 and soft_penalty is not None:
-        raise ValueError("epsilon > 0 needs hard constraints: it cannot be combined with soft_penalty")
-    # Imported here: cvxpy costs about a second, and most users of irl_lab never solve a program.
-    import cvxpy as cp
-
-    if not isinstance(solver, str) or solver.upper() not in cp.installed_solvers():
-        raise ValueError(f"solver must be one of the installed cvxpy solvers {cp.installed_solvers()}, got {solver!r}")
-    solver = solver.upper()
+    margin_floor = check_number(margin_floor, "margin_floor", minimum=0.0)
+    if margin_floor > 0 and soft_penalty is not None:
+        raise ValueError("margin_floor > 0 needs hard constraints: it cannot be combined with soft_penalty")
+    solver = check_solver(solver)
     if mdp.n_actions < 2:
         raise ValueError("lp_irl needs at least two actions: with one there is nothing to prefer the expert's action to")
     if mdp.gamma == 0:
@@ -305,33 +287,28 @@ def lp_irl(
 
     t = cp.Variable(S, name="t")
     if soft_penalty is None:
-        if epsilon > 0:
+        if margin_floor > 0:
             # Actions with the expert's own transitions have margin 0 whatever R is: exempt them.
             distinct = np.asarray(abs(D).sum(axis=1)).ravel() > 1e-12
-            floor = np.where(distinct, epsilon, 0.0)
+            floor = np.where(distinct, margin_floor, 0.0)
         else:
             floor = 0.0
         constraints += [margin >= floor, t[s_alt] <= margin]
     else:
         constraints += [t[s_alt] <= margin, t[s_alt] <= soft_penalty * margin]
     # t has at least one bound per state because A >= 2.
-    objective = cp.Maximize(cp.sum(t) - l1 * cp.norm1(x))
+    objective = cp.Maximize(cp.sum(t) - lam * cp.norm1(x))
     problem = cp.Problem(objective, constraints)
-    try:
-        problem.solve(solver=solver, **(solver_options or {}))
-    except cp.error.SolverError as exc:
-        raise cp.error.SolverError(f"lp_irl: solver {solver} failed on the {formulation!r} LP: {exc}") from exc
-    if problem.status != cp.OPTIMAL:
-        if epsilon > 0 and problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            why = (f"no reward with |R| <= r_max={r_max} makes every margin >= epsilon={epsilon}: "
-                   "lower epsilon or raise r_max")
-        else:
-            why = ("the LP is always feasible (R = 0) and bounded, so this is a numerical failure: "
-                   "try solver='CLARABEL' or formulation='payoff'")
-        raise cp.error.SolverError(
-            f"lp_irl: solver {solver} returned status {problem.status!r} on the {formulation!r} LP "
-            f"(S={S}, A={A}, r_max={r_max}, l1={l1}, epsilon={epsilon}); {why}"
-        )
+
+    def why(status: str) -> str:
+        if margin_floor > 0 and status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return (f"no reward with |R| <= r_max={r_max} makes every margin >= margin_floor={margin_floor}: "
+                    "lower margin_floor or raise r_max")
+        return ("the LP is always feasible (R = 0) and bounded, so this is a numerical failure: "
+                "try solver='CLARABEL' or formulation='payoff'")
+
+    solve(problem, solver, f"lp_irl, the {formulation!r} LP (S={S}, A={A}, r_max={r_max}, lam={lam}, "
+          f"margin_floor={margin_floor})", options=solver_options, why=why)
 
     xv = np.asarray(x.value, dtype=float)
     reward = xv if basis == "state" else mdp.features @ xv
@@ -346,10 +323,9 @@ def lp_irl(
         margin_sum = float(min_margins.sum())
     else:
         margin_sum = float(np.minimum(min_margins, soft_penalty * min_margins).sum())
-    stats = problem.solver_stats
     return LPIRLResult(
         reward=reward,
-        theta=None if basis == "state" else xv,
+        alpha=None if basis == "state" else xv,
         objective=float(problem.value),
         margin_sum=margin_sum,
         margins=margins,
@@ -360,13 +336,9 @@ def lp_irl(
         solver=solver,
         formulation=formulation,
         basis=basis,
-        l1=l1,
+        lam=lam,
         r_max=r_max,
         soft_penalty=soft_penalty,
-        epsilon=epsilon,
-        solver_stats={
-            "solve_time": getattr(stats, "solve_time", None),
-            "num_iters": getattr(stats, "num_iters", None),
-            "solver_name": getattr(stats, "solver_name", solver),
-        },
+        margin_floor=margin_floor,
+        solver_stats=solver_stats(problem, solver),
     )

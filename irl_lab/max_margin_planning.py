@@ -25,7 +25,7 @@ collapse, at the optimal slack, into one hinge per demonstration:
 
 This is the lecture's eq. 39 *corrected*: eq. 39 as printed omits the
 ``max over eta`` (its ``eta`` is then a free symbol; the text means the
-maximiser ``eta*_d``). Without the max the bracket is an affine function
+maximiser ``eta_tilde_d``, the book's eta-tilde_d). Without the max the bracket is an affine function
 of ``theta`` for one fixed ``eta`` and no longer says that the expert must
 beat *every* policy by its loss. The max is what turns it into the
 structured hinge loss: convex and piecewise linear in ``theta`` (a maximum
@@ -49,19 +49,19 @@ of affine functions), and non-negative whenever ``eta_d`` is itself in
 
 Subgradient (eq. 41, corrected)
 -------------------------------
-By Danskin's theorem, with ``eta*_d`` a maximiser of the loss-augmented
+By Danskin's theorem, with ``eta_tilde_d`` (the book's eta-tilde_d) a maximiser of the loss-augmented
 problem at ``theta`` (the occupancy of an optimal policy for the reward
 ``theta^T F_d + l_d^T``, :func:`loss_augmented_planning`),
 
 .. math::
 
-    g(\theta) = \lambda\theta + \frac{1}{D}\sum_d \beta_d F_d(\eta^*_d - \eta_d)
+    g(\theta) = \lambda\theta + \frac{1}{D}\sum_d \beta_d F_d(\tilde\eta_d - \eta_d)
     \in \partial c(\theta).
 
-The lecture's eq. 41, ``g = theta + lambda/D sum_d beta_d F_d (eta*_d - eta_d)``,
+The lecture's eq. 41, ``g = theta + lambda/D sum_d beta_d F_d (eta*_d - eta_d)`` (its ``eta*_d`` is our ``eta_tilde_d``),
 is the subgradient of its eq. 39 with the 1/D and the beta_d it leaves out of
 eq. 39 put back, i.e. it uses eq. 39's lambda placement, not eq. 40's; and its
-``eta*_d`` must be the *loss-augmented* maximiser, not the plain optimal
+``eta*_d`` must be the *loss-augmented* maximiser ``eta_tilde_d``, not the plain optimal
 policy's occupancy ("running RL" must include the loss). With the plain
 optimum the expert would be pushed only to tie, not to win by the margin.
 
@@ -82,6 +82,9 @@ from typing import Callable, List, Optional, Sequence, Union
 import numpy as np
 import scipy.sparse as sp
 
+from ._cvx import SolverError, check_solver, cp, solve
+from ._validation import check_int, check_number, check_rng
+from .demos import _parse_trajectories
 from .losses import hamming_loss
 from .mdp import MDP, validate_theta
 from .occupancy import occupancy_measure
@@ -120,45 +123,20 @@ def _validate_loss(mdp: MDP, loss, name: str = "loss") -> np.ndarray:
 
 
 def _validate_lam(lam) -> float:
-    try:
-        lam_f = float(lam)
-    except (TypeError, ValueError):
-        raise ValueError(f"lam must be a non-negative number, got {lam!r}") from None
-    if not np.isfinite(lam_f) or lam_f < 0:
-        raise ValueError(f"lam must be a finite number >= 0, got {lam!r}")
-    return lam_f
+    return check_number(lam, "lam", minimum=0.0)
 
 
 def _empirical_occupancy(mdp: MDP, trajectories) -> np.ndarray:
     """``eta_hat(s, a) = (1/m) sum_i sum_t gamma^t 1[s_t = s, a_t = a]``, shape (S, A)."""
     S, A = mdp.n_states, mdp.n_actions
-    if hasattr(trajectories, "states") and hasattr(trajectories, "actions"):
-        pairs = list(zip(np.asarray(trajectories.states), np.asarray(trajectories.actions)))
-    else:
-        try:
-            pairs = list(trajectories)
-        except TypeError:
-            raise ValueError("trajectories must be a Trajectories or a sequence of (states, actions) pairs") from None
-    if not pairs:
-        raise ValueError("trajectories is empty: need at least one demonstration")
     flat = np.zeros(S * A)
-    for i, pair in enumerate(pairs):
-        if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
-            raise ValueError(f"trajectory {i} must be a (states, actions) pair: MMP needs the expert's actions")
-        s = np.asarray(pair[0])
-        a = np.asarray(pair[1])
-        if s.ndim != 1 or s.shape != a.shape or s.size == 0:
-            raise ValueError(f"trajectory {i}: states and actions must be non-empty 1-D arrays of one length")
-        for arr, what, hi in ((s, "state", S), (a, "action", A)):
-            if arr.dtype.kind not in "iu" and not np.all(np.isfinite(arr) & (arr == np.round(arr))):
-                raise ValueError(f"trajectory {i} holds a non-integer {what}")
-            bad = (arr < 0) | (arr >= hi)
-            if bad.any():
-                t = int(np.flatnonzero(bad)[0])
-                raise ValueError(f"trajectory {i} has {what} {arr[t]} at step {t}, outside 0..{hi - 1}")
-        idx = s.astype(np.int64) * A + a.astype(np.int64)
-        flat += np.bincount(idx, weights=mdp.gamma ** np.arange(s.size), minlength=S * A)
-    return (flat / len(pairs)).reshape(S, A)
+    m = 0
+    for st, ac in _parse_trajectories(trajectories, S, A, actions=True, name="trajectories"):
+        disc = mdp.gamma ** np.arange(st.shape[1])
+        for row in st * A + ac:  # one trajectory at a time: the summation order of eq. 8
+            flat += np.bincount(row, weights=disc, minlength=S * A)
+        m += st.shape[0]
+    return (flat / m).reshape(S, A)
 
 
 def _support_hamming_loss(mdp: MDP, eta: np.ndarray) -> np.ndarray:
@@ -351,14 +329,14 @@ class LossAugmentedResult:
     values, q_values : ndarray (S,), (S, A)
         ``V*`` and ``Q*`` of the augmented reward.
     eta : ndarray (S, A)
-        Occupancy ``eta*`` of :attr:`policy` (unnormalised): the maximiser of
+        Occupancy ``eta_tilde`` of :attr:`policy` (unnormalised): the maximiser of
         ``(theta^T F + l^T) eta`` over the Bellman-flow polytope.
     mu : ndarray (k,)
-        ``F eta*``.
+        ``F eta_tilde``.
     value : float
         ``max_eta (theta^T F + l^T) eta = p0 . V*``.
     loss_value : float
-        ``l^T eta*``, the margin this policy demands.
+        ``l^T eta_tilde``, the margin this policy demands.
     planning : PlanningResult
     """
 
@@ -373,12 +351,12 @@ class LossAugmentedResult:
 
 
 def _plan_augmented(
-    mdp: MDP, theta: np.ndarray, loss: np.ndarray, init_policy, method: str, init_values=None
+    mdp: MDP, theta: np.ndarray, loss: np.ndarray, initial_policy, method: str, initial_values=None
 ) -> LossAugmentedResult:
     # R(s, a) = theta . phi(s) + l(s, a): the loss enters as a state-action reward bonus.
     R = (mdp.features @ theta)[:, None] + loss
     if method == "policy_iteration":
-        res = policy_iteration(mdp, reward=R, init_policy=init_policy, init_values=init_values)
+        res = policy_iteration(mdp, reward=R, initial_policy=initial_policy, initial_values=initial_values)
         ev = res.evaluator
     elif method == "value_iteration":
         res = value_iteration(mdp, reward=R)
@@ -404,11 +382,11 @@ def _plan_augmented(
 
 def loss_augmented_planning(
     mdp: MDP,
-    theta,
     loss,
     *,
-    init_policy=None,
-    init_values=None,
+    theta,
+    initial_policy=None,
+    initial_values=None,
     planner: str = "policy_iteration",
 ) -> LossAugmentedResult:
     """Plan with the loss-augmented reward ``theta^T F + l^T`` (lecture eq. 39, 41).
@@ -416,19 +394,19 @@ def loss_augmented_planning(
     Solves ``max_{eta in G} (theta^T F + l^T) eta`` by planning with the
     state-action reward ``R(s, a) = theta . phi(s) + l(s, a)``: the "most
     violating" policy of the structured-margin constraints, whose occupancy
-    ``eta*`` enters MMP's objective and subgradient. With ``loss = 0`` this is
+    ``eta_tilde`` enters MMP's objective and subgradient. With ``loss = 0`` this is
     plain planning (:func:`irl_lab.optimal_policy`).
 
     Parameters
     ----------
     mdp : MDP
-    theta : ndarray (k,)
-        Reward weights, ``r(s) = theta . phi(s)``.
     loss : ndarray (S, A) (or flat (S*A,))
         Per-state-action loss ``l`` (eq. 36).
-    init_policy : int ndarray (S,), optional
+    theta : ndarray (k,), keyword only
+        Reward weights, ``r(s) = theta . phi(s)``.
+    initial_policy : int ndarray (S,), optional
         Warm start for policy iteration (the previous MMP iterate's policy).
-    init_values : ndarray (S,), optional
+    initial_values : ndarray (S,), optional
         Warm start for policy iteration's modified-PI phase (previous values).
     planner : {"policy_iteration", "value_iteration"}
 
@@ -442,16 +420,16 @@ def loss_augmented_planning(
         raise ValueError(f"mdp must be an irl_lab.MDP, got {type(mdp).__name__}")
     th = validate_theta(mdp, theta)
     l = _validate_loss(mdp, loss)
-    return _plan_augmented(mdp, th, l, init_policy, planner, init_values)
+    return _plan_augmented(mdp, th, l, initial_policy, planner, initial_values)
 
 
-def loss_augmented_policy(mdp: MDP, theta, loss, *, init_policy=None, planner: str = "policy_iteration") -> np.ndarray:
+def loss_augmented_policy(mdp: MDP, loss, *, theta, initial_policy=None, planner: str = "policy_iteration") -> np.ndarray:
     """An optimal policy (int (S,)) for the reward ``theta . phi(s) + l(s, a)``.
 
     The policy of :func:`loss_augmented_planning`; see there. With zero loss it
     equals :func:`irl_lab.optimal_policy` ``(mdp, theta=theta)``.
     """
-    return loss_augmented_planning(mdp, theta, loss, init_policy=init_policy, planner=planner).policy
+    return loss_augmented_planning(mdp, loss, theta=theta, initial_policy=initial_policy, planner=planner).policy
 
 
 # ------------------------------------------------------- objective, subgradient
@@ -486,7 +464,7 @@ def _subgradient_from(theta, demos, lam, plans, which=None) -> np.ndarray:
     return lam * theta + g / len(idx)
 
 
-def mmp_objective(theta, demonstrations, lam: float) -> float:
+def mmp_objective(theta, demonstrations, *, lam: float) -> float:
     r"""The MMP objective ``c(theta)``, evaluated exactly by loss-augmented planning.
 
     ``c(theta) = lam/2 ||theta||^2 + 1/D sum_d beta_d [max_{eta in G_d} (theta^T F_d + l_d^T) eta - theta^T F_d eta_d]``
@@ -510,10 +488,10 @@ def mmp_objective(theta, demonstrations, lam: float) -> float:
     return _objective_from(th, demos, lam, plans)
 
 
-def mmp_subgradient(theta, demonstrations, lam: float) -> np.ndarray:
+def mmp_subgradient(theta, demonstrations, *, lam: float) -> np.ndarray:
     r"""One subgradient of :func:`mmp_objective` at ``theta`` (eq. 41, corrected).
 
-    ``g = lam theta + 1/D sum_d beta_d F_d (eta*_d - eta_d)``, ``eta*_d`` the
+    ``g = lam theta + 1/D sum_d beta_d F_d (eta_tilde_d - eta_d)``, ``eta_tilde_d`` the
     occupancy of the loss-augmented optimal policy of demonstration ``d``
     (Danskin's theorem; see the module docstring for how this relates to the
     lecture's eq. 41).
@@ -556,7 +534,7 @@ def _apply_projection(proj, theta: np.ndarray) -> np.ndarray:
     return out
 
 
-def mmp_subgradient_step(theta, demonstrations, lam: float, step_size: float, *, projection=None) -> np.ndarray:
+def mmp_subgradient_step(theta, demonstrations, *, lam: float, step_size: float, projection=None) -> np.ndarray:
     """One projected subgradient step ``theta <- Proj(theta - step_size * g(theta))`` (eq. 41).
 
     Parameters
@@ -572,14 +550,9 @@ def mmp_subgradient_step(theta, demonstrations, lam: float, step_size: float, *,
     ndarray (k,)
         The new ``theta``.
     """
-    try:
-        alpha = float(step_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"step_size must be a positive number, got {step_size!r}") from None
-    if not np.isfinite(alpha) or alpha <= 0:
-        raise ValueError(f"step_size must be a positive finite number, got {step_size!r}")
+    alpha = check_number(step_size, "step_size", minimum=0.0, strict=True)
     proj = _resolve_projection(projection)
-    g = mmp_subgradient(theta, demonstrations, lam)
+    g = mmp_subgradient(theta, demonstrations, lam=lam)
     return _apply_projection(proj, np.asarray(theta, dtype=float) - alpha * g)
 
 
@@ -705,7 +678,8 @@ def _ball(radius: float) -> Callable[[np.ndarray], np.ndarray]:
     return project
 
 
-def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, theta0, rng, batch_size, eval_every, planner):
+def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, initial_theta, rng, batch_size, eval_every,
+                     planner):
     k = demos[0].mdp.n_features
     D = len(demos)
     sched = _step_schedule(step_size, lam)
@@ -733,16 +707,13 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, theta
         inner = proj
         ball = _ball(radius)
         proj = ball if inner is None else (lambda th: ball(_apply_projection(inner, th)))
-    if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 1:
-        raise ValueError(f"n_iter must be a positive integer, got {n_iter!r}")
-    if isinstance(eval_every, bool) or not isinstance(eval_every, (int, np.integer)) or eval_every < 1:
-        raise ValueError(f"eval_every must be a positive integer, got {eval_every!r}")
+    n_iter = check_int(n_iter, "n_iter", 1)
+    eval_every = check_int(eval_every, "eval_every", 1)
     if batch_size is not None:
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or not 1 <= batch_size <= D:
-            raise ValueError(f"batch_size must be an integer in 1..{D}, got {batch_size!r}")
+        batch_size = check_int(batch_size, "batch_size", 1, D)
         if batch_size < D and not isinstance(rng, np.random.Generator):
             raise ValueError("rng (a numpy.random.Generator) is required when batch_size < number of demonstrations")
-    theta = np.zeros(k) if theta0 is None else validate_theta(demos[0].mdp, theta0, "theta0")
+    theta = np.zeros(k) if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, "initial_theta")
     theta = _apply_projection(proj, theta)
 
     warm = [None] * D
@@ -790,8 +761,6 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, theta
 
 
 def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
-    import cvxpy as cp
-
     if projection is not None and not (isinstance(projection, str) and projection in _PROJECTIONS):
         raise ValueError(
             f"method='qp' supports projection None, 'nonpositive' or 'nonnegative' (as constraints), got {projection!r}"
@@ -817,23 +786,21 @@ def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
         cons.append(theta >= 0)
     obj = 0.5 * lam * cp.sum_squares(theta) + cp.sum(cp.hstack(hinge_terms)) / D
     prob = cp.Problem(cp.Minimize(obj), cons)
-    try:
-        prob.solve(solver=solver, **(solver_options or {}))
-    except cp.error.SolverError as exc:
-        raise RuntimeError(f"mmp(method='qp'): solver {solver} failed: {exc}") from exc
-    if prob.status != cp.OPTIMAL:
-        why = {
+
+    def why(status: str) -> str:
+        return {
             cp.UNBOUNDED: "the objective is unbounded below (with lam = 0 this happens when some eta_d "
             "is not an occupancy measure of its MDP, e.g. empirical from short trajectories)",
             cp.INFEASIBLE: "the constraints are infeasible (the projection excludes every theta?)",
             cp.OPTIMAL_INACCURATE: "it stopped at reduced accuracy, typically from poor conditioning "
             "(gamma near 1 on large maps: Clarabel does so on three 128x128 maps at gamma = 0.99); "
             "try solver_options, another solver, or method='subgradient'",
-        }.get(prob.status, "the solver did not reach an optimal solution")
-        raise RuntimeError(f"mmp(method='qp'): solver {solver} returned status {prob.status!r}: {why}")
+        }.get(status, "the solver did not reach an optimal solution")
+
+    solve(prob, check_solver(solver), "mmp(method='qp')", options=solver_options, why=why)
     th = np.asarray(theta.value, dtype=float)
     if th.shape != (k,) or not np.all(np.isfinite(th)):
-        raise RuntimeError(f"mmp(method='qp'): solver {solver} reported optimal but returned no finite theta")
+        raise SolverError(f"mmp(method='qp'): solver {solver} reported optimal but returned no finite theta")
     plans = _evaluate(th, demos, lam, planner=planner)
     obj_val = _objective_from(th, demos, lam, plans)
     history = MMPHistory(
@@ -847,19 +814,19 @@ def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
 
 
 def mmp(
-    mdp: Optional[MDP],
     demonstrations,
-    loss,
-    lam: float,
-    method: str = "subgradient",
     *,
+    lam: float,
+    mdp: Optional[MDP] = None,
+    loss=None,
+    method: str = "subgradient",
     n_iter: int = 200,
     step_size: Union[None, float, Callable[[int], float]] = None,
     projection=None,
     rng: Optional[np.random.Generator] = None,
     solver: str = "CLARABEL",
     radius: Union[None, float, str] = "auto",
-    theta0=None,
+    initial_theta=None,
     batch_size: Optional[int] = None,
     eval_every: int = 1,
     planner: str = "policy_iteration",
@@ -901,7 +868,7 @@ def mmp(
     method : {"subgradient", "qp"}
         ``"subgradient"``: projected subgradient descent with eq. 41's
         (corrected) subgradient, ``theta_{t+1} = Proj(theta_t - alpha_t g_t)``,
-        ``t = 1..n_iter``, starting from ``theta0``. Returns the *best*
+        ``t = 1..n_iter``, starting from ``initial_theta``. Returns the *best*
         iterate by exact objective (subgradient steps are not monotone).
         ``"qp"``: the exact convex QP of the Bellman-flow dual (module
         docstring), solved by cvxpy with ``solver``.
@@ -930,8 +897,8 @@ def mmp(
         occupancy measure (:attr:`Demonstration.is_occupancy`, so each hinge
         is ``>= 0``) and ``theta = 0`` is feasible for ``projection``;
         otherwise no ball. It tames the huge first steps of ``1/(lam t)``.
-    theta0 : ndarray (k,), optional
-        Start of the subgradient method (default 0).
+    initial_theta : ndarray (k,), optional
+        Warm start of the subgradient method (default 0).
     batch_size : int, optional
         Demonstrations per subgradient step (default all).
     eval_every : int
@@ -956,7 +923,7 @@ def mmp(
     ValueError
         On ``lam < 0``, empty ``demonstrations``, a loss or ``eta`` of the wrong
         shape, mismatched feature counts, or an unknown ``method``.
-    RuntimeError
+    irl_lab.SolverError
         If the QP solver fails or ends with a status other than optimal (the
         message gives the status and the likely reason).
     """
@@ -973,7 +940,7 @@ def mmp(
         step_size=step_size,
         projection=projection,
         radius=radius,
-        theta0=theta0,
+        initial_theta=initial_theta,
         rng=rng,
         batch_size=batch_size,
         eval_every=eval_every,
