@@ -6,15 +6,15 @@ Graded functions (the student versions need only the arguments shown):
 * ``hamming_loss(mdp, expert_policy)``: the (S, A) loss with the reference's
   defaults (all states, ``merge_equivalent=False``): ``1[a != pi_E(s)]`` for a
   deterministic expert, ``1 - pi_E(a|s)`` for a stochastic one.
-* ``loss_augmented_policy(mdp, loss, theta=theta)``: *an* optimal deterministic
+* ``loss_augmented_policy(mdp, loss, *, theta)``: *an* optimal deterministic
   policy for the reward ``theta . phi(s) + l(s, a)``. Any optimal policy is
   accepted: it is judged by Bellman optimality against the reference's Q-values
   (the hidden cases have a clear best action in every state, so this is the
   reference's policy in practice).
-* ``mmp_subgradient(theta, demonstrations, lam=lam)``: ``lam theta + 1/D sum_d
-  beta_d F_d (eta*_d - eta_d)`` with ``eta*_d`` the occupancy of the
+* ``mmp_subgradient(theta, demonstrations, *, lam)``: ``lam theta + 1/D sum_d
+  beta_d F_d (eta_tilde_d - eta_d)`` with ``eta_tilde_d`` the occupancy of the
   loss-augmented optimal policy (the lecture's eq. 41 with eq. 40's placement
-  of ``lam``; see :mod:`irl_lab.mmp`). Demonstrations arrive as a list of
+  of ``lam``; see :mod:`irl_lab.max_margin_planning`). Demonstrations arrive as a list of
   :class:`irl_lab.Demonstration`.
 
 Tolerances: everything here is exact (a policy, an occupancy from one linear
@@ -307,16 +307,16 @@ def _judge_subgradient(case: Case, out: Any) -> Optional[str]:
         data = term(aug) / D
         out = [
             ("wrong sign of the data term: the subgradient of max_η (θᵀF + lᵀ)η − θᵀF η_d is "
-             "F(η* − η_d), the loss-augmented optimum minus the expert", lam * theta - data),
-            ("η* must be the occupancy of the loss-augmented optimal policy, planned for θ·φ(s) + l(s, a); "
+             "F(η̃ − η_d), the loss-augmented optimum minus the expert", lam * theta - data),
+            ("η̃ must be the occupancy of the loss-augmented optimal policy, planned for θ·φ(s) + l(s, a); "
              "you planned for θ·φ(s) alone (plain RL)", lam * theta + term(plain) / D),
-            ("the loss was subtracted when planning η*: the augmented reward is θ·φ(s) + l(s, a)",
+            ("the loss was subtracted when planning η̃: the augmented reward is θ·φ(s) + l(s, a)",
              lam * theta + term(minus) / D),
             ("the data term vanished: you used the expert's occupancy η_d in place of the loss-augmented "
-             "optimum η*", lam * theta),
+             "optimum η̃", lam * theta),
             ("the regulariser is missing: the gradient of (λ/2)‖θ‖² is λθ", data),
             ("λ is in the wrong place: the objective is (λ/2)‖θ‖² + (1/D) Σ_d β_d [...], so the "
-             "subgradient is λθ + (1/D) Σ_d β_d F_d(η*_d − η_d), not θ + λ (...)", theta + lam * data),
+             "subgradient is λθ + (1/D) Σ_d β_d F_d(η̃_d − η_d), not θ + λ (...)", theta + lam * data),
             ("the gradient of (λ/2)‖θ‖² is λθ, not 2λθ", 2 * lam * theta + data),
             ("the gradient of (λ/2)‖θ‖² is λθ, not λθ/2", 0.5 * lam * theta + data),
         ]

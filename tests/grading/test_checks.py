@@ -168,7 +168,7 @@ def test_policy_value_mistakes_are_diagnosed(mcase, seed):
     mdp, pol = _case(mcase, seed, True)
     theta = np.random.default_rng(seed).normal(size=mdp.n_features)
     judge = EX.function("policy_value").judge
-    case = C.Case((mdp, pol, theta), label="t")
+    case = C.Case((mdp, pol), {"theta": theta}, label="t")
     V = mdp.initial @ np.linalg.solve(
         np.eye(mdp.n_states) - mdp.gamma * np.einsum("sa,sat->st", irl_lab.as_stochastic_policy(mdp, pol),
                                                      mdp.dense_transitions()),

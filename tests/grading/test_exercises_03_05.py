@@ -119,7 +119,7 @@ def test_mixture_judge_accepts_nnls_and_names_the_usual_mistakes(seed, n, k):
     rng = np.random.default_rng(seed)
     M = rng.normal(size=(n, k))
     mu_E = 2 * rng.normal(size=k)
-    case = C.Case((M, mu_E), label="t")
+    case = C.Case((mu_E, M), label="t")
     judge = EX5.function("mix_policies").judge
 
     def out(w, mu=None, d=None):

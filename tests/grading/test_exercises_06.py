@@ -107,7 +107,7 @@ def test_loss_augmented_judge(seed):
     mdp = C.random_mdp(rng, gamma=0.8)
     theta = rng.normal(size=mdp.n_features)
     loss = rng.uniform(0, 2, size=(mdp.n_states, mdp.n_actions))
-    case = C.Case((mdp, theta, loss), label="t")
+    case = C.Case((mdp, loss), {"theta": theta}, label="t")
     judge = EX.function("loss_augmented_policy").judge
     R = (mdp.features @ theta)[:, None] + loss
     pol, Q = dense_plan(mdp, R)
@@ -144,7 +144,7 @@ def test_subgradient_judge(seed, n):
         if np.min(top2[:, 1] - top2[:, 0]) < 1e-6:
             return
         data += d.weight * d.mdp.features.T @ (dense_eta(d.mdp, pol) - d.eta).sum(axis=1)
-    case = C.Case((theta, demos, lam), label="t")
+    case = C.Case((theta, demos), {"lam": lam}, label="t")
     judge = EX.function("mmp_subgradient").judge
     g = lam * theta + data / n
     assert judge(case, g) is None
