@@ -1,4 +1,4 @@
-"""Tests of irl_lab.lp_irl, Ng & Russell's (2000) linear-programming IRL.
+"""Tests of irl_lab.linear_irl (lp_irl), Ng & Russell's (2000) linear-programming IRL.
 
 Independent checks: the optimality constraints are verified with dense numpy
 Q-values (not the LP's own margins); the LP optimum is compared with a dense

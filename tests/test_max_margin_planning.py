@@ -1,4 +1,4 @@
-"""Tests of irl_lab.mmp: Maximum Margin Planning (Ratliff, Bagnell & Zinkevich 2006; lecture eq. 34-41).
+"""Tests of irl_lab.max_margin_planning: Maximum Margin Planning (Ratliff, Bagnell & Zinkevich 2006; lecture eq. 34-41).
 
 Each property is checked by a second, independent route:
 

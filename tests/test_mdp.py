@@ -401,7 +401,7 @@ def test_invalid_policies_are_rejected_everywhere(consumer, policy, pattern):
         _policy_consumers()[consumer](mdp, policy)
 
 
-def test_invalid_init_policy_names_its_argument():
+def test_invalid_initial_policy_names_its_argument():
     mdp = _valid_mdp()
     with pytest.raises(ValueError, match=r"initial_policy has action 5 at state 0"):
         policy_iteration(mdp, theta=np.ones(2), initial_policy=np.array([5, 0, 0]))

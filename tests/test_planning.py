@@ -440,7 +440,7 @@ def test_modified_policy_iteration_warm_up_never_changes_the_answer(data, case, 
     kwargs, R, eps = _reward(data, case)
     exact = policy_iteration(case.mdp, **kwargs, warm_start=None)
     V0 = None
-    if data.draw(st.booleans(), label="init_values"):
+    if data.draw(st.booleans(), label="initial_values"):
         V0 = np.random.default_rng(data.draw(st.integers(0, 10**6))).normal(size=case.n_states) * 10
     warm = policy_iteration(case.mdp, **kwargs, warm_start=rounds, initial_values=V0)
     np.testing.assert_array_equal(warm.policy, exact.policy)

@@ -49,7 +49,8 @@ def test_hidden_cases_are_secret_and_not_the_visible_ones():
 def test_demonstrations_cross_the_sandbox_boundary_as_data():
     case = C.hidden_cases(EX.name, "mmp_subgradient", "several weighted demonstrations", b"x")[0]
     tree, arrays = sb.encode_value(case.args)
-    theta, demos, lam = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    theta, demos = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    lam = case.kwargs["lam"]
     for a, b in zip(demos, case.args[1]):
         assert isinstance(a, irl_lab.Demonstration) and a is not b
         np.testing.assert_array_equal(a.eta, b.eta)
@@ -57,7 +58,7 @@ def test_demonstrations_cross_the_sandbox_boundary_as_data():
         assert a.weight == b.weight
         np.testing.assert_array_equal(a.mdp.P.toarray(), b.mdp.P.toarray())
     np.testing.assert_allclose(irl_lab.mmp_subgradient(theta, demos, lam=lam),
-                               irl_lab.mmp_subgradient(*case.args), rtol=0, atol=1e-12)
+                               irl_lab.mmp_subgradient(*case.args, **case.kwargs), rtol=0, atol=1e-12)
 
 
 # -- judges against answers and mistakes computed here independently -------------------------
