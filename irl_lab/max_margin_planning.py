@@ -189,12 +189,7 @@ class Demonstration:
             s, a = (int(i) for i in np.argwhere(eta < 0)[0])
             raise ValueError(f"eta has a negative entry {eta[s, a]:g} at state {s}, action {a}")
         loss = np.array(_validate_loss(self.mdp, self.loss), dtype=float)
-        try:
-            w = float(self.weight)
-        except (TypeError, ValueError):
-            raise ValueError(f"weight must be a positive number, got {self.weight!r}") from None
-        if not np.isfinite(w) or w <= 0:
-            raise ValueError(f"weight must be a positive finite number, got {self.weight!r}")
+        w = check_number(self.weight, "weight", minimum=0.0, strict=True)
         eta.setflags(write=False)
         loss.setflags(write=False)
         object.__setattr__(self, "eta", eta)
@@ -642,12 +637,8 @@ def _step_schedule(step_size, lam: float) -> Callable[[int], float]:
         return lambda t: 1.0 / (lam * t)
     if callable(step_size):
         return step_size
-    try:
-        a0 = float(step_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"step_size must be None, a positive number or a callable t -> alpha_t, got {step_size!r}") from None
-    if not np.isfinite(a0) or a0 <= 0:
-        raise ValueError(f"step_size must be positive and finite, got {step_size!r}")
+    a0 = check_number(step_size, "step_size (None, a positive number or a callable t -> alpha_t)",
+                      minimum=0.0, strict=True)
     return lambda t: a0 / np.sqrt(t)
 
 
@@ -696,12 +687,7 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, initi
         else:
             radius = None
     elif radius is not None:
-        try:
-            radius = float(radius)
-        except (TypeError, ValueError):
-            raise ValueError(f"radius must be None, a positive number or 'auto', got {radius!r}") from None
-        if not np.isfinite(radius) or radius <= 0:
-            raise ValueError(f"radius must be positive and finite, got {radius!r}")
+        radius = check_number(radius, "radius (None, a positive number or 'auto')", minimum=0.0, strict=True)
     if radius is not None:
         # Projecting onto a cone (orthant) and then onto a ball about 0 is the exact projection onto their intersection.
         inner = proj
@@ -848,23 +834,23 @@ def mmp(
 
     Parameters
     ----------
-    mdp : MDP or None
-        The world for the D = 1 convenience forms of ``demonstrations``; must be
-        None (or their own MDP) when ``demonstrations`` are Demonstration objects.
     demonstrations : Demonstration, list of Demonstration, or (with ``mdp``) one of
         an expert occupancy ``eta`` (S, A) float array; a deterministic expert
         policy, int array (S,) (exact occupancy); or expert trajectories
         (a :class:`irl_lab.Trajectories` or a list of (states, actions) pairs;
         empirical occupancy). A stochastic expert policy must be wrapped with
         :meth:`Demonstration.from_policy` (an (S, A) array means ``eta``).
+    mdp : MDP or None, keyword only
+        The world for the D = 1 convenience forms of ``demonstrations``; must be
+        None (or their own MDP) when ``demonstrations`` are Demonstration objects.
     loss : ndarray (S, A) or None
         The loss for the convenience forms; None gives the Hamming loss of the
         expert with equivalent actions merged (``hamming_loss(...,
         merge_equivalent=True)``; for ``eta`` or trajectories on the visited
         states, 1 elsewhere). Must be None with Demonstration objects.
-    lam : float >= 0
-        Regularisation weight. ``lam = 0`` needs an explicit ``step_size`` for
-        the subgradient method.
+    lam : float >= 0, keyword only (required)
+        Regularisation weight (eq. 40's placement). ``lam = 0`` needs an
+        explicit ``step_size`` for the subgradient method.
     method : {"subgradient", "qp"}
         ``"subgradient"``: projected subgradient descent with eq. 41's
         (corrected) subgradient, ``theta_{t+1} = Proj(theta_t - alpha_t g_t)``,

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validation import check_finite as _check_finite, check_int
+from ._validation import check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
 
 __all__ = [
@@ -211,8 +211,7 @@ def value_iteration(
     ConvergenceError
         If ``max_iter`` sweeps (default: twice the predicted count) do not reach ``tol``.
     """
-    if not tol > 0:
-        raise ValueError(f"tol must be positive, got {tol!r}")
+    tol = check_number(tol, "tol", minimum=0.0, strict=True)
     R = state_action_reward(mdp, theta=theta, reward=reward)
     g = mdp.gamma
     S = mdp.n_states
