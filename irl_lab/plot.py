@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
+from ._validation import check_int
 from .demos import _parse_trajectories
 from .mdp import validate_policy
 from .worlds import GridWorld
@@ -380,9 +381,8 @@ def plot_policy(
         raise ValueError(f"stochastic must be 'argmax' or 'weighted', got {stochastic!r}")
     if stride is None:
         stride = max(1, int(np.ceil(max(world.shape) / _MAX_ARROWS_PER_SIDE)))
-    elif isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-        raise ValueError(f"stride must be a positive integer, got {stride!r}")
-    stride = int(stride)
+    else:
+        stride = check_int(stride, "stride", 1)
     ax = _prepare(world, ax, title, colorbar=False, background=True)
 
     S, A = world.n_states, world.n_actions
@@ -486,9 +486,8 @@ def plot_trajectories(
         y = row of its states.
     """
     world = _check_world(world)
-    if isinstance(max_trajectories, bool) or not isinstance(max_trajectories, (int, np.integer)) or max_trajectories < 1:
-        raise ValueError(f"max_trajectories must be a positive integer, got {max_trajectories!r}")
-    paths = _trajectory_states(world, trajectories)[: int(max_trajectories)]
+    max_trajectories = check_int(max_trajectories, "max_trajectories", 1)
+    paths = _trajectory_states(world, trajectories)[:max_trajectories]
     ax = _prepare(world, ax, title, colorbar=False, background=True)
     style = dict(TRAJECTORY_STYLE)
     for key, val in (("color", color), ("alpha", alpha), ("linewidth", linewidth)):
