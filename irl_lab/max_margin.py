@@ -104,7 +104,8 @@ class MaxMarginResult:
         ``mu(pi_j)``, in the units chosen by ``normalize``.
     margins : ndarray (n_iter,)
         ``t_i``, in the units of ``mus`` (and of ``epsilon``). For
-        ``"max-margin"`` it is the QP's optimum, which by duality equals the distance from ``mu_E`` to the convex hull of
+        ``"max-margin"`` it is the QP's optimum, which by duality
+        equals the distance from ``mu_E`` to the convex hull of
         ``mu_0, ..., mu_{i-1}``; for ``"projection"``
         ``||mu_E - mu_bar_{i-1}||_2``; for ``"soft-margin"`` the geometric
         margin ``min_j theta_i . (mu_E - mu_j) / ||theta_i||_2`` (0 if
