@@ -49,15 +49,16 @@ def test_hidden_cases_are_secret_and_not_the_visible_ones():
 def test_demonstrations_cross_the_sandbox_boundary_as_data():
     case = C.hidden_cases(EX.name, "mmp_subgradient", "several weighted demonstrations", b"x")[0]
     tree, arrays = sb.encode_value(case.args)
-    theta, demos, lam = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    theta, demos = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    lam = case.kwargs["lam"]
     for a, b in zip(demos, case.args[1]):
         assert isinstance(a, irl_lab.Demonstration) and a is not b
         np.testing.assert_array_equal(a.eta, b.eta)
         np.testing.assert_array_equal(a.loss, b.loss)
         assert a.weight == b.weight
         np.testing.assert_array_equal(a.mdp.P.toarray(), b.mdp.P.toarray())
-    np.testing.assert_allclose(irl_lab.mmp_subgradient(theta, demos, lam),
-                               irl_lab.mmp_subgradient(*case.args), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(irl_lab.mmp_subgradient(theta, demos, lam=lam),
+                               irl_lab.mmp_subgradient(*case.args, **case.kwargs), rtol=0, atol=1e-12)
 
 
 # -- judges against answers and mistakes computed here independently -------------------------
@@ -107,7 +108,7 @@ def test_loss_augmented_judge(seed):
     mdp = C.random_mdp(rng, gamma=0.8)
     theta = rng.normal(size=mdp.n_features)
     loss = rng.uniform(0, 2, size=(mdp.n_states, mdp.n_actions))
-    case = C.Case((mdp, theta, loss), label="t")
+    case = C.Case((mdp, loss), {"theta": theta}, label="t")
     judge = EX.function("loss_augmented_policy").judge
     R = (mdp.features @ theta)[:, None] + loss
     pol, Q = dense_plan(mdp, R)
@@ -144,7 +145,7 @@ def test_subgradient_judge(seed, n):
         if np.min(top2[:, 1] - top2[:, 0]) < 1e-6:
             return
         data += d.weight * d.mdp.features.T @ (dense_eta(d.mdp, pol) - d.eta).sum(axis=1)
-    case = C.Case((theta, demos, lam), label="t")
+    case = C.Case((theta, demos), {"lam": lam}, label="t")
     judge = EX.function("mmp_subgradient").judge
     g = lam * theta + data / n
     assert judge(case, g) is None
