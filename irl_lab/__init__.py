@@ -50,12 +50,14 @@ from .demos import Trajectories, discounted_returns, empirical_feature_expectati
 from .metrics import expected_value_difference, feature_expectation_gap, policy_disagreement, value_gap
 from .imitation import BCResult, DaggerResult, DaggerStep, behavior_cloning, dagger, dagger_step, policy_from_counts
 from .linear_irl import LPIRLResult, lp_irl
-from .svm import SVMResult, soft_svm
+from .svm import SVMResult, hinge_objective, soft_svm
 from .max_margin import (
+    ClosestIterate,
     MarginStep,
     MaxMarginResult,
     MixtureResult,
     ProjectionStep,
+    closest_iterate,
     max_margin_irl,
     max_margin_step,
     mix_policies,
@@ -63,7 +65,7 @@ from .max_margin import (
     mixture_policy,
     projection_step,
 )
-from .losses import hamming_loss, trajectory_distance_loss
+from .losses import equivalent_actions, hamming_loss, trajectory_distance_loss
 from .max_margin_planning import (
     Demonstration,
     LossAugmentedResult,
@@ -71,13 +73,15 @@ from .max_margin_planning import (
     MMPResult,
     loss_augmented_planning,
     loss_augmented_policy,
+    loss_augmented_reward,
     mmp,
     mmp_objective,
     mmp_subgradient,
     mmp_subgradient_step,
 )
-# Submodules: worlds (gridworlds) and plot (figures; imports matplotlib only when drawing).
-from . import plot, worlds
+# Submodules: worlds (gridworlds), plot (figures; imports matplotlib only when drawing)
+# and compounding (behaviour cloning against DAgger over the horizon, chapter 1).
+from . import compounding, plot, worlds
 
 __version__ = "0.1.0"
 
@@ -119,17 +123,21 @@ __all__ = [
     "LPIRLResult",
     "lp_irl",
     "SVMResult",
+    "hinge_objective",
     "soft_svm",
+    "ClosestIterate",
     "MarginStep",
     "MaxMarginResult",
     "MixtureResult",
     "ProjectionStep",
+    "closest_iterate",
     "max_margin_irl",
     "max_margin_step",
     "mix_policies",
     "mixture_feature_expectations",
     "mixture_policy",
     "projection_step",
+    "equivalent_actions",
     "hamming_loss",
     "trajectory_distance_loss",
     "Demonstration",
@@ -138,10 +146,12 @@ __all__ = [
     "MMPResult",
     "loss_augmented_planning",
     "loss_augmented_policy",
+    "loss_augmented_reward",
     "mmp",
     "mmp_objective",
     "mmp_subgradient",
     "mmp_subgradient_step",
+    "compounding",
     "worlds",
     "plot",
 ]

@@ -32,7 +32,7 @@ from ._validation import check_int, check_number
 from .demos import _parse_trajectories
 from .mdp import MDP, as_stochastic_policy, validate_policy
 
-__all__ = ["hamming_loss", "trajectory_distance_loss"]
+__all__ = ["equivalent_actions", "hamming_loss", "trajectory_distance_loss"]
 
 
 def _state_mask(states, n_states: int, name: str) -> np.ndarray:
@@ -120,7 +120,7 @@ def hamming_loss(
     S, A = mdp.n_states, mdp.n_actions
     if merge_equivalent:
         pi_sa = as_stochastic_policy(mdp, pi, "expert_policy")
-        same = _equivalent_actions(mdp)
+        same = equivalent_actions(mdp)
         # Probability that the expert's action is equivalent to a: sum_b same[s,a,b] pi(b|s).
         loss = 1.0 - np.einsum("sab,sb->sa", same, pi_sa)
         np.maximum(loss, 0.0, out=loss)
@@ -138,8 +138,33 @@ def hamming_loss(
     return loss
 
 
-def _equivalent_actions(mdp: MDP, atol: float = 1e-12) -> np.ndarray:
-    """Boolean (S, A, A): ``same[s, a, b]`` iff ``P(.|s, a) == P(.|s, b)`` (to ``atol``)."""
+def equivalent_actions(mdp: MDP, *, atol: float = 1e-12) -> np.ndarray:
+    """Which actions no state reward can tell apart: those with the same transitions.
+
+    Two actions with the same next-state distribution in ``s`` (the four
+    actions at an absorbing goal, two moves into the same corner walls) give
+    every reward ``r(s) = theta . phi(s)`` the same Q-value, so no ``theta`` can
+    make the expert's action beat the other by a margin. The Hamming loss with
+    ``merge_equivalent=True`` counts them as agreeing, and the checks of the
+    conditions (1)-(2) in chapter 2 skip them.
+
+    Parameters
+    ----------
+    mdp : MDP
+    atol : float, keyword only
+        Largest absolute difference between two transition rows that still
+        counts as equal, ``>= 0``.
+
+    Returns
+    -------
+    bool ndarray (S, A, A)
+        ``same[s, a, b]`` iff ``max_s' |P(s'|s, a) - P(s'|s, b)| <= atol``;
+        ``same[s, a, a]`` is always true. ``same[np.arange(S), :, pi]`` is the
+        (S, A) mask of actions equivalent to a deterministic policy's own.
+    """
+    if not isinstance(mdp, MDP):
+        raise ValueError(f"mdp must be an irl_lab.MDP, got {type(mdp).__name__}")
+    atol = check_number(atol, "atol", minimum=0.0)
     S, A = mdp.n_states, mdp.n_actions
     P = mdp.P
     rows = np.arange(S * A).reshape(S, A)

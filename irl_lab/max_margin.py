@@ -39,6 +39,7 @@ from .occupancy import feature_expectations
 from .planning import PolicyEvaluator, greedy_policy, policy_iteration
 
 __all__ = [
+    "ClosestIterate",
     "MarginStep",
     "MaxMarginResult",
     "MixtureResult",
@@ -49,6 +50,7 @@ __all__ = [
     "mixture_feature_expectations",
     "mixture_policy",
     "projection_step",
+    "closest_iterate",
 ]
 
 METHODS = ("projection", "max-margin", "soft-margin")
@@ -899,3 +901,54 @@ def mixture_policy(mdp: MDP, policies, weights) -> np.ndarray:
     mass = eta.sum(axis=1, keepdims=True)
     out = np.where(mass > 0, eta / np.where(mass > 0, mass, 1.0), avg)
     return out / out.sum(axis=1, keepdims=True)
+
+
+class ClosestIterate(NamedTuple):
+    """What :func:`closest_iterate` returns."""
+
+    #: Iteration ``i`` (1-based) whose planned policy ``pi_i`` is closest to ``mu_E``.
+    iteration: int
+    #: ``theta_i``, the weights ``pi_i`` was planned for, scaled to unit length (k,).
+    theta: np.ndarray
+    #: ``pi_i`` itself.
+    policy: np.ndarray
+    #: ``||mu_E - mu(pi_i)||_2``, in the units of the run.
+    distance: float
+
+
+def closest_iterate(result: MaxMarginResult) -> ClosestIterate:
+    """The single policy of a run closest to the expert, and the weights it was planned for.
+
+    Abbeel & Ng (2004, Sec. 3) suggest this selection when one reward, or one
+    deterministic policy, is wanted: among ``pi_1, ..., pi_n`` (``pi_0`` was not
+    planned for any weights), the one whose feature expectations are nearest
+    ``mu_E``.
+
+    **Caveat.** This is a heuristic. The guarantee of the algorithm (a value
+    within ``||theta|| * epsilon`` of the expert's under every reward) holds for
+    the *mixture* ``result.mixture``, not for any single policy: a single
+    ``pi_i`` may be far from ``mu_E`` even when the mixture is within
+    ``epsilon``, and the weights ``theta_i`` need not resemble the true ones.
+    Use the selection to carry a reward to another map, where no mixture of
+    this map's policies applies, and check the result there.
+
+    Parameters
+    ----------
+    result : MaxMarginResult
+        A run of :func:`max_margin_irl` with at least one RL step.
+
+    Returns
+    -------
+    ClosestIterate
+    """
+    if not isinstance(result, MaxMarginResult):
+        raise ValueError(f"result must be a MaxMarginResult, got {type(result).__name__}")
+    planned = np.asarray(result.mus)[1:]  # pi_i (i >= 1) was planned for thetas[i - 1]
+    if planned.shape[0] == 0:
+        raise ValueError("result has no planned policy: the run stopped before its first RL step")
+    distance = np.linalg.norm(planned - np.asarray(result.mu_expert)[None, :], axis=1)
+    j = int(np.argmin(distance))
+    theta = np.asarray(result.thetas[j], dtype=float)
+    norm = np.linalg.norm(theta)
+    return ClosestIterate(iteration=j + 1, theta=theta / norm if norm > 0 else theta,
+                          policy=result.policies[j + 1], distance=float(distance[j]))

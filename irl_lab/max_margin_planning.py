@@ -97,6 +97,7 @@ __all__ = [
     "MMPResult",
     "loss_augmented_planning",
     "loss_augmented_policy",
+    "loss_augmented_reward",
     "mmp",
     "mmp_objective",
     "mmp_subgradient",
@@ -345,11 +346,39 @@ class LossAugmentedResult:
     planning: PlanningResult = field(repr=False)
 
 
+def loss_augmented_reward(mdp: MDP, loss, *, theta) -> np.ndarray:
+    """The loss-augmented reward ``r~(s, a) = theta . phi(s) + l(s, a)`` (lecture eq. 39).
+
+    The reward whose optimal occupancy ``eta_tilde`` is the maximiser of the
+    hinge of eq. 39: ``max_{eta in G} (theta^T F + l^T) eta = max_eta r~ . eta``.
+    :func:`loss_augmented_planning` plans with it.
+
+    Parameters
+    ----------
+    mdp : MDP
+    loss : ndarray (S, A) (or flat (S*A,))
+        Per-state-action loss ``l`` (eq. 36).
+    theta : ndarray (k,), keyword only
+        Reward weights.
+
+    Returns
+    -------
+    float ndarray (S, A)
+    """
+    if not isinstance(mdp, MDP):
+        raise ValueError(f"mdp must be an irl_lab.MDP, got {type(mdp).__name__}")
+    return _augmented(mdp, validate_theta(mdp, theta), _validate_loss(mdp, loss))
+
+
+def _augmented(mdp: MDP, theta: np.ndarray, loss: np.ndarray) -> np.ndarray:
+    # The loss enters as a state-action reward bonus on top of theta . phi(s).
+    return (mdp.features @ theta)[:, None] + loss
+
+
 def _plan_augmented(
     mdp: MDP, theta: np.ndarray, loss: np.ndarray, initial_policy, method: str, initial_values=None
 ) -> LossAugmentedResult:
-    # R(s, a) = theta . phi(s) + l(s, a): the loss enters as a state-action reward bonus.
-    R = (mdp.features @ theta)[:, None] + loss
+    R = _augmented(mdp, theta, loss)
     if method == "policy_iteration":
         res = policy_iteration(mdp, reward=R, initial_policy=initial_policy, initial_values=initial_values)
         ev = res.evaluator

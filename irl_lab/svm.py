@@ -32,7 +32,7 @@ import numpy as np
 from ._cvx import check_solver, cp, solve, solver_stats
 from ._validation import check_number
 
-__all__ = ["SVMResult", "soft_svm"]
+__all__ = ["SVMResult", "hinge_objective", "soft_svm"]
 
 
 @dataclass
@@ -186,3 +186,47 @@ def soft_svm(X, y, C: float, *, solver: str = "CLARABEL") -> SVMResult:
         solver=solver,
         solver_stats=solver_stats(problem, solver),
     )
+
+
+def hinge_objective(theta, X, *, lam: float, margins=1.0) -> float:
+    """The regularised hinge objective of eq. 40, with the slacks of eq. 34-37 eliminated.
+
+    ``(lam / 2) ||theta||^2 + (1/n) sum_i max(0, margins_i - theta . x_i)``.
+
+    Each row ``x_i`` is one data point already multiplied by its label, the
+    form max-margin IRL gives it (``x_i = mu(pi*) - mu(pi_i)``, every label
+    +1, no bias; chapter 4). With ``margins = 1`` this is eq. 40 and the
+    finite-set soft-margin problem eq. 34-35 after substituting the smallest
+    feasible slacks ``xi_i = max(0, 1 - theta . x_i)``; with per-row
+    ``margins = l(pi*, pi_i)`` it is the structured version eq. 37. The
+    regulariser is placed as in eq. 39-40 (``lam/2``, averaged hinges), so
+    ``lam`` means what it means in :func:`irl_lab.mmp`; eq. 34's own
+    ``lambda_34 ||theta||^2 + sum_i xi_i`` has the same minimisers for
+    ``lambda_34 = n * lam / 2``.
+
+    Parameters
+    ----------
+    theta : float ndarray (k,)
+        The point of evaluation.
+    X : float ndarray (n, k)
+        Labelled data points, one per row.
+    lam : float
+        Regularisation weight, ``>= 0``.
+    margins : float or float ndarray (n,)
+        Required margin of each row, ``>= 0`` (1 for the fixed margin).
+
+    Returns
+    -------
+    float
+    """
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2 or X.shape[0] == 0 or not np.all(np.isfinite(X)):
+        raise ValueError(f"X must be a finite (n, k) array with n >= 1, got shape {X.shape}")
+    w = np.asarray(theta, dtype=float)
+    if w.shape != (X.shape[1],) or not np.all(np.isfinite(w)):
+        raise ValueError(f"theta must be a finite vector of shape ({X.shape[1]},), got {w.shape}")
+    lam = check_number(lam, "lam", minimum=0.0)
+    m = np.broadcast_to(np.asarray(margins, dtype=float), (X.shape[0],))
+    if not np.all(np.isfinite(m)) or m.min() < 0:
+        raise ValueError("margins must be finite and >= 0, one per row of X (or a scalar)")
+    return float(0.5 * lam * w @ w + np.maximum(0.0, m - X @ w).mean())

@@ -17,7 +17,8 @@ from irl_lab.demos import _parse_trajectories
 from irl_lab.worlds import abbeel_ng
 
 # Functions *of* theta take it first, as the point of evaluation (and validate_theta validates it).
-POINT_OF_EVALUATION = {"mmp_objective", "mmp_subgradient", "mmp_subgradient_step", "validate_theta"}
+POINT_OF_EVALUATION = {"mmp_objective", "mmp_subgradient", "mmp_subgradient_step", "validate_theta",
+                       "hinge_objective"}  # eq. 34/40 evaluated at theta, like mmp_objective
 OLD_NAMES = {"init_policy", "init_values", "values0", "theta0", "l1", "inputs_normalized", "theta_true"}
 
 

@@ -414,6 +414,6 @@ _SUB = GradedFunction(
 register(Exercise(
     name="06_maximum_margin_planning",
     title="Maximum margin planning: the Hamming loss, loss-augmented planning, the subgradient",
-    chapter="../book/06_maximum_margin_planning.md",
+    chapter="../book/06_structured_margins.md",
     functions=(_HAM, _LAP, _SUB),
 ))
