@@ -1,6 +1,9 @@
 # irl-lab: the two commands are `make book` and `make test`.
 #
-#   make venv    create .venv (python3.11) and install environment.txt + irl_lab (editable)
+#   make venv    create .venv (python3.11) and install environment.lock + irl_lab (editable)
+#   make lab     start JupyterLab on exercises/ with the course's kernel (the venv's python)
+#   make dist    a wheel of irl_lab and a bundle of the six student notebooks, in dist/
+#   make lock    re-resolve environment.lock (every transitive pin) from environment.txt
 #   make book    build the book from a clean state into book/_build/html (fails on any
 #                cell error or Sphinx warning) and print the build time
 #   make test    run the whole test suite with pytest, including the headless-browser
@@ -35,23 +38,50 @@ BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
 CHROMIUM := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 
-.PHONY: help venv book book-if-stale test bench clean distclean browser
+.PHONY: help venv lock lab dist book book-if-stale test bench clean distclean browser
 
 help:
-	@sed -n '2,11p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,14p' Makefile | sed 's/^# \{0,1\}//'
 
 # --------------------------------------------------------------------- venv
 venv: $(VENV_STAMP)
 
-# Reinstalls whenever environment.txt or pyproject.toml changes.
-$(VENV_STAMP): environment.txt pyproject.toml
+# Reinstalls whenever the lock or pyproject.toml changes. environment.txt names the
+# packages the course uses (pinned); environment.lock pins every transitive
+# dependency too, so students, CI and Gradescope resolve the same versions.
+# tests/test_environment.py fails when the two are out of step: run `make lock`.
+$(VENV_STAMP): environment.lock pyproject.toml
 	@if [ ! -x $(PY) ]; then \
 	  echo ">> creating $(VENV) with $(PYTHON)"; \
 	  $(PYTHON) -m venv $(VENV); \
 	fi
-	$(PY) -m pip install --disable-pip-version-check -q -r environment.txt
+	$(PY) -m pip install --disable-pip-version-check -q -r environment.lock
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	@touch $@
+
+# Needs uv (pinned in environment.txt, so in the venv) and PyPI.
+lock:
+	@if [ -x $(VENV)/bin/uv ]; then UV=$(VENV)/bin/uv; else UV=uv; fi; \
+	$$UV pip compile --universal --python-version 3.11 environment.txt -o environment.lock
+
+# --------------------------------------------------------------------- lab
+# JupyterLab on exercises/, on loopback, with the course's kernel: the venv's
+# python registered (inside the venv) as the kernel "python3" the notebooks name.
+LAB_PORT ?= 8888
+LAB_ARGS ?=
+lab: venv
+	@$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (irl-lab)" >/dev/null
+	@echo ">> JupyterLab on exercises/ (kernel: $(PY)); Ctrl-C twice stops it"
+	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) $(LAB_ARGS)
+
+# --------------------------------------------------------------------- dist
+# dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-exercises.zip; see
+# "Working outside the repository" in README.md for the one-command student install.
+dist: venv
+	@rm -rf dist
+	$(PY) -m pip wheel --disable-pip-version-check -q --no-deps -w dist .
+	$(PY) -m irl_lab.grading bundle -o dist/irl-lab-exercises.zip
+	@ls -l dist
 
 # --------------------------------------------------------------------- book
 # Always a clean build, so the book reflects the current sources and irl_lab.
@@ -101,7 +131,7 @@ bench: venv
 
 # --------------------------------------------------------------------- clean
 clean:
-	rm -rf book/_build .pytest_cache .hypothesis benchmarks/out
+	rm -rf book/_build .pytest_cache .hypothesis benchmarks/out dist build *.egg-info
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean
