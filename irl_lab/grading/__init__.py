@@ -10,5 +10,6 @@ Nothing outside this package imports it, and it imports nothing that runs
 student code except :mod:`irl_lab.grading.sandbox`.
 """
 from .checks import check
+from .notebook import keep_going
 
-__all__ = ["check"]
+__all__ = ["check", "keep_going"]
