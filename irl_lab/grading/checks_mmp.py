@@ -178,9 +178,15 @@ def _judge_lap(case: Case, out: Any) -> Optional[str]:
              "(value or policy iteration with γ)", np.argmax(_augmented(mdp, theta, loss), axis=1)),
         ]
 
-    for message, m in case.memo("lap_mutants", mutants):
-        if np.array_equal(pol, m) and not _optimal(Q, m).all():
-            return message
+    hits = [message for message, m in case.memo("lap_mutants", mutants)
+            if np.array_equal(pol, m) and not _optimal(Q, m).all()]
+    if len(hits) > 1 and hits[0].startswith("that is plain") and hits[1].startswith("you subtracted"):
+        # Where the expert is already optimal for θ alone, subtracting its loss changes nothing:
+        # the two mistakes give the same policy, so name both rather than guess.
+        return ("that is plain planning for θ·φ(s), or you subtracted the loss (on this case both give "
+                "this policy): loss-augmented planning adds the loss to the reward, R(s, a) = θ·φ(s) + l(s, a)")
+    if hits:
+        return hits[0]
     s = int(np.flatnonzero(~ok)[0])
     return (f"not optimal for the loss-augmented reward at state {s} ({int((~ok).sum())} of {S} states): "
             f"another action there has a higher Q-value")
@@ -247,8 +253,15 @@ def _lap_visible() -> list:
     ham[np.arange(6), expert] = 0.0
     ham[5] = 0.0
     rng = _visible_rng("loss_augmented_policy")
-    m1 = random_mdp(rng)
-    t1, l1 = _lap_case(rng, m1, "hamming")
+    for _ in range(200):  # a case on which forgetting and subtracting the loss are told apart
+        m1 = random_mdp(rng)
+        t1, l1 = _lap_case(rng, m1, "hamming")
+        Q = _q_star(m1, _augmented(m1, t1, l1))
+        plain = irl_lab.optimal_policy(m1, theta=t1)
+        minus = irl_lab.optimal_policy(m1, reward=_augmented(m1, t1, l1, -1.0))
+        if (_clear_gaps(Q) and not _optimal(Q, plain).all() and not _optimal(Q, minus).all()
+                and not np.array_equal(plain, minus)):
+            break
     return [
         Case((world, np.array([-0.1, 1.0]), ham), label="the example grid, the expert's Hamming loss"),
         Case((world, np.array([-0.1, 1.0]), np.zeros((6, 4))), label="the example grid, zero loss"),

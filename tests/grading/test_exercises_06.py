@@ -153,3 +153,22 @@ def test_subgradient_judge(seed, n):
         assert "regulariser is missing" in judge(case, data / n)
         msg = judge(case, g + 1.0)
         assert msg and not any(f"{v:.3f}" in msg for v in g), "feedback must not reveal g"
+
+
+def _lap_subtracted(mdp, theta, loss):
+    return irl_lab.optimal_policy(mdp, reward=(mdp.features @ theta)[:, None] - np.asarray(loss, float))
+
+
+def _lap_plain(mdp, theta, loss):
+    return irl_lab.optimal_policy(mdp, theta=theta)
+
+
+def test_visible_feedback_tells_a_subtracted_loss_from_plain_planning():
+    """On the example grid the two mistakes give the same policy (the expert is already optimal for θ),
+    so that case names both; a visible random case tells them apart, and each gets its own diagnosis."""
+    sub = C.check("loss_augmented_policy", _lap_subtracted, quiet=True)
+    plain = C.check("loss_augmented_policy", _lap_plain, quiet=True)
+    sub_text, plain_text = "\n".join(sub.lines), "\n".join(plain.lines)
+    assert "you subtracted the loss: " in sub_text and "you subtracted the loss: " not in plain_text
+    assert "that is plain planning for θ·φ(s): " in plain_text and "that is plain planning for θ·φ(s): " not in sub_text
+    assert sub_text.count("on this case both give this policy") == plain_text.count("on this case both give this policy") == 1
