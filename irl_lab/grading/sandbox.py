@@ -753,6 +753,7 @@ class Session:
         self._poller = None
         self._call_id = 0
         self._pending_traps: list = []
+        self.running_cell: Optional[int] = None  # the top-level cell the child last said it started
 
     # -- lifecycle ---------------------------------------------------------
     def __enter__(self) -> "Session":
@@ -813,8 +814,11 @@ class Session:
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
                         "forbidden": self.forbidden, "functions": self.functions})
             header, _ = self._recv(deadline, phase="startup")
-            while header.get("kind") == "trap":
-                self._pending_traps.append(_clean_trap(header))
+            while header.get("kind") in ("trap", "cell"):
+                if header["kind"] == "cell":
+                    self._note_cell(header.get("index"))
+                else:
+                    self._pending_traps.append(_clean_trap(header))
                 header, _ = self._recv(deadline, phase="startup")
             if header.get("kind") != "ready":
                 raise _Dead("the sandbox broke the grading protocol during start-up "
@@ -899,6 +903,19 @@ class Session:
             self.slot = None
 
     # -- internals ---------------------------------------------------------
+    def _note_cell(self, index: Any) -> None:
+        if isinstance(index, int) and any(c.index == index for c in self.cells):
+            self.running_cell = index
+
+    def _running_cell_text(self) -> str:
+        """' while running code cell 7 (which begins `...`)', or '' if no cell was announced."""
+        if self.running_cell is None:
+            return ""
+        src = next((c.source for c in self.cells if c.index == self.running_cell), "")
+        first = next((ln.strip() for ln in src.split("\n") if ln.strip() and not ln.strip().startswith("#")), "")
+        first = first if len(first) <= 60 else first[:57] + "..."
+        return f" while running code cell {self.running_cell}" + (f" (which begins `{first}`)" if first else "")
+
     def _take_traps(self) -> list:
         t, self._pending_traps = self._pending_traps, []
         return t
@@ -1008,7 +1025,8 @@ class Session:
                 self._drain_output()
                 if phase == "startup":
                     raise _Dead(f"your notebook's top-level code did not finish within "
-                                f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
+                                f"{self.limits.startup_timeout:g} s{self._running_cell_text()} "
+                                "(an infinite loop, or waiting for input?)")
                 raise _Dead(f"timed out after {self.limits.call_timeout:g} s "
                             f"(an infinite loop, or much too slow?)")
             if now - last_watch > 0.25:
@@ -1419,6 +1437,7 @@ def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
                 err["location"] = {"cell": index, "line": int(exc.lineno), "function": "<module>"}
             notes.append({"cell": index, "error": err})
             continue
+        send({"kind": "cell", "index": index})  # so a timeout can name the cell that was running
         try:
             exec(code, ns)
         except BaseException as exc:  # SystemExit, KeyboardInterrupt: keep going

@@ -239,3 +239,12 @@ def test_patching_irl_lab_in_the_sandbox_does_not_change_how_inputs_are_built():
     src = "import irl_lab, numpy as np\nirl_lab.MDP = None\nirl_lab.mdp.MDP = None\ndef f(m):\n    return np.array([m.n_states, m.gamma])\n"
     rep, res, _ = run(src, MDP)
     assert rep.ok and res.status == "ok" and res.value.tolist() == [2, 0.9]
+
+
+def test_a_slow_top_level_names_the_cell_that_was_running():
+    cells = [Cell(1, "import time\ndef f():\n    return 1\n"), Cell(2, "x = 1\n"),
+             Cell(4, "# train for ever\nwhile True:\n    time.sleep(0.01)\n"), Cell(5, "y = 2\n")]
+    with Session(cells, functions=["f"], limits=Limits(call_timeout=1, startup_timeout=1.5)) as s:
+        rep = s.start()
+    assert not rep.ok and "did not finish within 1.5 s while running code cell 4" in rep.failure
+    assert "(which begins `while True:`)" in rep.failure
