@@ -1,10 +1,15 @@
 """Command line: ``python -m irl_lab.grading {grade,gradescope,assign,list,bench,run-autograder}``.
 
-grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv] [--jobs N]
-    Grade notebooks (a folder means every .ipynb below it). Prints a table per
-    submission; on a terminal, also a progress line (quiet when not a TTY or
-    when $CI is set). ``--out`` writes Gradescope's results.json for a single
-    notebook, or {"submissions": {name: results}} for several.
+grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per-function]]
+      [--feedback DIR] [--jobs N] [--quiet]
+    Grade notebooks (a folder means every .ipynb below it; a class folder holds
+    one folder per student, alice/02_policy_value.ipynb). Prints a table per
+    submission, and progress on stderr: a progress line on a terminal, one line
+    per finished submission otherwise (piped, or $CI set); --quiet drops it.
+    ``--out`` writes Gradescope's results.json for a single notebook, or
+    {"submissions": {name: results}} for several. ``--csv`` writes one row per
+    student (a column per exercise, optionally per function, and the total);
+    ``--feedback`` one HTML feedback page per student (see gradebook.py).
 gradescope EXERCISE -o autograder.zip [--secret S]
     Build a Gradescope autograder (setup.sh, run_autograder, the library, a secret).
 assign [EXERCISE...] [--check]
@@ -27,8 +32,11 @@ import time
 from pathlib import Path
 
 
-def _progress_enabled() -> bool:
-    return sys.stderr.isatty() and not os.environ.get("CI")
+def _progress_mode(quiet: bool) -> str:
+    """'line' (one rewritten line, on a terminal), 'log' (a line per submission) or 'off'."""
+    if quiet:
+        return "off"
+    return "line" if sys.stderr.isatty() and not os.environ.get("CI") else "log"
 
 
 def _cmd_grade(args) -> int:
@@ -44,7 +52,7 @@ def _cmd_grade(args) -> int:
         print("no notebooks found", file=sys.stderr)
         return 2
     limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout))
-    show = _progress_enabled()
+    show = _progress_mode(args.quiet)
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
 
@@ -53,9 +61,14 @@ def _cmd_grade(args) -> int:
             state["below"] += 1
         if res.incidents or res.grader_error:
             state["incidents"] += 1
-        if show:
+        if show == "line":
             sys.stderr.write(f"\r\x1b[K[{done}/{total}] graded, {state['below']} below full marks, "
                              f"{state['incidents']} with crashes/timeouts/errors, {time.monotonic() - t0:.0f} s")
+            sys.stderr.flush()
+        elif show == "log":
+            flag = " (crash/timeout/error)" if res.incidents or res.grader_error else ""
+            sys.stderr.write(f"[{done}/{total}] {res.submission} [{res.exercise or '?'}]: {res.score:g}/"
+                             f"{res.max_score:g}{flag}, {time.monotonic() - t0:.0f} s\n")
             sys.stderr.flush()
 
     base = [Path(p) for p in args.paths]
@@ -69,7 +82,7 @@ def _cmd_grade(args) -> int:
         names.append(name)
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
                                  names=names, on_done=on_done)
-    if show:
+    if show == "line":
         sys.stderr.write("\n")
     for res in results:
         print(runner.format_table(res))
@@ -80,8 +93,15 @@ def _cmd_grade(args) -> int:
         else:
             obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
         runner.write_atomic(Path(args.out), runner.dumps(obj))
-    if args.csv:
-        runner.gradebook_csv(results, Path(args.csv))
+    if args.csv or args.feedback:
+        from . import gradebook
+
+        book = gradebook.Gradebook(results)
+        if args.csv:
+            gradebook.write_csv(results, Path(args.csv), per_function=args.per_function)
+        if args.feedback:
+            pages = gradebook.write_feedback(results, Path(args.feedback), book)
+            print(f"wrote {len(pages)} feedback page(s) to {args.feedback}")
     total = sum(r.score for r in results)
     print(f"{len(results)} submission(s), mean {total / len(results):.3g}, "
           f"{time.monotonic() - t0:.1f} s with --jobs {args.jobs}")
@@ -171,7 +191,10 @@ def main(argv=None) -> int:
     g.add_argument("paths", nargs="+", metavar="PATH")
     g.add_argument("--exercise", help="exercise name (default: from the notebook's metadata or file name)")
     g.add_argument("--out", help="write results JSON here")
-    g.add_argument("--csv", help="write a gradebook CSV here")
+    g.add_argument("--csv", help="write the gradebook here: one row per student, a column per exercise, total")
+    g.add_argument("--per-function", action="store_true", help="also a gradebook column per graded function")
+    g.add_argument("--feedback", metavar="DIR", help="write one HTML feedback page per student into DIR")
+    g.add_argument("--quiet", action="store_true", help="no progress on stderr")
     g.add_argument("--jobs", type=int, default=1, help="sandboxes run in parallel (default 1)")
     g.add_argument("--timeout", type=float, default=10.0, help="seconds per graded call (default 10)")
     g.add_argument("--startup-timeout", type=float, default=60.0,

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from . import checks as C
+from .intake import WrongExerciseError, wrong_exercise_message
 from .sandbox import Cell, Limits, Session, SlotPool
 
 __all__ = [
@@ -351,7 +352,11 @@ def _load(path: Path, exercise: Optional[str]):
     if name is None:
         raise NotebookError("cannot tell which exercise it is: name the exercise "
                             f"(one of {', '.join(sorted(C.exercises()))})")
-    return cells, C.exercise(name)
+    ex = C.exercise(name)
+    wrong = wrong_exercise_message([c.source for c in cells], meta_name, ex)
+    if wrong:
+        raise WrongExerciseError(wrong)
+    return cells, ex
 
 
 def _failed_result(display: str, ex: Optional[C.Exercise], message: str) -> SubmissionResult:
@@ -392,9 +397,9 @@ def grade_paths(
     for i, (p, display) in enumerate(zip(paths, names)):
         try:
             cells, ex = _load(p, exercise)
-        except (NotebookError, KeyError) as exc:
+        except (NotebookError, KeyError, WrongExerciseError) as exc:
             ex = C.exercises().get(exercise) if exercise else None
-            msg = f"could not read the submission {p.name}: {exc}"
+            msg = str(exc) if isinstance(exc, WrongExerciseError) else f"could not read the submission {p.name}: {exc}"
             results[i] = _failed_result(display, ex, msg)
             continue
         pending[i] = {"ex": ex, "parts": [None] * len(ex.functions), "left": len(ex.functions),

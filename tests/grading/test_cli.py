@@ -35,16 +35,20 @@ def test_grade_a_folder_writes_tables_json_and_csv_and_matches_in_process_gradin
                                  "--jobs", "2", "--timeout", str(LIMITS.call_timeout)],
                           env=_env(IRL_LAB_GRADING_SECRET=secret), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "\r" not in proc.stderr, "no progress line when stderr is not a terminal"
+    assert "\r" not in proc.stderr, "no rewritten progress line when stderr is not a terminal"
+    progress = [ln for ln in proc.stderr.splitlines() if ln.startswith("[")]
+    assert len(progress) == 3 and progress[-1].startswith("[3/3] "), proc.stderr
     for name in ("alice.ipynb", "bob.ipynb", "carol.ipynb"):
         assert f"== {name} [{EXERCISE}]" in proc.stdout
-    full = C.exercise(EXERCISE).points
+    ex = C.exercise(EXERCISE)
+    full, occ = ex.points, ex.function("occupancy_measure").points  # bob's occupancy measure is transposed
     obj = json.loads(out.read_text())
     assert {k: v["score"] for k, v in obj["submissions"].items()} == {
-        "alice.ipynb": full, "bob.ipynb": full - 5, "carol.ipynb": 0}
-    rows = list(csv.DictReader(gb.open()))
-    assert [r["submission"] for r in rows] == ["alice.ipynb", "bob.ipynb", "carol.ipynb"]
-    assert rows[1]["occupancy_measure: deterministic policies"] == "0" and rows[0]["score"] == f"{full:g}"
+        "alice.ipynb": full, "bob.ipynb": full - occ, "carol.ipynb": 0}
+    rows = list(csv.DictReader(gb.open(encoding="utf-8-sig")))
+    assert [r["student"] for r in rows] == ["alice", "bob", "carol"]
+    assert [r[EXERCISE] for r in rows] == [f"{full:g}", f"{full - occ:g}", "0"]
+    assert [r["total"] for r in rows] == [r[EXERCISE] for r in rows]
     # The same secret in another process gives the same results (timings aside).
     again = grade(sorted(folder.iterdir()), secret=secret.encode(), names=["alice.ipynb", "bob.ipynb", "carol.ipynb"])
     mine = {"submissions": {r.submission: runner.results_json(r) for r in again}}
@@ -67,12 +71,18 @@ def test_grade_shows_progress_on_a_terminal_and_writes_gradescope_json_for_one_n
     assert "[1/1] graded, 1 below full marks, 0 with crashes/timeouts/errors" in term.getvalue()
     assert "policy_value: random MDPs and rewards" in capsys.readouterr().out
     obj = json.loads(out.read_text())
-    assert obj["score"] == C.exercise(EXERCISE).points - 3 and "tests" in obj
+    ex = C.exercise(EXERCISE)
+    assert obj["score"] == ex.points - ex.function("policy_value").points and "tests" in obj
     monkeypatch.setenv("CI", "true")
     term.seek(0)
     term.truncate()
     assert main(["grade", str(nb), "--exercise", EXERCISE]) == 0
-    assert term.getvalue() == "", "quiet in CI logs"
+    log = term.getvalue()
+    assert "\r" not in log and log.startswith("[1/1] ") and "dave.ipynb [02_policy_value]: " in log, "a plain line per submission in CI logs"
+    term.seek(0)
+    term.truncate()
+    assert main(["grade", str(nb), "--exercise", EXERCISE, "--quiet"]) == 0
+    assert term.getvalue() == ""
 
 
 def test_assign_check_list_and_usage_errors(tmp_path, capsys):
