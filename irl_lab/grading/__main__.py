@@ -10,8 +10,9 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     {"submissions": {name: results}} for several. ``--csv`` writes one row per
     student (a column per exercise, optionally per function, and the total);
     ``--feedback`` one HTML feedback page per student (see gradebook.py).
-gradescope EXERCISE -o autograder.zip [--secret S]
-    Build a Gradescope autograder (setup.sh, run_autograder, the library, a secret).
+gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/gradescope.toml]
+    Build a Gradescope autograder (setup.sh, run_autograder, the library, the
+    lock, a secret, each check's visibility from the instructor's settings).
 assign [EXERCISE...] [--check]
     Generate student notebooks from solution sources; --check only reports
     (exit 1) which are out of date.
@@ -111,7 +112,12 @@ def _cmd_grade(args) -> int:
 def _cmd_gradescope(args) -> int:
     from .gradescope import build_autograder
 
-    origin = build_autograder(args.exercise, Path(args.output), secret=args.secret)
+    try:
+        origin = build_autograder(args.exercise, Path(args.output), secret=args.secret,
+                                  config=Path(args.config) if args.config else None)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     print(f"wrote {args.output} for {args.exercise}; secret: {origin}")
     return 0
 
@@ -204,6 +210,8 @@ def main(argv=None) -> int:
     s.add_argument("exercise")
     s.add_argument("-o", "--output", default="autograder.zip")
     s.add_argument("--secret", help="seed secret for the hidden cases (default: $IRL_LAB_GRADING_SECRET or random)")
+    s.add_argument("--config", help="the instructor's settings (default exercises/gradescope.toml): "
+                   "per-check visibility")
     s.set_defaults(func=_cmd_gradescope)
     a = sub.add_parser("assign", help="generate student notebooks from solution sources")
     a.add_argument("exercises", nargs="*")

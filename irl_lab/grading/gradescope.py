@@ -34,25 +34,50 @@ _REPO = _PACKAGE.parent
 _RUNTIME = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "nbformat", "jupytext", "psutil")
 
 SETUP_SH = """#!/usr/bin/env bash
-# Gradescope runs this once, as root, while it builds the autograder image.
+# Gradescope runs this once, as root, while it builds the autograder image: on its
+# Ubuntu 20.04, 22.04 or 24.04 base. Python 3.11 comes from, in this order:
+#   1. a python3.11 already installed (with venv and ensurepip);
+#   2. apt, where python3.11 is a package (Ubuntu 22.04);
+#   3. uv from PyPI (pinned) installing a pinned CPython 3.11 (Ubuntu 20.04 and 24.04).
+# The runtime is installed with every transitive version pinned by the course's lock.
+# IRL_LAB_AUTOGRADER_ROOT moves /autograder (the tests run this in a simulated layout).
 set -euxo pipefail
-cd /autograder/source
+ROOT="${IRL_LAB_AUTOGRADER_ROOT:-/autograder}"
+UV_VERSION=@UV_VERSION@
+PYTHON_VERSION=@PYTHON_VERSION@
+cd "$ROOT/source"
 export DEBIAN_FRONTEND=noninteractive
-if ! command -v python3.11 >/dev/null 2>&1; then
+have_python311() { command -v python3.11 >/dev/null 2>&1 && python3.11 -c "import ensurepip, venv" >/dev/null 2>&1; }
+if have_python311; then
+  echo "setup.sh: using the installed $(command -v python3.11)"
+  python3.11 -m venv "$ROOT/venv"
+else
   apt-get update
-  apt-get install -y --no-install-recommends python3.11 python3.11-venv
+  if apt-cache show python3.11 python3.11-venv >/dev/null 2>&1; then
+    echo "setup.sh: python3.11 from apt"
+    apt-get install -y --no-install-recommends python3.11 python3.11-venv
+    python3.11 -m venv "$ROOT/venv"
+  else
+    echo "setup.sh: no python3.11 package here; CPython $PYTHON_VERSION through uv $UV_VERSION"
+    apt-get install -y --no-install-recommends python3 python3-venv ca-certificates
+    python3 -m venv "$ROOT/uv-tool"
+    "$ROOT/uv-tool/bin/pip" install --no-cache-dir "uv==$UV_VERSION"
+    export UV_PYTHON_INSTALL_DIR="$ROOT/python"
+    "$ROOT/uv-tool/bin/uv" python install "$PYTHON_VERSION"
+    "$ROOT/uv-tool/bin/uv" venv --seed --python "$PYTHON_VERSION" "$ROOT/venv"
+  fi
 fi
-python3.11 -m venv /autograder/venv
-/autograder/venv/bin/pip install --no-cache-dir --upgrade pip
-/autograder/venv/bin/pip install --no-cache-dir -r requirements.txt
+"$ROOT/venv/bin/python" -m pip install --no-cache-dir --upgrade pip
+"$ROOT/venv/bin/python" -m pip install --no-cache-dir -r requirements.txt -c constraints.txt
 # One unprivileged user per sandbox slot (the grader also creates them on demand).
 for name in irl_lab_student irl_lab_student1; do
   id -u "$name" >/dev/null 2>&1 || useradd --system --no-create-home --home-dir /nonexistent \\
       --shell /usr/sbin/nologin --user-group "$name"
 done
 # The sandbox user must read the library and the interpreter, never the secret.
-chmod -R a+rX /autograder/source /autograder/venv
-chmod 600 /autograder/source/grading_secret
+chmod -R a+rX "$ROOT/source" "$ROOT/venv"
+if [ -d "$ROOT/python" ]; then chmod -R a+rX "$ROOT/python"; fi
+chmod 600 "$ROOT/source/grading_secret"
 """
 
 RUN_AUTOGRADER = """#!/usr/bin/env bash
@@ -75,7 +100,11 @@ exit 0
 """
 
 
-def _requirements() -> str:
+#: The CPython that setup.sh installs through uv where apt has no python3.11.
+PYTHON_VERSION = "3.11.18"
+
+
+def _pins() -> dict:
     env = _REPO / "environment.txt"
     pins = {}
     if env.exists():
@@ -83,7 +112,24 @@ def _requirements() -> str:
             line = line.strip()
             if "==" in line and not line.startswith("#"):
                 pins[line.split("==")[0].strip().lower()] = line
+    return pins
+
+
+def _requirements() -> str:
+    pins = _pins()
     return "".join(pins.get(p, p) + "\n" for p in _RUNTIME)
+
+
+def _constraints() -> bytes:
+    """environment.lock: every transitive pin, so Gradescope resolves what CI and students do."""
+    return (_REPO / "environment.lock").read_bytes()
+
+
+def setup_sh() -> str:
+    uv = _pins().get("uv", "uv==").split("==")[1]
+    if not uv:
+        raise ValueError("environment.txt must pin uv (setup.sh installs it where apt has no python3.11)")
+    return SETUP_SH.replace("@UV_VERSION@", uv).replace("@PYTHON_VERSION@", PYTHON_VERSION)
 
 
 def _entry(name: str, mode: int) -> zipfile.ZipInfo:
@@ -93,15 +139,21 @@ def _entry(name: str, mode: int) -> zipfile.ZipInfo:
     return info
 
 
-def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None) -> str:
+def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None,
+                     config: Optional[Path] = None) -> str:
     """Write the Gradescope zip for ``exercise`` to ``out``; return where its secret came from.
 
     The secret is ``secret``, else ``$IRL_LAB_GRADING_SECRET``, else a fresh
     random one that exists only inside the zip. Only the library travels (no
     solution, no tests): everything but the secret is readable in the sandbox.
+    Each check's Gradescope visibility comes from ``config`` (default
+    ``exercises/gradescope.toml``; see :mod:`irl_lab.grading.visibility`).
     """
     C.exercise(exercise)  # fail early on an unknown name
     import os
+
+    from . import visibility
+    shown = visibility.resolve(exercise, visibility.load(config))
 
     if secret:
         origin = "given"
@@ -115,10 +167,12 @@ def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None) 
         if p.is_file() and "__pycache__" not in rel.parts and p.suffix not in (".pyc", ".pyo"):
             files.append((rel.as_posix(), p.read_bytes(), 0o644))
     files += [
-        ("setup.sh", SETUP_SH.encode(), 0o755),
+        ("setup.sh", setup_sh().encode(), 0o755),
         ("run_autograder", RUN_AUTOGRADER.encode(), 0o755),
         ("requirements.txt", _requirements().encode(), 0o644),
-        ("autograder.json", (json.dumps({"exercise": exercise}, sort_keys=True) + "\n").encode(), 0o644),
+        ("constraints.txt", _constraints(), 0o644),
+        ("autograder.json", (json.dumps({"exercise": exercise, "visibility": shown}, sort_keys=True,
+                                        ensure_ascii=False) + "\n").encode(), 0o644),
         ("grading_secret", (secret + "\n").encode(), 0o600),
     ]
     buf = io.BytesIO()
@@ -147,7 +201,8 @@ def run_autograder(root: Path) -> int:
 
     root = Path(root)
     source = root / "source"
-    exercise = json.loads((source / "autograder.json").read_text())["exercise"]
+    config = json.loads((source / "autograder.json").read_text(encoding="utf-8"))
+    exercise = config["exercise"]
     secret = (source / "grading_secret").read_bytes().strip()
     results = root / "results"
     results.mkdir(parents=True, exist_ok=True)
@@ -158,6 +213,9 @@ def run_autograder(root: Path) -> int:
         res = grade_paths([nb], exercise=exercise, secret=secret, names=[nb.name], jobs=2)[0]
         if note:
             res.notes.insert(0, note)
-    write_atomic(results / "results.json", dumps(results_json(res)))
+    from . import visibility
+
+    obj = visibility.apply(results_json(res), config.get("visibility", {}))
+    write_atomic(results / "results.json", dumps(obj))
     print(format_table(res))  # Gradescope keeps stdout for the instructor
     return 0

@@ -14,7 +14,7 @@ import pytest
 from irl_lab.grading import checks as C
 from irl_lab.grading.gradescope import build_autograder, run_autograder
 
-from ._support import EXERCISE, SOLUTION, STUDENT, SUBMISSIONS, WorldReadableDir, notebook_from
+from ._support import EXERCISE, REPO, SOLUTION, STUDENT, SUBMISSIONS, WorldReadableDir, notebook_from
 
 VISIBILITY = {"hidden", "after_due_date", "after_published", "visible"}
 SECRET = "gradescope-test-secret"
@@ -52,7 +52,11 @@ def test_zip_layout_is_gradescopes_and_carries_no_solution(package, tmp_path):
         assert mode["setup.sh"] == 0o755 and mode["run_autograder"] == 0o755
         assert mode["grading_secret"] == 0o600
         assert z.read("grading_secret").decode().strip() == SECRET
-        assert json.loads(z.read("autograder.json")) == {"exercise": EXERCISE}
+        meta = json.loads(z.read("autograder.json"))
+        assert meta["exercise"] == EXERCISE
+        checks = [f"{f.name}: {c.title}" for f in C.exercise(EXERCISE).functions for c in f.checks]
+        assert meta["visibility"] == {name: "after_due_date" for name in checks}, "the default"
+        assert z.read("constraints.txt") == (REPO / "environment.lock").read_bytes()
         assert "irl_lab/grading/sandbox.py" in infos and "irl_lab/__init__.py" in infos
         assert not any(n.startswith(("tests/", "exercises/")) or "solution" in n or "__pycache__" in n
                        for n in infos)
@@ -100,6 +104,8 @@ def test_run_autograder_grades_the_solution_with_the_packaged_library(package):
     assert obj["score"] == C.exercise(EXERCISE).points
     assert len(obj["tests"]) == sum(len(f.checks) for f in C.exercise(EXERCISE).functions)
     assert all(t["status"] == "passed" for t in obj["tests"])
+    assert {t["visibility"] for t in obj["tests"]} == {"after_due_date"}
+    assert "shown after the due date" in obj["output"] and f"{obj['score']:g}" not in obj["output"].split("\n")[0]
 
 
 def test_a_hostile_submission_cannot_forge_results_or_read_the_secret(package):
