@@ -2,7 +2,7 @@
 #
 #   make venv    create .venv (python3.11) and install environment.lock + irl_lab (editable)
 #   make lab     start JupyterLab on exercises/ with the course's kernel (the venv's python)
-#   make dist    a wheel of irl_lab and a bundle of the six student notebooks, in dist/
+#   make dist    a wheel of irl_lab and the course zip for students (notebooks, install.py)
 #   make lock    re-resolve environment.lock (every transitive pin) from environment.txt
 #   make book    build the book from a clean state into book/_build/html (fails on any
 #                cell error or Sphinx warning) and print the build time
@@ -75,12 +75,13 @@ lab: venv
 	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) $(LAB_ARGS)
 
 # --------------------------------------------------------------------- dist
-# dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-exercises.zip; see
-# "Working outside the repository" in README.md for the one-command student install.
+# dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-course.zip (the wheel, the six
+# notebooks, install.py); see "Working outside the repository" in README.md.
 dist: venv
-	@rm -rf dist
-	$(PY) -m pip wheel --disable-pip-version-check -q --no-deps -w dist .
-	$(PY) -m irl_lab.grading bundle -o dist/irl-lab-exercises.zip
+	@rm -rf dist build
+	$(PY) -m pip wheel --disable-pip-version-check -q --no-deps --no-build-isolation -w dist .
+	@rm -rf build
+	$(PY) -m irl_lab.grading bundle -o dist/irl-lab-course.zip --wheel $$(ls dist/irl_lab-*.whl)
 	@ls -l dist
 
 # --------------------------------------------------------------------- book

@@ -18,6 +18,9 @@ assign [EXERCISE...] [--check]
     (exit 1) which are out of date.
 list
     The exercises, their graded functions and checks.
+bundle --wheel dist/irl_lab-*.whl [-o dist/irl-lab-course.zip]
+    The course zip for students outside the repository: the wheel, the six
+    notebooks, install.py (the one-command install) and the pinned runtime.
 bench [--exercise NAME] [--copies 50] [--jobs 2]
     Time the command line on one solution notebook and on a batch of copies.
 
@@ -184,6 +187,18 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_bundle(args) -> int:
+    from .bundle import build_bundle
+
+    try:
+        names = build_bundle(Path(args.output), Path(args.wheel))
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(f"wrote {args.output}: {len(names)} files ({sum(n.endswith('.ipynb') for n in names)} notebooks)")
+    return 0
+
+
 def _cmd_run_autograder(args) -> int:
     from .gradescope import run_autograder
 
@@ -223,6 +238,10 @@ def main(argv=None) -> int:
     b.add_argument("--copies", type=int, default=50)
     b.add_argument("--jobs", type=int, default=2)
     b.set_defaults(func=_cmd_bench)
+    d = sub.add_parser("bundle", help="the course zip for students outside the repository (make dist)")
+    d.add_argument("-o", "--output", default="dist/irl-lab-course.zip")
+    d.add_argument("--wheel", required=True, help="the irl_lab wheel to put in it")
+    d.set_defaults(func=_cmd_bundle)
     r = sub.add_parser("run-autograder", help=argparse.SUPPRESS)
     r.add_argument("--root", default="/autograder")
     r.set_defaults(func=_cmd_run_autograder)
