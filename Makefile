@@ -72,7 +72,8 @@ LAB_ARGS ?=
 lab: venv
 	@$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (irl-lab)" >/dev/null
 	@echo ">> JupyterLab on exercises/ (kernel: $(PY)); Ctrl-C twice stops it"
-	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) $(LAB_ARGS)
+	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) \
+	  $$([ "$$(id -u)" -eq 0 ] && echo --allow-root) $(LAB_ARGS)
 
 # --------------------------------------------------------------------- dist
 # dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-course.zip (the wheel, the six
