@@ -17,6 +17,15 @@ parts:
       - file: 05_max_margin_irl
       - file: 06_maximum_margin_planning
       - file: 07_conclusion
+  - caption: Exercises
+    numbered: false
+    chapters:
+      - file: exercises/01_imitation_learning
+      - file: exercises/02_policy_value
+      - file: exercises/03_max_margin_objective
+      - file: exercises/04_svm_analogy
+      - file: exercises/05_max_margin_irl
+      - file: exercises/06_maximum_margin_planning
   - caption: Back matter
     numbered: false
     chapters:

@@ -10,7 +10,7 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     {"submissions": {name: results}} for several. ``--csv`` writes one row per
     student (a column per exercise, optionally per function, and the total);
     ``--feedback`` one HTML feedback page per student (see gradebook.py).
-gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/gradescope.toml]
+gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/course.toml]
     Build a Gradescope autograder (setup.sh, run_autograder, the library, the
     lock, a secret, each check's visibility from the instructor's settings).
 assign [EXERCISE...] [--check]
@@ -225,7 +225,7 @@ def main(argv=None) -> int:
     s.add_argument("exercise")
     s.add_argument("-o", "--output", default="autograder.zip")
     s.add_argument("--secret", help="seed secret for the hidden cases (default: $IRL_LAB_GRADING_SECRET or random)")
-    s.add_argument("--config", help="the instructor's settings (default exercises/gradescope.toml): "
+    s.add_argument("--config", help="the instructor's settings (default exercises/course.toml): "
                    "per-check visibility")
     s.set_defaults(func=_cmd_gradescope)
     a = sub.add_parser("assign", help="generate student notebooks from solution sources")

@@ -147,7 +147,7 @@ def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None,
     random one that exists only inside the zip. Only the library travels (no
     solution, no tests): everything but the secret is readable in the sandbox.
     Each check's Gradescope visibility comes from ``config`` (default
-    ``exercises/gradescope.toml``; see :mod:`irl_lab.grading.visibility`).
+    ``exercises/course.toml``; see :mod:`irl_lab.grading.visibility`).
     """
     C.exercise(exercise)  # fail early on an unknown name
     import os

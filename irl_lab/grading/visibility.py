@@ -1,6 +1,6 @@
 """Who sees which check's result on Gradescope, and when: the instructor's visibility setting.
 
-The setting lives in ``exercises/gradescope.toml`` (or the file given to
+The setting lives in ``exercises/course.toml`` (or the file given to
 ``python -m irl_lab.grading gradescope --config``)::
 
     [visibility]
@@ -30,7 +30,7 @@ __all__ = ["VALUES", "DEFAULT", "CONFIG", "load", "resolve", "apply"]
 
 VALUES = ("visible", "after_due_date", "after_published", "hidden")
 DEFAULT = "after_due_date"
-CONFIG = Path(__file__).resolve().parents[2] / "exercises" / "gradescope.toml"
+CONFIG = Path(__file__).resolve().parents[2] / "exercises" / "course.toml"
 
 
 def load(path: Optional[Path] = None) -> dict:

@@ -8,9 +8,15 @@ import nbformat
 import pytest
 
 from irl_lab.grading import checks as C
+from pathlib import Path
+
 from irl_lab.grading.assign import (
+    BOOK_DIR,
+    LOCAL_BOOK,
     SolutionMarkerError,
     assign,
+    book_path,
+    book_url,
     solution_names,
     solution_path,
     strip_solutions,
@@ -73,8 +79,35 @@ def test_exercise_defines_every_graded_function_links_its_chapter_and_checks(nam
     for f in ex.functions:
         assert re.search(rf"^def {f.name}\(", code, flags=re.M), f.name
         assert f"check({f.name})" in code, f"no visible check cell for {f.name}"
-    assert ex.chapter in text
+    chapter = Path(ex.chapter).stem
     assert (EXERCISES / ex.chapter).exists()
+    assert f"]({book_url()}/{chapter}.html)" in text, "the chapter's HTML page, not its Markdown source"
+    assert "../book/" not in text.replace(LOCAL_BOOK, "")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_books_copy_is_the_student_notebook_unexecuted_with_cross_references(name):
+    student = nbformat.reads(student_path(name).read_text(encoding="utf-8"), 4)
+    book = nbformat.reads(book_path(name).read_text(encoding="utf-8"), 4)
+    assert book.metadata["mystnb"] == {"execution_mode": "off"}, "its stubs raise: never executed"
+    code = [c.source for c in student.cells if c.cell_type == "code"]
+    assert [c.source for c in book.cells if c.cell_type == "code"] == code
+    text = "\n".join(c.source for c in book.cells if c.cell_type == "markdown")
+    chapter = Path(C.exercise(name).chapter).stem if name in C.exercises() else name
+    assert f"](../{chapter}.md)" in text and "download button" in text
+    assert (BOOK_DIR / f"{chapter}.md").exists()
+    toc = (BOOK_DIR / "_toc.yml").read_text()
+    assert f"file: exercises/{name}\n" in toc, "the Exercises part of the book lists it"
+    assert f"{{doc}}`exercises/{name}`" in (BOOK_DIR / f"{chapter}.md").read_text(), "its chapter links to it"
+
+
+def test_chapter_links_follow_the_books_published_address(tmp_path):
+    assert book_url(tmp_path) == LOCAL_BOOK
+    (tmp_path / "_config.yml").write_text('html:\n  baseurl: "https://course.example.org/irl/"\n')
+    assert book_url(tmp_path) == "https://course.example.org/irl"
+    src = solution_path("02_policy_value").read_text(encoding="utf-8")
+    nb = student_notebook(src, "02_policy_value", links=book_url(tmp_path))
+    assert "](https://course.example.org/irl/02_policy_value.html)" in nb
 
 
 def test_strip_solutions_keeps_indentation_and_code_around():
