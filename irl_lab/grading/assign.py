@@ -143,7 +143,7 @@ def student_notebook(source_text: str, name: str, *, links: Optional[str] = None
         # (`make book` puts it in place of this copy's source).
         out.metadata["mystnb"] = {"execution_mode": "off"}
         intro = nbformat.v4.new_markdown_cell(
-            "```{note}\nThis is the student notebook of this exercise, shown here unexecuted. Download it "
+            "```{note}\n:class: irl-exercise-page\nThis is the student notebook of this exercise, shown here unexecuted. Download it "
             "with the download button at the top of the page (`.ipynb`), open it in JupyterLab "
             "(`make lab` in the repository) and work through it there.\n```")
         intro["id"] = "book-note"
