@@ -100,9 +100,13 @@ def _cmd_grade(args) -> int:
     if args.csv or args.feedback:
         from . import gradebook
 
-        book = gradebook.Gradebook(results)
+        from . import checks as C
+        from .intake import student_for
+
+        students = [student_for(p, base, list(C.exercises())) for p in paths]
+        book = gradebook.Gradebook(results, students)
         if args.csv:
-            gradebook.write_csv(results, Path(args.csv), per_function=args.per_function)
+            gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
         if args.feedback:
             pages = gradebook.write_feedback(results, Path(args.feedback), book)
             print(f"wrote {len(pages)} feedback page(s) to {args.feedback}")

@@ -40,10 +40,12 @@ def _fmt(x: float) -> str:
 class Gradebook:
     """Submission results grouped by student and exercise."""
 
-    def __init__(self, results: Sequence):
+    def __init__(self, results: Sequence, students: Optional[Sequence[str]] = None):
+        """``students[i]`` is whose ``results[i]`` is (default: :func:`intake.student_of` its name)."""
         self.by_student: dict = {}
-        for r in results:
-            self.by_student.setdefault(student_of(r.submission), {}).setdefault(r.exercise, []).append(r)
+        students = list(students) if students is not None else [student_of(r.submission) for r in results]
+        for r, who in zip(results, students):
+            self.by_student.setdefault(who, {}).setdefault(r.exercise, []).append(r)
         names = {r.exercise for r in results if r.exercise}
         self.exercises = [C.exercise(n) for n in sorted(names)]
 
@@ -90,11 +92,12 @@ class Gradebook:
         return out
 
 
-def write_csv(results: Sequence, path: Path, *, per_function: bool = False) -> Gradebook:
+def write_csv(results: Sequence, path: Path, *, per_function: bool = False,
+              gb: Optional[Gradebook] = None) -> Gradebook:
     """One row per student (see the module docstring); returns the gradebook."""
     from .runner import write_atomic
 
-    gb = Gradebook(results)
+    gb = gb or Gradebook(results)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\r\n")  # RFC 4180, as spreadsheets write it
     w.writerow(gb.header(per_function))

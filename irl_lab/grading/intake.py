@@ -8,7 +8,7 @@ import ast
 from pathlib import Path
 from typing import Optional, Sequence
 
-__all__ = ["WrongExerciseError", "wrong_exercise_message", "student_of"]
+__all__ = ["WrongExerciseError", "wrong_exercise_message", "student_of", "student_for"]
 
 
 class WrongExerciseError(ValueError):
@@ -48,6 +48,24 @@ def wrong_exercise_message(sources: Sequence[str], meta_name: Optional[str], ex)
             f"{ex.name} ({ex.title}), and the notebook defines none of its functions "
             f"({', '.join(f.name for f in ex.functions)}). Did you upload the wrong notebook? "
             f"Submit your {ex.name}.ipynb.")
+
+
+def student_for(path: Path, folders: Sequence[Path], exercises: Sequence[str] = ()) -> str:
+    """The student a notebook belongs to, given the folders named on the command line.
+
+    Below a named folder: the first folder under it (``class/alice/...`` is
+    alice's), or the file's stem if it lies directly in it (``class/bob.ipynb``).
+    A notebook named on its own: its stem, unless the stem is an exercise's name
+    (``alice/02_policy_value.ipynb``), then the folder it is in.
+    """
+    path = Path(path)
+    for base in folders:
+        base = Path(base)
+        if base.is_dir() and base in path.parents:
+            return student_of(path.relative_to(base).as_posix())
+    if any(e in path.stem for e in exercises) and path.parent.name:
+        return path.parent.name
+    return path.stem
 
 
 def student_of(name: str) -> str:

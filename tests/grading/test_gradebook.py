@@ -104,6 +104,12 @@ def test_students_and_best_of_several_notebooks():
     assert intake.student_of("alice/02_policy_value.ipynb") == "alice"
     assert intake.student_of("alice/week2/try.ipynb") == "alice"
     assert intake.student_of("bob.ipynb") == "bob"
+    from pathlib import Path
+
+    names = [E2.name, E5.name]
+    assert intake.student_for(Path("/c/alice/x/02.ipynb"), [Path("/")], names) == "c"
+    assert intake.student_for(Path("/c/alice/02_policy_value.ipynb"), [], names) == "alice"
+    assert intake.student_for(Path("/c/alice/my_work.ipynb"), [], names) == "my_work"
     from irl_lab.grading.runner import CheckResult, SubmissionResult
 
     def res(name, score):
