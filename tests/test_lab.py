@@ -1,15 +1,16 @@
-"""A student's first minutes, in a real browser: JupyterLab (as ``make lab`` starts it) opens a
-student notebook, runs every cell, and the page shows each check()'s feedback.
+"""A student's first minutes, in a real browser: ``make lab`` starts JupyterLab on exercises/,
+Chromium opens a student notebook, runs every cell, and the page shows each check()'s feedback.
 
-JupyterLab runs headless on 127.0.0.1 with a random token, on a copy of the notebook (so its
-autosave never touches exercises/), with its own config and runtime folders; Chromium is
-confined to loopback as in tests/book/test_browser.py.
+JupyterLab runs headless on 127.0.0.1 with a random token, its own config, runtime and user
+settings (autosave off, so exercises/ is never written); Chromium is confined to loopback as
+in tests/book/test_browser.py.
 """
 from __future__ import annotations
 
 import os
 import secrets
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -37,23 +38,26 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    jupyter = Path(sys.executable).with_name("jupyter")
-    if not jupyter.exists():
-        pytest.fail(f"{jupyter} is missing: JupyterLab is pinned in environment.txt, run `make venv`")
+    """``make lab`` itself, on exercises/, with a token, autosave off and private settings."""
+    if shutil.which("make") is None or not (REPO / ".venv" / "bin" / "jupyter").exists():
+        pytest.fail("`make lab` needs GNU make and the venv's JupyterLab (pinned in environment.txt): run `make venv`")
     work = tmp_path_factory.mktemp("lab")
-    (work / "notebooks").mkdir()
-    shutil.copy(REPO / "exercises" / f"{EXERCISE}.ipynb", work / "notebooks")
+    settings = work / "settings" / "@jupyterlab" / "docmanager-extension"
+    settings.mkdir(parents=True)
+    (settings / "plugin.jupyterlab-settings").write_text('{"autosave": false}')  # exercises/ stays untouched
+    before = (REPO / "exercises" / f"{EXERCISE}.ipynb").read_bytes()
+    checkpoints = REPO / "exercises" / ".ipynb_checkpoints"
+    had_checkpoints = checkpoints.exists()
     port, token = _free_port(), secrets.token_hex(16)
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("IRL_LAB_", "JUPYTER"))}
-    env.update(JUPYTER_CONFIG_DIR=str(work / "config"), JUPYTER_RUNTIME_DIR=str(work / "runtime"),
-               JUPYTER_PREFER_ENV_PATH="1", MPLBACKEND="Agg")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("IRL_LAB_", "JUPYTER", "MAKE"))}
+    env.update(JUPYTER_CONFIG_DIR=str(work / "config"), JUPYTER_RUNTIME_DIR=str(work / "runtime"), MPLBACKEND="Agg")
+    args = (f"--no-browser --port-retries=0 --IdentityProvider.token={token} --LabApp.expose_app_in_browser=True "
+            f"--LabApp.news_url= --LabApp.user_settings_dir={work / 'settings'} "
+            f"--LabApp.workspaces_dir={work / 'workspaces'}")
     t0 = time.monotonic()
-    proc = subprocess.Popen(
-        [str(jupyter), "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}", "--port-retries=0",
-         f"--IdentityProvider.token={token}", f"--notebook-dir={work / 'notebooks'}",
-         "--LabApp.expose_app_in_browser=True", "--LabApp.news_url=", "--ServerApp.open_browser=False"]
-        + (["--allow-root"] if os.geteuid() == 0 else []),
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=work)
+    proc = subprocess.Popen(["make", "--no-print-directory", "lab", f"LAB_PORT={port}", f"LAB_ARGS={args}"],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
     base = f"http://127.0.0.1:{port}"
     try:
         while True:
@@ -63,16 +67,22 @@ def lab(tmp_path_factory):
             except OSError:
                 if proc.poll() is not None or time.monotonic() - t0 > TIMEOUT:
                     out = proc.stdout.read().decode(errors="replace") if proc.poll() is not None else ""
-                    pytest.fail(f"JupyterLab did not start within {TIMEOUT} s: {out[-2000:]}")
+                    pytest.fail(f"make lab: no JupyterLab within {TIMEOUT} s: {out[-2000:]}")
                 time.sleep(0.2)
         yield {"base": base, "token": token, "started_in": time.monotonic() - t0}
     finally:
-        proc.terminate()
+        os.killpg(proc.pid, signal.SIGTERM)  # make and the server it started, nothing else
         try:
             proc.wait(timeout=15)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        if not had_checkpoints:  # JupyterLab makes one when it opens a notebook
+            shutil.rmtree(checkpoints, ignore_errors=True)
+        after = (REPO / "exercises" / f"{EXERCISE}.ipynb").read_bytes()
+        if after != before:
+            (REPO / "exercises" / f"{EXERCISE}.ipynb").write_bytes(before)
+            pytest.fail("JupyterLab wrote to exercises/ (autosave should be off in the test)")
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +132,11 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
           "the notebook to open with an idle kernel")
     kernel = driver.execute_script("return window.jupyterapp.shell.currentWidget.sessionContext.session.kernel.name")
     assert kernel == "python3"
+    import json
+
+    specs = json.loads(urllib.request.urlopen(f"{lab['base']}/api/kernelspecs?token={lab['token']}").read())
+    argv0 = specs["kernelspecs"]["python3"]["spec"]["argv"][0]
+    assert Path(argv0).resolve() == (REPO / ".venv" / "bin" / "python").resolve(), f"the course's kernel, not {argv0}"
     driver.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells')")
     n_code = driver.execute_script("return document.querySelectorAll('.jp-Notebook .jp-CodeCell').length")
     assert n_code > 5
@@ -138,4 +153,4 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
         assert f"{gf.name}: 0/" in text, f"no check() feedback for {gf.name} on the page"
     assert "not implemented yet (it raises NotImplementedError)" in text
     assert "⚠ not implemented yet" in text
-    print(f"JupyterLab answered after {lab['started_in']:.1f} s")
+    print(f"make lab: JupyterLab answered after {lab['started_in']:.1f} s")
