@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -20,9 +21,14 @@ from ._support import REPO
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                    "--disable-pip-version-check", "-w", str(out), str(REPO)], check=True, cwd=out,
-                   capture_output=True, timeout=300)
+    leftovers = [p for p in (REPO / "build", REPO / "irl_lab.egg-info") if not p.exists()]
+    try:
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                        "--disable-pip-version-check", "-w", str(out), str(REPO)], check=True, cwd=out,
+                       capture_output=True, timeout=300)
+    finally:  # setuptools builds in the source tree: leave it as it was
+        for p in leftovers:
+            shutil.rmtree(p, ignore_errors=True)
     (w,) = out.glob("irl_lab-*.whl")
     return w
 
