@@ -1,17 +1,26 @@
 """Command line: ``python -m irl_lab.grading {grade,gradescope,assign,list,bench,run-autograder}``.
 
-grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv] [--jobs N]
-    Grade notebooks (a folder means every .ipynb below it). Prints a table per
-    submission; on a terminal, also a progress line (quiet when not a TTY or
-    when $CI is set). ``--out`` writes Gradescope's results.json for a single
-    notebook, or {"submissions": {name: results}} for several.
-gradescope EXERCISE -o autograder.zip [--secret S]
-    Build a Gradescope autograder (setup.sh, run_autograder, the library, a secret).
+grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per-function]]
+      [--feedback DIR] [--jobs N] [--quiet]
+    Grade notebooks (a folder means every .ipynb below it; a class folder holds
+    one folder per student, alice/02_policy_value.ipynb). Prints a table per
+    submission, and progress on stderr: a progress line on a terminal, one line
+    per finished submission otherwise (piped, or $CI set); --quiet drops it.
+    ``--out`` writes Gradescope's results.json for a single notebook, or
+    {"submissions": {name: results}} for several. ``--csv`` writes one row per
+    student (a column per exercise, optionally per function, and the total);
+    ``--feedback`` one HTML feedback page per student (see gradebook.py).
+gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/course.toml]
+    Build a Gradescope autograder (setup.sh, run_autograder, the library, the
+    lock, a secret, each check's visibility from the instructor's settings).
 assign [EXERCISE...] [--check]
     Generate student notebooks from solution sources; --check only reports
     (exit 1) which are out of date.
 list
     The exercises, their graded functions and checks.
+bundle --wheel dist/irl_lab-*.whl [-o dist/irl-lab-course.zip]
+    The course zip for students outside the repository: the wheel, the six
+    notebooks, install.py (the one-command install) and the pinned runtime.
 bench [--exercise NAME] [--copies 50] [--jobs 2]
     Time the command line on one solution notebook and on a batch of copies.
 
@@ -27,8 +36,11 @@ import time
 from pathlib import Path
 
 
-def _progress_enabled() -> bool:
-    return sys.stderr.isatty() and not os.environ.get("CI")
+def _progress_mode(quiet: bool) -> str:
+    """'line' (one rewritten line, on a terminal), 'log' (a line per submission) or 'off'."""
+    if quiet:
+        return "off"
+    return "line" if sys.stderr.isatty() and not os.environ.get("CI") else "log"
 
 
 def _cmd_grade(args) -> int:
@@ -44,7 +56,7 @@ def _cmd_grade(args) -> int:
         print("no notebooks found", file=sys.stderr)
         return 2
     limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout))
-    show = _progress_enabled()
+    show = _progress_mode(args.quiet)
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
 
@@ -53,9 +65,14 @@ def _cmd_grade(args) -> int:
             state["below"] += 1
         if res.incidents or res.grader_error:
             state["incidents"] += 1
-        if show:
+        if show == "line":
             sys.stderr.write(f"\r\x1b[K[{done}/{total}] graded, {state['below']} below full marks, "
                              f"{state['incidents']} with crashes/timeouts/errors, {time.monotonic() - t0:.0f} s")
+            sys.stderr.flush()
+        elif show == "log":
+            flag = " (crash/timeout/error)" if res.incidents or res.grader_error else ""
+            sys.stderr.write(f"[{done}/{total}] {res.submission} [{res.exercise or '?'}]: {res.score:g}/"
+                             f"{res.max_score:g}{flag}, {time.monotonic() - t0:.0f} s\n")
             sys.stderr.flush()
 
     base = [Path(p) for p in args.paths]
@@ -69,7 +86,7 @@ def _cmd_grade(args) -> int:
         names.append(name)
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
                                  names=names, on_done=on_done)
-    if show:
+    if show == "line":
         sys.stderr.write("\n")
     for res in results:
         print(runner.format_table(res))
@@ -80,8 +97,19 @@ def _cmd_grade(args) -> int:
         else:
             obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
         runner.write_atomic(Path(args.out), runner.dumps(obj))
-    if args.csv:
-        runner.gradebook_csv(results, Path(args.csv))
+    if args.csv or args.feedback:
+        from . import gradebook
+
+        from . import checks as C
+        from .intake import student_for
+
+        students = [student_for(p, base, list(C.exercises())) for p in paths]
+        book = gradebook.Gradebook(results, students)
+        if args.csv:
+            gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
+        if args.feedback:
+            pages = gradebook.write_feedback(results, Path(args.feedback), book)
+            print(f"wrote {len(pages)} feedback page(s) to {args.feedback}")
     total = sum(r.score for r in results)
     print(f"{len(results)} submission(s), mean {total / len(results):.3g}, "
           f"{time.monotonic() - t0:.1f} s with --jobs {args.jobs}")
@@ -91,7 +119,12 @@ def _cmd_grade(args) -> int:
 def _cmd_gradescope(args) -> int:
     from .gradescope import build_autograder
 
-    origin = build_autograder(args.exercise, Path(args.output), secret=args.secret)
+    try:
+        origin = build_autograder(args.exercise, Path(args.output), secret=args.secret,
+                                  config=Path(args.config) if args.config else None)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     print(f"wrote {args.output} for {args.exercise}; secret: {origin}")
     return 0
 
@@ -158,6 +191,18 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_bundle(args) -> int:
+    from .bundle import build_bundle
+
+    try:
+        names = build_bundle(Path(args.output), Path(args.wheel))
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(f"wrote {args.output}: {len(names)} files ({sum(n.endswith('.ipynb') for n in names)} notebooks)")
+    return 0
+
+
 def _cmd_run_autograder(args) -> int:
     from .gradescope import run_autograder
 
@@ -171,7 +216,10 @@ def main(argv=None) -> int:
     g.add_argument("paths", nargs="+", metavar="PATH")
     g.add_argument("--exercise", help="exercise name (default: from the notebook's metadata or file name)")
     g.add_argument("--out", help="write results JSON here")
-    g.add_argument("--csv", help="write a gradebook CSV here")
+    g.add_argument("--csv", help="write the gradebook here: one row per student, a column per exercise, total")
+    g.add_argument("--per-function", action="store_true", help="also a gradebook column per graded function")
+    g.add_argument("--feedback", metavar="DIR", help="write one HTML feedback page per student into DIR")
+    g.add_argument("--quiet", action="store_true", help="no progress on stderr")
     g.add_argument("--jobs", type=int, default=1, help="sandboxes run in parallel (default 1)")
     g.add_argument("--timeout", type=float, default=10.0, help="seconds per graded call (default 10)")
     g.add_argument("--startup-timeout", type=float, default=60.0,
@@ -181,6 +229,8 @@ def main(argv=None) -> int:
     s.add_argument("exercise")
     s.add_argument("-o", "--output", default="autograder.zip")
     s.add_argument("--secret", help="seed secret for the hidden cases (default: $IRL_LAB_GRADING_SECRET or random)")
+    s.add_argument("--config", help="the instructor's settings (default exercises/course.toml): "
+                   "per-check visibility")
     s.set_defaults(func=_cmd_gradescope)
     a = sub.add_parser("assign", help="generate student notebooks from solution sources")
     a.add_argument("exercises", nargs="*")
@@ -192,6 +242,10 @@ def main(argv=None) -> int:
     b.add_argument("--copies", type=int, default=50)
     b.add_argument("--jobs", type=int, default=2)
     b.set_defaults(func=_cmd_bench)
+    d = sub.add_parser("bundle", help="the course zip for students outside the repository (make dist)")
+    d.add_argument("-o", "--output", default="dist/irl-lab-course.zip")
+    d.add_argument("--wheel", required=True, help="the irl_lab wheel to put in it")
+    d.set_defaults(func=_cmd_bundle)
     r = sub.add_parser("run-autograder", help=argparse.SUPPRESS)
     r.add_argument("--root", default="/autograder")
     r.set_defaults(func=_cmd_run_autograder)
