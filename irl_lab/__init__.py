@@ -17,7 +17,17 @@ from .planning import (
 from .occupancy import feature_expectations, occupancy_measure, policy_value, state_occupancy
 from .demos import Trajectories, discounted_returns, empirical_feature_expectations, sample_trajectories
 from .metrics import expected_value_difference, feature_expectation_gap, policy_disagreement, value_gap
-from .imitation import BCResult, DaggerResult, behavior_cloning, dagger, dagger_step, policy_from_counts
+from .imitation import (
+    BCResult,
+    DaggerResult,
+    SmileResult,
+    behavior_cloning,
+    dagger,
+    dagger_step,
+    policy_from_counts,
+    smile,
+    smile_weights,
+)
 from .lp_irl import LPIRLResult, lp_irl
 from .svm import SVMResult, soft_svm
 from .max_margin import (
@@ -43,6 +53,20 @@ from .mmp import (
     mmp_subgradient,
     mmp_subgradient_step,
 )
+# Beyond the lecture (chapter "After max-margin"): maximum entropy IRL and the game-theoretic methods.
+from .maxent import (
+    FiniteSoftResult,
+    MaxEntResult,
+    SoftPlanningResult,
+    maxent_gradient,
+    maxent_irl,
+    maxent_objective,
+    soft_feature_expectations,
+    soft_value_iteration,
+    soft_value_iteration_finite,
+)
+from .lpal import LPALResult, bellman_flow_constraints, lpal
+from .mwal import MWALResult, mwal, mwal_round
 # Submodules: worlds (gridworlds) and plot (figures; imports matplotlib only when drawing).
 from . import plot, worlds
 
@@ -81,6 +105,9 @@ __all__ = [
     "dagger",
     "dagger_step",
     "policy_from_counts",
+    "SmileResult",
+    "smile",
+    "smile_weights",
     "LPIRLResult",
     "lp_irl",
     "SVMResult",
@@ -105,6 +132,21 @@ __all__ = [
     "mmp_objective",
     "mmp_subgradient",
     "mmp_subgradient_step",
+    "FiniteSoftResult",
+    "MaxEntResult",
+    "SoftPlanningResult",
+    "maxent_gradient",
+    "maxent_irl",
+    "maxent_objective",
+    "soft_feature_expectations",
+    "soft_value_iteration",
+    "soft_value_iteration_finite",
+    "LPALResult",
+    "bellman_flow_constraints",
+    "lpal",
+    "MWALResult",
+    "mwal",
+    "mwal_round",
     "worlds",
     "plot",
 ]

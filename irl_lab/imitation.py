@@ -30,7 +30,10 @@ from .demos import Trajectories, sample_trajectories
 from .mdp import MDP, _check_int, state_action_reward, validate_policy
 from .planning import PolicyEvaluator
 
-__all__ = ["BCResult", "behavior_cloning", "DaggerResult", "dagger", "dagger_step", "policy_from_counts"]
+__all__ = [
+    "BCResult", "behavior_cloning", "DaggerResult", "dagger", "dagger_step", "policy_from_counts",
+    "SmileResult", "smile", "smile_weights",
+]
 
 _FALLBACKS = ("uniform", "default", "nearest")
 _VOTES = ("majority", "frequency")
@@ -570,3 +573,150 @@ def dagger(
         out.best_index = int(np.argmax(out.values))
     out.counts = counts
     return out
+
+
+# ------------------------------------------------------------------------ SMILe
+@dataclass
+class SmileResult:
+    """What :func:`smile` returns.
+
+    Attributes
+    ----------
+    policy : float ndarray (S, A)
+        The learned mixture without the expert, ``pi_tilde_N`` of Ross &
+        Bagnell (2010): ``sum_j weights[j] * learners[j]``, a stochastic
+        policy (mixing per step is the same as averaging the rows).
+    weights : ndarray (N,)
+        ``alpha (1 - alpha)^(j-1) / (1 - (1 - alpha)^N)`` for ``j = 1..N``; they sum to one.
+    expert_weight : float
+        ``(1 - alpha)^N``: the expert's share of the last executed mixture ``pi_N``.
+    learners : list of float ndarray (S, A)
+        ``pi_hat_1..pi_hat_N``, each cloned from its own round's data only.
+    values : list of float or None
+        ``V(pi_tilde_n)`` after each round under the given reward.
+    expert_value : float or None
+    dataset_sizes : list of int
+        Labelled pairs collected in each round.
+    """
+
+    policy: np.ndarray
+    weights: np.ndarray
+    expert_weight: float
+    learners: list = field(default_factory=list)
+    values: Optional[list] = None
+    expert_value: Optional[float] = None
+    dataset_sizes: list = field(default_factory=list)
+
+    @property
+    def n_iter(self) -> int:
+        return len(self.learners)
+
+
+def smile_weights(alpha: float, n_iter: int) -> tuple[np.ndarray, float]:
+    """SMILe's mixture weights after ``n_iter`` rounds: ``(learner weights (N,), expert weight)``.
+
+    ``pi_N = (1 - alpha)^N pi* + alpha sum_{j=1..N} (1 - alpha)^(j-1) pi_hat_j``;
+    the learner weights returned are those of ``pi_tilde_N``, the mixture with
+    the expert removed and the rest renormalised.
+    """
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha must be a number in (0, 1], got {alpha!r}") from None
+    if not 0.0 < a <= 1.0:
+        raise ValueError(f"alpha must lie in (0, 1], got {alpha!r}")
+    N = _check_int(n_iter, "n_iter", 1)
+    raw = a * (1.0 - a) ** np.arange(N)
+    expert = (1.0 - a) ** N
+    return raw / raw.sum(), float(expert)
+
+
+def smile(
+    mdp: MDP,
+    expert_policy,
+    n_iter: int,
+    n_trajectories: int,
+    horizon: int,
+    rng: np.random.Generator,
+    alpha: float = 0.1,
+    *,
+    theta=None,
+    reward=None,
+    vote: str = "majority",
+    fallback: str = "uniform",
+    default_action: int = 0,
+    nearest_by: Optional[np.ndarray] = None,
+) -> SmileResult:
+    """SMILe, Stochastic Mixing Iterative Learning (Ross & Bagnell 2010, "Efficient Reductions for Imitation Learning", AISTATS, §4.2).
+
+    The step between behaviour cloning and DAgger in the taxonomy of chapter
+    1: interactive like DAgger, but instead of aggregating all data it trains a
+    new learner on each round's data alone and mixes it in with a geometric
+    weight. ``pi_0 = pi*``; for ``n = 1..N``:
+
+    1. roll out ``n_trajectories`` trajectories of ``horizon`` steps with
+       ``pi_{n-1}`` (each step: the expert's action with probability
+       ``(1 - alpha)^(n-1)``, else a learner's);
+    2. label the visited states with the expert's actions and clone
+       ``pi_hat_n`` from this round's labels (:func:`policy_from_counts`);
+    3. ``pi_n = (1 - alpha) pi_{n-1} + alpha pi_hat_n``.
+
+    Returns ``pi_tilde_N``, the learned part of ``pi_N`` renormalised
+    (weights :func:`smile_weights`), which never calls the expert.
+
+    Parameters
+    ----------
+    mdp, expert_policy, n_iter, n_trajectories, horizon, rng
+        As for :func:`dagger`.
+    alpha : float in (0, 1]
+        Mixing rate; Ross & Bagnell take ``alpha`` of order ``1 / T^2`` for the
+        guarantee and larger in practice.
+    theta, reward : optional
+        The true reward, only to record values.
+    vote, fallback, default_action, nearest_by
+        The cloning learner; see :func:`behavior_cloning`.
+    """
+    expert = validate_policy(mdp, expert_policy, "expert_policy")
+    if expert.ndim != 1:
+        raise ValueError("expert_policy must be deterministic, an int array of shape (S,): it labels states with actions")
+    N = _check_int(n_iter, "n_iter", 1)
+    n_trajectories = _check_int(n_trajectories, "n_trajectories", 1)
+    horizon = _check_int(horizon, "horizon", 1)
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    smile_weights(alpha, N)  # validates alpha
+    a = float(alpha)
+    R = None if (theta is None and reward is None) else state_action_reward(mdp, reward, theta=theta)
+    S, A = mdp.n_states, mdp.n_actions
+    bc_kwargs = dict(vote=vote, fallback=fallback, default_action=default_action, nearest_by=nearest_by)
+    expert_pi = np.zeros((S, A))
+    expert_pi[np.arange(S), expert] = 1.0
+
+    def value(pi) -> float:
+        return float(mdp.initial @ PolicyEvaluator(mdp, pi).values(R))
+
+    learned = np.zeros((S, A))  # alpha sum_j (1-alpha)^(j-1) pi_hat_j, unnormalised
+    learners, sizes = [], []
+    values = [] if R is not None else None
+    for n in range(1, N + 1):
+        executed = (1.0 - a) ** (n - 1) * expert_pi + learned
+        traj = sample_trajectories(mdp, executed, n_trajectories, horizon, rng)
+        visited = traj.states.ravel()
+        counts = _count(mdp, visited, expert[visited])
+        pi_hat = policy_from_counts(mdp, counts, **bc_kwargs)[0]
+        learners.append(pi_hat)
+        sizes.append(int(counts.sum()))
+        learned = learned + a * (1.0 - a) ** (n - 1) * pi_hat
+        if values is not None:
+            values.append(value(learned / learned.sum(axis=1, keepdims=True)))
+    weights, expert_w = smile_weights(a, N)
+    policy = np.einsum("j,jsa->sa", weights, np.asarray(learners))
+    return SmileResult(
+        policy=policy,
+        weights=weights,
+        expert_weight=expert_w,
+        learners=learners,
+        values=values,
+        expert_value=value(expert) if R is not None else None,
+        dataset_sizes=sizes,
+    )

@@ -1,0 +1,623 @@
+"""Maximum (causal) entropy IRL: soft planning and feature matching by the concave dual.
+
+Beyond the lecture, after max-margin: Ziebart, Maas, Bagnell & Dey (2008),
+"Maximum entropy inverse reinforcement learning", AAAI; Ziebart, Bagnell & Dey
+(2010), "Modeling interaction via the principle of maximum causal entropy",
+ICML. The discounted, infinite-horizon form follows the latter.
+
+Among all policies whose feature expectations equal the expert's,
+``mu(pi) = mu_E`` (eq. 8), the maximum causal entropy principle picks the one
+with the largest discounted causal entropy
+``H(pi) = E[sum_t gamma^t (-log pi(a_t | s_t))]``. Its Lagrangian dual is an
+unconstrained, smooth, concave problem in the reward weights ``theta``:
+
+``g(theta) = theta . mu_E - p0 . V_theta``      (the dual; the demonstrations'
+expected discounted causal log-likelihood),
+
+where ``V_theta`` is the *soft* value of the reward ``r = theta . phi``
+(temperature ``tau``; ``tau = 1`` in Ziebart's papers)::
+
+    Q(s, a) = r(s, a) + gamma sum_s' P(s' | s, a) V(s')
+    V(s)    = tau log sum_a exp(Q(s, a) / tau)                 (soft Bellman equation)
+    pi(a|s) = exp((Q(s, a) - V(s)) / tau)
+
+By the envelope theorem ``grad g(theta) = mu_E - mu(pi_theta)``, so at the
+maximiser the soft policy matches the expert's feature expectations exactly,
+and ``g`` is concave because ``p0 . V_theta`` is a composition of
+log-sum-exps of affine functions of ``theta``. The temperature only rescales
+``theta``: the policy of ``(theta, tau)`` is that of ``(theta / tau, 1)``.
+
+Soft planning is solved by Newton's method on the soft Bellman equation. The
+Jacobian of the soft Bellman operator ``T`` at ``V`` is ``gamma P_pi``, with
+``pi`` the soft policy of ``V``, so a Newton step solves
+``(I - gamma P_pi) V' = r_pi + tau H_pi``: the exact evaluation of ``pi``
+with its entropy bonus. Newton is therefore *soft policy iteration*; it
+improves monotonically from any start and converges quadratically near the
+fixed point, in a handful of sparse LU solves where plain iteration needs
+``log(tol) / log(gamma)`` sweeps (2,300 at ``gamma = 0.99``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import scipy.optimize
+from scipy.special import logsumexp
+
+from .demos import Trajectories
+from .mdp import MDP, _check_finite, _check_int, state_action_reward, validate_theta
+from .planning import ConvergenceError, PolicyEvaluator
+
+__all__ = [
+    "SoftPlanningResult",
+    "soft_value_iteration",
+    "soft_feature_expectations",
+    "maxent_gradient",
+    "maxent_objective",
+    "MaxEntResult",
+    "maxent_irl",
+    "FiniteSoftResult",
+    "soft_value_iteration_finite",
+]
+
+_EPS = np.finfo(float).eps
+
+
+@dataclass
+class SoftPlanningResult:
+    """What :func:`soft_value_iteration` returns.
+
+    Attributes
+    ----------
+    values : ndarray (S,)
+        Soft values ``V = tau logsumexp(Q / tau)``.
+    q_values : ndarray (S, A)
+        Soft Q-values ``Q = r + gamma P V``.
+    policy : ndarray (S, A)
+        The soft-optimal policy ``exp((Q - V) / tau)``; every entry positive.
+    temperature : float
+    n_iter : int
+        Newton steps (sparse LU solves) or sweeps.
+    history : list of float
+        Bellman residual ``||T(V) - V||_inf`` before each step.
+    evaluator : PolicyEvaluator or None
+        The factorisation of ``I - gamma P_pi`` for :attr:`policy` (Newton
+        only), reusable by :func:`irl_lab.feature_expectations` (``evaluator=``).
+    """
+
+    values: np.ndarray
+    q_values: np.ndarray
+    policy: np.ndarray
+    temperature: float
+    n_iter: int
+    history: list = field(default_factory=list)
+    evaluator: Optional[PolicyEvaluator] = field(default=None, repr=False)
+
+
+def _check_positive(x, name: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {x!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {x!r}")
+    return v
+
+
+def _soft_backup(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, gamma: Optional[float] = None):
+    """``Q = R + gamma P V``, ``T(V) = tau LSE(Q / tau)`` and the soft policy, stably."""
+    g = mdp.gamma if gamma is None else gamma
+    Q = R + g * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
+    TV = tau * logsumexp(Q / tau, axis=1)
+    # (Q - TV) / tau <= 0 exactly in the max entry's neighbourhood: no overflow at small tau.
+    logpi = (Q - TV[:, None]) / tau
+    pi = np.exp(logpi)
+    pi /= pi.sum(axis=1, keepdims=True)
+    return Q, TV, pi, logpi
+
+
+def soft_value_iteration(
+    mdp: MDP,
+    reward=None,
+    *,
+    theta=None,
+    temperature: float = 1.0,
+    tol: float = 1e-8,
+    max_iter: Optional[int] = None,
+    values0=None,
+    method: str = "newton",
+) -> SoftPlanningResult:
+    """Solve the discounted soft Bellman equation (Ziebart et al. 2010).
+
+    ``Q = r + gamma P V``, ``V = tau logsumexp_a(Q / tau)``,
+    ``pi(a|s) = exp((Q - V) / tau)``, with ``tau = temperature``. As
+    ``tau -> 0`` this becomes the hard Bellman equation of
+    :func:`irl_lab.value_iteration`, and ``0 <= V_tau - V* <= tau log(A) / (1 - gamma)``.
+
+    Parameters
+    ----------
+    mdp : MDP
+    reward : ndarray (S,) or (S, A), optional
+    theta : ndarray (k,), optional
+        Reward weights, ``r(s) = theta . phi(s)`` (eq. 7). Give exactly one of
+        ``reward`` and ``theta``.
+    temperature : float > 0
+    tol : float > 0
+        Target bound on ``||V - V_soft*||_inf``: iteration stops once the
+        residual ``||T(V) - V||_inf <= tol (1 - gamma)`` (or, for Newton, at the
+        round-off floor ``16 eps max|V| / (1 - gamma)`` if that is larger).
+    max_iter : int, optional
+        Cap on Newton steps (default 100) or sweeps (default: twice the
+        predicted count).
+    values0 : ndarray (S,), optional
+        Warm start, e.g. the soft values of a nearby ``theta`` inside MaxEnt IRL.
+    method : {"newton", "sweeps"}
+        ``"newton"`` (default): soft policy iteration, one sparse LU per step
+        (module docstring). ``"sweeps"``: plain fixed-point iteration
+        ``V <- T(V)``, a contraction of modulus ``gamma``; for reference.
+
+    Returns
+    -------
+    SoftPlanningResult
+        Newton returns the evaluated policy, its exact entropy-regularised
+        value and ``Q = r + gamma P V``; these satisfy the soft Bellman
+        equation to the residual in ``history[-1]``.
+
+    Raises
+    ------
+    ValueError
+        Bad reward, ``temperature <= 0``, ``tol <= 0``, unknown ``method``.
+    ConvergenceError
+        If ``max_iter`` is reached first.
+    """
+    R = state_action_reward(mdp, reward, theta=theta)
+    tau = _check_positive(temperature, "temperature")
+    tol = _check_positive(tol, "tol")
+    if method not in ("newton", "sweeps"):
+        raise ValueError(f"method must be 'newton' or 'sweeps', got {method!r}")
+    S, A = mdp.n_states, mdp.n_actions
+    g = mdp.gamma
+    if values0 is None:
+        V = np.zeros(S)
+    else:
+        V = np.array(values0, dtype=float)
+        if V.shape != (S,):
+            raise ValueError(f"values0 must have shape ({S},), got shape {V.shape}")
+        _check_finite(V, "values0")
+    threshold = tol * (1 - g)
+    history: list = []
+    if method == "sweeps":
+        scale = max(1.0, (float(np.abs(R).max()) + tau * np.log(A)) / (1 - g))
+        if max_iter is None:
+            predicted = np.log(max(threshold, 1e-300) / (2 * scale)) / np.log(g) if g > 0 else 1
+            max_iter = max(1, 2 * int(np.ceil(predicted)) + 10)
+        max_iter = _check_int(max_iter, "max_iter", 1)
+        for it in range(1, max_iter + 1):
+            Q, TV, pi, _ = _soft_backup(mdp, R, V, tau)
+            res = float(np.max(np.abs(TV - V)))
+            history.append(res)
+            V = TV
+            if res <= threshold:
+                Q, TV, pi, _ = _soft_backup(mdp, R, V, tau)
+                return SoftPlanningResult(TV, Q, pi, tau, it, history)
+        raise ConvergenceError(
+            f"soft_value_iteration(method='sweeps') did not converge in max_iter={max_iter} sweeps "
+            f"(last residual {history[-1]:.3g} > {threshold:.3g})"
+        )
+
+    max_iter = _check_int(100 if max_iter is None else max_iter, "max_iter", 1)
+    # The policy of the start values; evaluating it exactly is the first Newton step.
+    _, _, pi, logpi = _soft_backup(mdp, R, V, tau)
+    for it in range(1, max_iter + 1):
+        ev = PolicyEvaluator(mdp, pi)
+        # r_pi + tau H_pi: the reward plus the entropy bonus -tau sum_a pi log pi.
+        bonus = -tau * np.einsum("sa,sa->s", pi, logpi)
+        V = ev._lu.solve(np.einsum("sa,sa->s", pi, R) + bonus)
+        Q, TV, pi_next, logpi_next = _soft_backup(mdp, R, V, tau)
+        res = float(np.max(np.abs(TV - V)))
+        history.append(res)
+        floor = 16 * _EPS * max(1.0, float(np.max(np.abs(V)))) / (1 - g)
+        if res <= max(threshold, floor):
+            return SoftPlanningResult(V, Q, pi, tau, it, history, evaluator=ev)
+        pi, logpi = pi_next, logpi_next
+    raise ConvergenceError(
+        f"soft_value_iteration(method='newton') did not converge in max_iter={max_iter} steps "
+        f"(last residual {history[-1]:.3g} > {threshold:.3g})"
+    )
+
+
+def soft_feature_expectations(mdp: MDP, theta, *, temperature: float = 1.0, normalize: bool = True,
+                              values0=None) -> np.ndarray:
+    """``mu(pi_theta)`` (eq. 8) of the soft-optimal policy of ``theta . phi``, shape (k,).
+
+    Exact: one soft planning solve, then the occupancy solve of its final
+    factorisation. ``normalize=True`` (default) gives ``(1 - gamma) mu``.
+    """
+    sol = soft_value_iteration(mdp, theta=theta, temperature=temperature, values0=values0)
+    d = sol.evaluator.state_occupancy()
+    mu = mdp.features.T @ d
+    return mu * (1 - mdp.gamma) if normalize else mu
+
+
+# ------------------------------------------------------------------------- dual
+def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
+    try:
+        arr = np.asarray(mu, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a feature-expectation vector or trajectories, got {type(mu).__name__}") from None
+    if arr.shape != (mdp.n_features,):
+        raise ValueError(f"{name} must have shape ({mdp.n_features},), got shape {arr.shape}")
+    _check_finite(arr, name)
+    return arr
+
+
+def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, values0=None):
+    """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``."""
+    sol = soft_value_iteration(mdp, theta=theta, temperature=tau, values0=values0)
+    c = (1 - mdp.gamma) if normalize else 1.0
+    d = sol.evaluator.state_occupancy()
+    mu = c * (mdp.features.T @ d)
+    # Divide by tau: with r = theta . phi the dual of the temperature-tau problem
+    # is (theta . mu_E - p0 . V) / tau, whose gradient is (mu_E - mu) / tau.
+    val = (float(theta @ mu_e) - c * float(mdp.initial @ sol.values)) / tau
+    grad = (mu_e - mu) / tau
+    return val, grad, sol, mu
+
+
+def maxent_objective(mdp: MDP, theta, mu_expert, *, temperature: float = 1.0, normalize: bool = True) -> float:
+    """The concave dual ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring).
+
+    With ``normalize=True`` both terms carry the factor ``(1 - gamma)`` and
+    ``mu_expert`` is in normalised units. ``g <= 0`` always (the expected
+    causal log-likelihood of a discrete policy).
+    """
+    th = validate_theta(mdp, theta)
+    mu_e = _check_mu(mdp, mu_expert)
+    return _dual_parts(mdp, th, mu_e, _check_positive(temperature, "temperature"), normalize)[0]
+
+
+def maxent_gradient(mdp: MDP, theta, mu_expert, *, temperature: float = 1.0, normalize: bool = True) -> np.ndarray:
+    """``grad g(theta) = (mu_E - mu(pi_theta)) / tau``, shape (k,): exact, from the occupancy solve."""
+    th = validate_theta(mdp, theta)
+    mu_e = _check_mu(mdp, mu_expert)
+    return _dual_parts(mdp, th, mu_e, _check_positive(temperature, "temperature"), normalize)[1]
+
+
+@dataclass
+class MaxEntResult:
+    """What :func:`maxent_irl` returns.
+
+    Attributes
+    ----------
+    theta : ndarray (k,)
+        The maximiser of the dual (the best iterate by objective).
+    policy : ndarray (S, A), or (H, S, A) for the finite-horizon variant
+        The soft-optimal policy of ``theta``; stochastic.
+    values, q_values : ndarray
+        Its soft values and soft Q-values.
+    mu : ndarray (k,)
+        ``mu(policy)``, in the units of ``mu_expert`` (normalised by default).
+    mu_expert : ndarray (k,)
+    objective : list of float
+        The dual objective at every accepted L-BFGS iterate (history).
+    gap : list of float
+        ``||mu(pi_theta) - mu_E||_2`` at every accepted iterate.
+    n_evaluations : int
+        Soft planning solves (dual evaluations).
+    stop_reason : str
+        ``"feature match"`` (``||mu - mu_E|| <= tol``, no L2), ``"gradient"``
+        (``||grad|| <= tol`` with L2), ``"max_iter"``, or L-BFGS's own
+        message (e.g. a line search that can make no more progress, which
+        happens when ``mu_E`` lies outside the achievable set and no L2 term
+        bounds ``theta``).
+    log_likelihood : list of float or None
+        With trajectories: their mean discounted log-likelihood
+        ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at every accepted iterate.
+    planning_time : float
+        Seconds spent in soft planning and occupancy solves.
+    """
+
+    theta: np.ndarray
+    policy: np.ndarray
+    values: np.ndarray
+    q_values: np.ndarray
+    mu: np.ndarray
+    mu_expert: np.ndarray
+    objective: list = field(default_factory=list)
+    gap: list = field(default_factory=list)
+    n_evaluations: int = 0
+    stop_reason: str = ""
+    log_likelihood: Optional[list] = None
+    planning_time: float = 0.0
+    temperature: float = 1.0
+    horizon: Optional[int] = None
+
+    @property
+    def n_iter(self) -> int:
+        return len(self.objective)
+
+
+class _Converged(Exception):
+    pass
+
+
+def _as_demos(mdp: MDP, mu_expert, c: float, g: float, horizon: Optional[int]):
+    """``(mu_E, trajectories or None)`` from a mu vector or demonstrations."""
+    if isinstance(mu_expert, Trajectories) or (
+        isinstance(mu_expert, (list, tuple)) and len(mu_expert) > 0
+        and isinstance(mu_expert[0], (list, tuple)) and len(mu_expert[0]) == 2
+    ):
+        pairs = list(mu_expert)
+        states, actions = [], []
+        for i, (s, a) in enumerate(pairs):
+            s, a = np.asarray(s), np.asarray(a)
+            if s.shape != a.shape or s.ndim != 1 or s.size == 0:
+                raise ValueError(f"trajectory {i} must be two equal-length non-empty 1-D arrays (states, actions)")
+            if s.dtype.kind not in "iu" or a.dtype.kind not in "iu":
+                raise ValueError(f"trajectory {i} must hold integer states and actions")
+            if s.min() < 0 or s.max() >= mdp.n_states:
+                raise ValueError(f"trajectory {i} has a state outside 0..{mdp.n_states - 1}")
+            if a.min() < 0 or a.max() >= mdp.n_actions:
+                raise ValueError(f"trajectory {i} has an action outside 0..{mdp.n_actions - 1}")
+            if horizon is not None and s.size > horizon:
+                raise ValueError(f"trajectory {i} is longer ({s.size}) than horizon={horizon}")
+            states.append(s.astype(np.int64))
+            actions.append(a.astype(np.int64))
+        # Discounted empirical sums (eq. 8), truncated where each trajectory ends.
+        total = np.zeros(mdp.n_features)
+        for s in states:
+            total += (g ** np.arange(s.size)) @ mdp.features[s]
+        return c * total / len(states), (states, actions)
+    return _check_mu(mdp, mu_expert), None
+
+
+def maxent_irl(
+    mdp: MDP,
+    mu_expert,
+    *,
+    temperature: float = 1.0,
+    l2: float = 0.0,
+    normalize: bool = True,
+    theta0=None,
+    tol: float = 1e-4,
+    max_iter: int = 500,
+    horizon: Optional[int] = None,
+    discount: Optional[float] = None,
+    lbfgs_options: Optional[dict] = None,
+) -> MaxEntResult:
+    """Maximum causal entropy IRL (Ziebart et al. 2008, 2010) by L-BFGS on the concave dual.
+
+    Maximises ``g(theta) - (l2 / 2) ||theta||^2`` with
+    ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring),
+    whose exact gradient ``(mu_E - mu(pi_theta)) / tau - l2 theta`` comes from
+    one Newton soft-planning solve (warm-started from the previous iterate's
+    values) and the occupancy solve of the same LU factorisation. At the
+    optimum without L2 the returned soft policy matches the expert's feature
+    expectations: ``||mu(pi_theta) - mu_E|| <= tol``.
+
+    Parameters
+    ----------
+    mdp : MDP
+    mu_expert : ndarray (k,), or trajectories
+        The expert's feature expectations (in normalised units when
+        ``normalize=True``), or demonstrations: a :class:`irl_lab.Trajectories`
+        or a list of (states, actions) pairs, from which ``mu_hat_E`` (eq. 8)
+        is computed and whose discounted log-likelihood is recorded. An
+        estimated ``mu_hat_E`` may lie outside the set of achievable feature
+        expectations, where the dual is unbounded: use ``l2 > 0`` then.
+    temperature : float > 0
+        ``tau`` of the soft Bellman equation; it only rescales ``theta``.
+    l2 : float >= 0
+        Weight of the L2 penalty (a Gaussian prior on ``theta``).
+    normalize : bool
+        Units of ``mu``: ``(1 - gamma) mu`` (default, the scale of
+        Abbeel & Ng 2004) or unnormalised.
+    theta0 : ndarray (k,), optional
+        Start (default zeros: the uniform random policy).
+    tol : float > 0
+        Stop once ``||mu(pi_theta) - mu_E||_2 <= tol`` (``l2 = 0``) or
+        ``||grad||_2 <= tol`` (``l2 > 0``).
+    max_iter : int
+        Cap on L-BFGS iterations.
+    horizon : int, optional
+        Finite-horizon variant (time-varying policy, backward soft recursion
+        over ``horizon`` steps with discount ``mdp.gamma``; see
+        :func:`soft_value_iteration_finite`), as in the tabular MCE IRL of
+        HumanCompatibleAI's ``imitation``. ``mu`` then sums over
+        ``t < horizon``, and ``normalize`` divides by ``sum_{t<H} discount^t``.
+    discount : float in [0, 1], optional
+        Finite horizon only: the discount (default ``mdp.gamma``; 1 is undiscounted).
+    lbfgs_options : dict, optional
+        Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")``.
+
+    Returns
+    -------
+    MaxEntResult
+    """
+    import time
+
+    tau = _check_positive(temperature, "temperature")
+    tol = _check_positive(tol, "tol")
+    max_iter = _check_int(max_iter, "max_iter", 1)
+    try:
+        l2 = float(l2)
+    except (TypeError, ValueError):
+        raise ValueError(f"l2 must be a non-negative number, got {l2!r}") from None
+    if not (np.isfinite(l2) and l2 >= 0):
+        raise ValueError(f"l2 must be a non-negative finite number, got {l2!r}")
+    g = mdp.gamma
+    if horizon is not None:
+        horizon = _check_int(horizon, "horizon", 1)
+        g = _check_discount(mdp, discount)
+    elif discount is not None:
+        raise ValueError("discount= is for the finite-horizon variant (horizon=...); the infinite horizon uses mdp.gamma")
+    c = (1 / _horizon_mass(g, horizon) if horizon is not None else 1 - g) if normalize else 1.0
+    mu_e, demos = _as_demos(mdp, mu_expert, c, g, horizon)
+    k = mdp.n_features
+    th0 = np.zeros(k) if theta0 is None else validate_theta(mdp, theta0, "theta0")
+
+    state = {"values0": None, "best": None, "n": 0, "t": 0.0, "last": None}
+    objective: list = []
+    gaps: list = []
+    lls: Optional[list] = [] if demos is not None else None
+
+    def evaluate(th: np.ndarray):
+        t0 = time.perf_counter()
+        if horizon is None:
+            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, state["values0"])
+            state["values0"] = sol.values
+        else:
+            sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
+            mu = c * sol.feature_expectations(mdp)
+            val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values[0])) / tau
+            grad = (mu_e - mu) / tau
+        state["t"] += time.perf_counter() - t0
+        state["n"] += 1
+        val -= 0.5 * l2 * float(th @ th)
+        grad = grad - l2 * th
+        gap = float(np.linalg.norm(mu - mu_e))
+        rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)))
+        state["last"] = rec
+        if state["best"] is None or val > state["best"][0]:
+            state["best"] = rec
+        return val, grad, rec
+
+    def fun(x):
+        val, grad, rec = evaluate(x)
+        crit = rec[5] if l2 > 0 else rec[4]
+        if crit <= tol:
+            state["best"] = rec
+            raise _Converged
+        return -val, -grad
+
+    def callback(xk):
+        rec = state["last"]
+        objective.append(rec[0])
+        gaps.append(rec[4])
+        if lls is not None:
+            lls.append(_log_likelihood(rec[2], demos, g, horizon))
+
+    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12, "maxls": 40}
+    opts.update(lbfgs_options or {})
+    try:
+        out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
+        msg = out.message if isinstance(out.message, str) else out.message.decode()
+        stop = "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
+    except _Converged:
+        stop = "gradient" if l2 > 0 else "feature match"
+    val, th, sol, mu, gap, _ = state["best"]
+    if not objective or objective[-1] != val:
+        objective.append(val)
+        gaps.append(gap)
+        if lls is not None:
+            lls.append(_log_likelihood(sol, demos, g, horizon))
+    return MaxEntResult(
+        theta=th,
+        policy=sol.policy,
+        values=sol.values,
+        q_values=sol.q_values,
+        mu=mu,
+        mu_expert=mu_e,
+        objective=objective,
+        gap=gaps,
+        n_evaluations=state["n"],
+        stop_reason=stop,
+        log_likelihood=lls,
+        planning_time=state["t"],
+        temperature=tau,
+        horizon=horizon,
+    )
+
+
+def _log_likelihood(sol, demos, g: float, horizon) -> float:
+    states, actions = demos
+    total = 0.0
+    for s, a in zip(states, actions):
+        disc = g ** np.arange(s.size)
+        if horizon is None:
+            logp = np.log(sol.policy[s, a])
+        else:
+            logp = np.log(sol.policy[np.arange(s.size), s, a])
+        total += float(disc @ logp)
+    return total / len(states)
+
+
+# ----------------------------------------------------------------- finite horizon
+@dataclass
+class FiniteSoftResult:
+    """What :func:`soft_value_iteration_finite` returns.
+
+    Attributes
+    ----------
+    values : ndarray (H + 1, S)
+        ``values[t]`` is the soft value-to-go at step ``t``; ``values[H] = 0``.
+    q_values : ndarray (H, S, A)
+    policy : ndarray (H, S, A)
+        The time-varying soft policy ``pi_t(a|s) = exp((Q_t - V_t) / tau)``.
+    horizon : int
+    temperature : float
+    """
+
+    values: np.ndarray
+    q_values: np.ndarray
+    policy: np.ndarray
+    horizon: int
+    temperature: float
+    discount: float
+
+    def state_visitation(self, mdp: MDP) -> np.ndarray:
+        """``D[t, s] = P(s_t = s)`` under the policy from ``p0``, shape (H, S)."""
+        H, S, A = self.policy.shape
+        D = np.zeros((H, S))
+        D[0] = mdp.initial
+        for t in range(H - 1):
+            sa = (D[t][:, None] * self.policy[t]).ravel()
+            D[t + 1] = mdp.P.T @ sa
+        return D
+
+    def feature_expectations(self, mdp: MDP) -> np.ndarray:
+        """``mu = sum_{t < H} discount^t E[phi(s_t)]``, unnormalised, shape (k,)."""
+        D = self.state_visitation(mdp)
+        disc = self.discount ** np.arange(self.horizon)
+        return mdp.features.T @ (disc @ D)
+
+
+def soft_value_iteration_finite(mdp: MDP, horizon: int, reward=None, *, theta=None,
+                                temperature: float = 1.0, discount: Optional[float] = None) -> FiniteSoftResult:
+    """Finite-horizon soft Bellman recursion (backward, exact, ``horizon`` sweeps).
+
+    ``V_H = 0``; for ``t = H-1, ..., 0``: ``Q_t = r + gamma P V_{t+1}``,
+    ``V_t = tau logsumexp(Q_t / tau)``. ``discount`` defaults to
+    ``mdp.gamma``; ``discount=1`` is the undiscounted finite-horizon problem
+    of the tabular MCE IRL in HumanCompatibleAI's ``imitation``.
+    """
+    H = _check_int(horizon, "horizon", 1)
+    g = _check_discount(mdp, discount)
+    R = state_action_reward(mdp, reward, theta=theta)
+    tau = _check_positive(temperature, "temperature")
+    S, A = mdp.n_states, mdp.n_actions
+    V = np.zeros((H + 1, S))
+    Q = np.zeros((H, S, A))
+    pi = np.zeros((H, S, A))
+    for t in range(H - 1, -1, -1):
+        q, tv, p, _ = _soft_backup(mdp, R, V[t + 1], tau, g)
+        Q[t], V[t], pi[t] = q, tv, p
+    return FiniteSoftResult(V, Q, pi, H, tau, g)
+
+
+def _check_discount(mdp: MDP, discount) -> float:
+    if discount is None:
+        return mdp.gamma
+    try:
+        g = float(discount)
+    except (TypeError, ValueError):
+        raise ValueError(f"discount must be a number in [0, 1], got {discount!r}") from None
+    if not 0.0 <= g <= 1.0:
+        raise ValueError(f"discount must lie in [0, 1], got {discount!r}")
+    return g
+
+
+def _horizon_mass(g: float, H: int) -> float:
+    """``sum_{t < H} g^t``, the total weight of a finite-horizon feature expectation."""
+    return float(H) if g == 1.0 else (1 - g ** H) / (1 - g)
