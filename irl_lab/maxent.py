@@ -254,7 +254,9 @@ def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
 
 def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, values0=None):
     """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``."""
-    sol = soft_value_iteration(mdp, theta=theta, temperature=tau, values0=values0)
+    # A tight tol (Newton stops at the round-off floor one step later) keeps the
+    # dual smooth enough for L-BFGS's line search and for finite differences.
+    sol = soft_value_iteration(mdp, theta=theta, temperature=tau, values0=values0, tol=1e-12)
     c = (1 - mdp.gamma) if normalize else 1.0
     d = sol.evaluator.state_occupancy()
     mu = c * (mdp.features.T @ d)
@@ -300,9 +302,10 @@ class MaxEntResult:
         ``mu(policy)``, in the units of ``mu_expert`` (normalised by default).
     mu_expert : ndarray (k,)
     objective : list of float
-        The dual objective at every accepted L-BFGS iterate (history).
+        The dual objective at ``theta0``, then at every accepted L-BFGS
+        iterate, and last at the returned ``theta`` (history).
     gap : list of float
-        ``||mu(pi_theta) - mu_E||_2`` at every accepted iterate.
+        ``||mu(pi_theta) - mu_E||_2`` at the same points.
     n_evaluations : int
         Soft planning solves (dual evaluations).
     stop_reason : str
@@ -313,7 +316,11 @@ class MaxEntResult:
         bounds ``theta``).
     log_likelihood : list of float or None
         With trajectories: their mean discounted log-likelihood
-        ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at every accepted iterate.
+        ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the same points, a
+        diagnostic. The dual is its expectation only for untruncated
+        trajectories from ``p0``; short trajectories truncate ``mu_hat_E``
+        (:func:`irl_lab.empirical_feature_expectations`), and the two can then
+        move apart.
     planning_time : float
         Seconds spent in soft planning and occupancy solves.
     """
@@ -479,6 +486,8 @@ def maxent_irl(
         gap = float(np.linalg.norm(mu - mu_e))
         rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)))
         state["last"] = rec
+        if state["n"] == 1:
+            record(rec)  # the history starts at theta0
         if state["best"] is None or val > state["best"][0]:
             state["best"] = rec
         return val, grad, rec
@@ -491,14 +500,16 @@ def maxent_irl(
             raise _Converged
         return -val, -grad
 
-    def callback(xk):
-        rec = state["last"]
+    def record(rec):
         objective.append(rec[0])
         gaps.append(rec[4])
         if lls is not None:
             lls.append(_log_likelihood(rec[2], demos, g, horizon))
 
-    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12, "maxls": 40}
+    def callback(xk):
+        record(state["last"])
+
+    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 0.0, "gtol": 0.0, "maxls": 40}
     opts.update(lbfgs_options or {})
     try:
         out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
@@ -506,12 +517,9 @@ def maxent_irl(
         stop = "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
     except _Converged:
         stop = "gradient" if l2 > 0 else "feature match"
+    if state["best"] is not state["last"] or not objective or objective[-1] != state["best"][0]:
+        record(state["best"])
     val, th, sol, mu, gap, _ = state["best"]
-    if not objective or objective[-1] != val:
-        objective.append(val)
-        gaps.append(gap)
-        if lls is not None:
-            lls.append(_log_likelihood(sol, demos, g, horizon))
     return MaxEntResult(
         theta=th,
         policy=sol.policy,

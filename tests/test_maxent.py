@@ -1,0 +1,245 @@
+"""Tests of irl_lab.maxent: soft planning and maximum (causal) entropy IRL.
+
+Independent checks: a dense numpy fixed-point iteration of the soft Bellman
+equation; hard planning as the temperature goes to 0; finite differences of
+the dual; concavity along random segments; a Monte Carlo estimate of the
+policy's feature expectations; and exact recovery of a soft-optimal expert.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import logsumexp
+
+import irl_lab
+from irl_lab import ConvergenceError
+from tests.strategies import mdp_cases, random_mdp_case
+
+
+def dense_soft_vi(T, R, gamma, tau, n_sweeps=None):
+    """Plain numpy fixed-point iteration of V = tau LSE((R + gamma T V) / tau)."""
+    S, A, _ = T.shape
+    V = np.zeros(S)
+    n = n_sweeps or (int(np.log(1e-14) / np.log(max(gamma, 1e-3))) + 50 if gamma > 0 else 2)
+    for _ in range(n):
+        Q = R + gamma * np.einsum("sat,t->sa", T, V)
+        V = tau * logsumexp(Q / tau, axis=1)
+    Q = R + gamma * np.einsum("sat,t->sa", T, V)
+    return V, Q, np.exp((Q - V[:, None]) / tau)
+
+
+@settings(max_examples=40, deadline=None)
+@given(case=mdp_cases(max_gamma=0.9), tau=st.sampled_from([0.05, 0.5, 1.0, 3.0]), seed=st.integers(0, 2**16))
+def test_soft_vi_matches_dense_reference(case, tau, seed):
+    rng = np.random.default_rng(seed)
+    R = rng.normal(size=(case.n_states, case.n_actions))
+    sol = irl_lab.soft_value_iteration(case.mdp, reward=R, temperature=tau, tol=1e-11)
+    V, Q, pi = dense_soft_vi(case.transitions, R, case.gamma, tau)
+    scale = 1 + np.abs(V).max()
+    assert np.allclose(sol.values, V, atol=1e-8 * scale, rtol=0)
+    assert np.allclose(sol.q_values, Q, atol=1e-8 * scale, rtol=0)
+    assert np.allclose(sol.policy, pi, atol=1e-7)
+    assert np.allclose(sol.policy.sum(axis=1), 1.0)
+    # The plain sweeps of the library agree as well.
+    sw = irl_lab.soft_value_iteration(case.mdp, reward=R, temperature=tau, tol=1e-11, method="sweeps")
+    assert np.allclose(sw.values, V, atol=1e-8 * scale, rtol=0)
+
+
+def test_newton_needs_few_solves_at_high_discount():
+    case = random_mdp_case(np.random.default_rng(1), 60, 4, gamma=0.99, density=0.1)
+    R = np.random.default_rng(2).normal(size=(60, 4))
+    newton = irl_lab.soft_value_iteration(case.mdp, reward=R)
+    sweeps = irl_lab.soft_value_iteration(case.mdp, reward=R, method="sweeps")
+    assert newton.n_iter <= 15 < 1000 < sweeps.n_iter
+    assert np.allclose(newton.values, sweeps.values, atol=1e-6)
+    # A warm start from the solution converges in one step.
+    warm = irl_lab.soft_value_iteration(case.mdp, reward=R, values0=newton.values)
+    assert warm.n_iter == 1
+    assert np.allclose(warm.values, newton.values, atol=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16))
+def test_soft_vi_tends_to_hard_planning_as_temperature_vanishes(case, seed):
+    rng = np.random.default_rng(seed)
+    R = rng.normal(size=(case.n_states, case.n_actions))
+    hard = irl_lab.value_iteration(case.mdp, reward=R, tol=1e-12)
+    A = case.n_actions
+    for tau in (1.0, 0.1, 0.01, 0.001):
+        soft = irl_lab.soft_value_iteration(case.mdp, reward=R, temperature=tau, tol=1e-11)
+        gap = soft.values - hard.values
+        # 0 <= V_tau - V* <= tau log A / (1 - gamma)
+        assert gap.min() >= -1e-8
+        assert gap.max() <= tau * np.log(A) / (1 - case.gamma) + 1e-8
+    # At tiny temperature the soft policy puts its mass on the greedy actions.
+    soft = irl_lab.soft_value_iteration(case.mdp, reward=R, temperature=1e-6, tol=1e-11)
+    best = hard.q_values.max(axis=1, keepdims=True)
+    near_opt = hard.q_values >= best - 1e-4
+    assert np.all((soft.policy * ~near_opt).sum(axis=1) < 1e-6)
+
+
+def test_soft_vi_bad_input():
+    case = random_mdp_case(np.random.default_rng(0), 4, 2)
+    with pytest.raises(ValueError, match="temperature"):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), temperature=0.0)
+    with pytest.raises(ValueError, match="temperature"):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), temperature=float("nan"))
+    with pytest.raises(ValueError, match="reward|theta"):
+        irl_lab.soft_value_iteration(case.mdp)
+    with pytest.raises(ValueError, match="values0"):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), values0=np.zeros(5))
+    with pytest.raises(ValueError, match="method"):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), method="hard")
+    with pytest.raises(ConvergenceError):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), method="sweeps", max_iter=1, tol=1e-12)
+
+
+# ------------------------------------------------------------------ the dual
+@settings(max_examples=25, deadline=None)
+@given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
+       tau=st.sampled_from([0.5, 1.0, 2.0]))
+def test_gradient_matches_finite_differences(case, seed, tau):
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    k = mdp.n_features
+    mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=True)
+    theta = rng.normal(size=k)
+    g = irl_lab.maxent_gradient(mdp, theta, mu_e, temperature=tau)
+    h = 1e-5
+    fd = np.array([
+        (irl_lab.maxent_objective(mdp, theta + h * e, mu_e, temperature=tau)
+         - irl_lab.maxent_objective(mdp, theta - h * e, mu_e, temperature=tau)) / (2 * h)
+        for e in np.eye(k)
+    ])
+    assert np.allclose(g, fd, atol=1e-6 * (1 + np.abs(fd).max()))
+
+
+@settings(max_examples=25, deadline=None)
+@given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16))
+def test_dual_is_concave_and_nonpositive(case, seed):
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=True)
+    a, b = rng.normal(size=(2, mdp.n_features)) * 2
+    ts = np.linspace(0, 1, 7)
+    vals = np.array([irl_lab.maxent_objective(mdp, (1 - t) * a + t * b, mu_e) for t in ts])
+    # Concave along the segment: second differences <= 0 (to round-off).
+    assert np.all(np.diff(vals, 2) <= 1e-9 * (1 + np.abs(vals).max()))
+    # An expected log-likelihood of a discrete policy: never positive.
+    assert vals.max() <= 1e-9
+    # First-order condition of concavity: g(b) <= g(a) + grad(a) . (b - a).
+    ga = irl_lab.maxent_gradient(mdp, a, mu_e)
+    assert vals[-1] <= vals[0] + ga @ (b - a) + 1e-9 * (1 + abs(vals[0]))
+
+
+def test_soft_feature_expectations_against_monte_carlo(rng):
+    case = random_mdp_case(rng, 8, 3, n_features=3, gamma=0.8, density=0.4)
+    theta = np.array([1.0, -2.0, 0.5])
+    mu = irl_lab.soft_feature_expectations(case.mdp, theta, normalize=False)
+    pi = irl_lab.soft_value_iteration(case.mdp, theta=theta).policy
+    tr = irl_lab.sample_trajectories(case.mdp, pi, 20000, 120, rng)
+    mc = irl_lab.empirical_feature_expectations(case.mdp, tr)
+    assert np.allclose(mu, mc, atol=0.05 * np.abs(mu).max())
+
+
+# ------------------------------------------------------------- feature matching
+@settings(max_examples=15, deadline=None)
+@given(case=mdp_cases(min_states=3, max_states=10, min_actions=2, max_actions=3, max_gamma=0.9),
+       seed=st.integers(0, 2**16))
+def test_feature_matching_recovers_a_soft_optimal_expert(case, seed):
+    """mu_E of a soft-optimal policy: the learned policy equals it (the MCE policy is unique)."""
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    theta_true = rng.normal(size=mdp.n_features)
+    expert = irl_lab.soft_value_iteration(mdp, theta=theta_true)
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-9, max_iter=2000)
+    assert res.gap[-1] <= 1e-7 or res.stop_reason.startswith("lbfgs")
+    assert np.linalg.norm(res.mu - mu_e) <= 1e-6
+    # The policies agree where the expert's state visitation is non-negligible.
+    d = irl_lab.state_occupancy(mdp, expert.policy, normalize=True)
+    diff = np.abs(res.policy - expert.policy).max(axis=1)
+    assert np.all(diff[d > 1e-3] <= 1e-3)
+    # Its own mu, evaluated independently, is the reported one.
+    assert np.allclose(irl_lab.feature_expectations(mdp, res.policy, normalize=True), res.mu, atol=1e-10)
+
+
+def test_maxent_on_a_gridworld_matches_and_records_history():
+    w = irl_lab.worlds.abbeel_ng(16, 4, rng=np.random.default_rng(3))
+    mdp = w.mdp
+    expert = irl_lab.soft_value_iteration(mdp, theta=30 * w.theta)
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-6)
+    assert res.stop_reason == "feature match"
+    assert res.gap[-1] <= 1e-6
+    assert len(res.objective) == len(res.gap) >= 2
+    # Objective history: the final value is the best, and the start (theta = 0) is the
+    # uniform policy's, whose normalised dual is -log A (its soft value is log A / (1 - gamma)).
+    assert res.objective[-1] >= max(res.objective) - 1e-12
+    assert np.isclose(res.objective[0], -np.log(mdp.n_actions))
+    assert np.isclose(res.gap[0], np.linalg.norm(mu_e - irl_lab.feature_expectations(
+        mdp, np.full((mdp.n_states, mdp.n_actions), 1 / mdp.n_actions), normalize=True)))
+    assert res.planning_time > 0
+    assert np.allclose(res.policy, expert.policy, atol=2e-3)
+
+
+def test_maxent_l2_stationarity_and_trajectories(rng):
+    w = irl_lab.worlds.abbeel_ng(16, 8, rng=np.random.default_rng(5))
+    mdp = w.mdp
+    pi = irl_lab.optimal_policy(mdp, theta=w.theta)
+    tr = irl_lab.sample_trajectories(mdp, pi, 10, 60, rng)
+    res = irl_lab.maxent_irl(mdp, tr, l2=0.01, tol=1e-6)
+    assert res.stop_reason == "gradient"
+    # Stationarity of the penalised dual: mu_E - mu = l2 theta.
+    assert np.allclose(res.mu_expert - res.mu, 0.01 * res.theta, atol=1e-6)
+    mu_hat = irl_lab.empirical_feature_expectations(mdp, tr, normalize=True)
+    assert np.allclose(res.mu_expert, mu_hat)
+    # The log-likelihood history is recorded, from the uniform policy on.
+    assert res.log_likelihood is not None and len(res.log_likelihood) == len(res.objective)
+    disc = mdp.gamma ** np.arange(tr.horizon)
+    assert np.isclose(res.log_likelihood[0], disc.sum() * np.log(1 / mdp.n_actions))
+    # The likelihood of the data: a direct computation from the returned policy.
+    ll = np.mean([(disc * np.log(res.policy[s, a])).sum() for s, a in tr])
+    assert np.isclose(res.log_likelihood[-1], ll)
+
+
+def test_maxent_finite_horizon():
+    case = random_mdp_case(np.random.default_rng(7), 6, 3, n_features=2, gamma=0.9)
+    mdp = case.mdp
+    H = 8
+    theta_true = np.array([1.0, -1.0])
+    fin = irl_lab.soft_value_iteration_finite(mdp, H, theta=theta_true, discount=1.0)
+    # The recursion against a plain loop.
+    T = case.transitions
+    R = np.broadcast_to((case.features @ theta_true)[:, None], (6, 3))
+    V = np.zeros(6)
+    for t in range(H - 1, -1, -1):
+        Q = R + np.einsum("sat,t->sa", T, V)
+        V = logsumexp(Q, axis=1)
+        assert np.allclose(fin.values[t], V)
+    mu_e = fin.feature_expectations(mdp) / H
+    res = irl_lab.maxent_irl(mdp, mu_e, horizon=H, discount=1.0, tol=1e-9, max_iter=2000)
+    assert np.linalg.norm(res.mu - mu_e) <= 1e-7
+    assert res.policy.shape == (H, 6, 3)
+    d = fin.state_visitation(mdp)
+    for t in range(H):
+        seen = d[t] > 1e-3
+        assert np.allclose(res.policy[t][seen], fin.policy[t][seen], atol=1e-3)
+    with pytest.raises(ValueError, match="discount"):
+        irl_lab.maxent_irl(mdp, mu_e, discount=1.0)
+
+
+def test_maxent_bad_input():
+    case = random_mdp_case(np.random.default_rng(0), 4, 2, n_features=3)
+    with pytest.raises(ValueError, match="mu_expert"):
+        irl_lab.maxent_irl(case.mdp, np.ones(2))
+    with pytest.raises(ValueError, match="mu_expert"):
+        irl_lab.maxent_irl(case.mdp, np.array([0.1, np.nan, 0.2]))
+    with pytest.raises(ValueError, match="l2"):
+        irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, l2=-1)
+    with pytest.raises(ValueError, match="trajectory 0"):
+        irl_lab.maxent_irl(case.mdp, [(np.array([0, 9]), np.array([0, 1]))])
+    with pytest.raises(ValueError, match="theta0"):
+        irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, theta0=np.ones(4))
