@@ -659,7 +659,10 @@ def smile(
        ``(1 - alpha)^(n-1)``, else a learner's);
     2. label the visited states with the expert's actions and clone
        ``pi_hat_n`` from this round's labels (:func:`policy_from_counts`);
-    3. ``pi_n = (1 - alpha) pi_{n-1} + alpha pi_hat_n``.
+    3. ``pi_n = pi_{n-1} + alpha (1 - alpha)^(n-1) (pi_hat_n - pi*)``: the new
+       learner takes its share from the expert's weight only, so
+       ``pi_n = (1 - alpha)^n pi* + alpha sum_{j<=n} (1 - alpha)^(j-1) pi_hat_j``
+       (the earliest learners weigh most).
 
     Returns ``pi_tilde_N``, the learned part of ``pi_N`` renormalised
     (weights :func:`smile_weights`), which never calls the expert.
