@@ -67,6 +67,7 @@ from .maxent import (
 )
 from .lpal import LPALResult, bellman_flow_constraints, lpal
 from .mwal import MWALResult, mwal, mwal_round
+from .bakeoff import METHODS, BakeoffResult, bakeoff, value_fraction
 # Submodules: worlds (gridworlds) and plot (figures; imports matplotlib only when drawing).
 from . import plot, worlds
 
@@ -147,6 +148,10 @@ __all__ = [
     "MWALResult",
     "mwal",
     "mwal_round",
+    "METHODS",
+    "BakeoffResult",
+    "bakeoff",
+    "value_fraction",
     "worlds",
     "plot",
 ]

@@ -1,0 +1,330 @@
+"""One bake-off of every method of the course on one world, under one metric.
+
+For a world with a true reward ``theta* . phi`` and its optimal (deterministic)
+expert, each method gets ``m`` expert trajectories (the interactive ones,
+DAgger and SMILe, get the same budget of ``m`` expert-labelled rollouts spread
+over their rounds) and returns a policy, a mixture, or reward weights. The
+metric is the value under the true reward as a fraction of the expert's,
+
+``fraction = V(pi) / V(pi_E)``  when ``V(pi_E) > 0`` (Abbeel & Ng's rewards), and
+``fraction = V(pi_E) / V(pi)``  when ``V(pi_E) < 0`` (the terrain maps' costs:
+the expert's cost over the learner's),
+
+so 1 is the expert and less is worse in both cases. Values are exact
+(``theta* . mu(pi)`` from the occupancy solver; a mixture's ``mu`` is the
+weighted mean of its policies'). Methods that learn ``theta`` are also scored
+on held-out worlds (``test_worlds``) by planning there with it: transfer,
+the reason to learn a reward at all. Wall time is measured per call.
+
+The feature-matching methods (max-margin, projection, MaxEnt, MWAL, LPAL)
+all receive the same estimate ``mu_hat_E`` (eq. 8); MMP gets the empirical
+occupancy, on an MDP whose ``p0`` is the empirical start distribution. The
+default horizon makes the truncation negligible (``gamma^H <= 1e-3``): a
+truncated ``mu_hat_E`` lacks mass that no policy lacks, and every
+feature-matching method then chases that difference (MMP's hinge, for one,
+rewards a constant negative ``theta`` for it).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .demos import Trajectories, empirical_feature_expectations, sample_trajectories
+from .imitation import behavior_cloning, dagger, smile
+from .lp_irl import lp_irl
+from .lpal import lpal
+from .max_margin import max_margin_irl
+from .maxent import maxent_irl, soft_value_iteration
+from .mdp import MDP, _check_int
+from .mmp import Demonstration, mmp
+from .mwal import mwal
+from .occupancy import feature_expectations
+from .planning import optimal_policy
+
+__all__ = ["METHODS", "BakeoffResult", "bakeoff", "value_fraction"]
+
+#: Every method of the course, in the order of the chapters.
+METHODS: tuple[str, ...] = (
+    "BC (uniform)",
+    "BC (nearest)",
+    "DAgger",
+    "SMILe",
+    "LP-IRL",
+    "max-margin",
+    "projection",
+    "MMP",
+    "MaxEnt",
+    "MWAL",
+    "LPAL",
+)
+
+
+def value_fraction(value: float, expert_value: float) -> float:
+    """The bake-off metric (module docstring): 1 for the expert, smaller for worse."""
+    if expert_value > 0:
+        return float(value / expert_value)
+    if expert_value < 0:
+        return float(expert_value / value) if value < 0 else float("nan")
+    return float("nan")
+
+
+@dataclass
+class _Context:
+    world: object
+    expert: np.ndarray
+    theta_true: np.ndarray
+    horizon: int
+    signs: np.ndarray
+    rounds: int
+    options: dict
+
+
+def _value(ctx: _Context, mdp, policy=None, mu=None) -> float:
+    if mu is None:
+        mu = feature_expectations(mdp, policy, normalize=True)
+    return float(ctx.theta_true @ mu)
+
+
+def _bc(fallback):
+    def run(ctx, traj, m, rng, mu_hat):
+        mdp = ctx.world.mdp
+        kw = {"nearest_by": ctx.world.state_cell} if fallback == "nearest" else {}
+        res = behavior_cloning(mdp, traj, fallback=fallback, **kw)
+        return {"policy": res.policy}
+    return run
+
+
+def _interactive(which):
+    def run(ctx, traj, m, rng, mu_hat):
+        mdp = ctx.world.mdp
+        n_iter = min(ctx.rounds, m)
+        per = max(1, m // n_iter)
+        kw = {"fallback": "nearest", "nearest_by": ctx.world.state_cell}
+        if which == "dagger":
+            res = dagger(mdp, ctx.expert, n_iter, per, ctx.horizon, rng, 0.5, **kw)
+        else:
+            res = smile(mdp, ctx.expert, n_iter, per, ctx.horizon, rng, ctx.options.get("smile_alpha", 0.3), **kw)
+        return {"policy": res.policy}
+    return run
+
+
+def _lp_irl(ctx, traj, m, rng, mu_hat):
+    mdp = ctx.world.mdp
+    # LP-IRL needs the expert's whole policy: give it the behaviour-cloned one.
+    bc = behavior_cloning(mdp, traj, fallback="nearest", nearest_by=ctx.world.state_cell)
+    res = lp_irl(mdp, bc.actions, basis="features", soft_penalty=2.0, l1=ctx.options.get("lp_l1", 0.0),
+                 solver=ctx.options.get("lp_solver", "CLARABEL"))
+    return {"theta": res.theta}
+
+
+def _max_margin(method):
+    def run(ctx, traj, m, rng, mu_hat):
+        mdp = ctx.world.mdp
+        res = max_margin_irl(mdp, mu_hat, method=method, epsilon=ctx.options.get("mm_epsilon", 1e-3),
+                             max_iter=ctx.options.get("mm_max_iter", 30))
+        return {"mixture": res, "theta": res.theta}
+    return run
+
+
+def _mmp(ctx, traj, m, rng, mu_hat):
+    mdp = ctx.world.mdp
+    lam = ctx.options.get("mmp_lam", 0.1)
+    # MMP compares the demonstrated occupancy with the flows from the *same* starts
+    # (Ratliff et al.: each example has its own start), so its MDP's p0 is the
+    # empirical start distribution; with the world's p0 a few trajectories are no
+    # occupancy of it and the hinge is dominated by the start-state mismatch.
+    starts = np.bincount(traj.states[:, 0], minlength=mdp.n_states) / len(traj)
+    mdp_d = MDP(mdp.P, mdp.features, mdp.gamma, starts)
+    demo = Demonstration.from_trajectories(mdp_d, traj)
+    try:
+        res = mmp(None, demo, None, lam, method="qp")
+    except RuntimeError:
+        # The QP can stop at reduced accuracy on large maps at gamma = 0.99 (see irl_lab.mmp).
+        res = mmp(None, demo, None, lam, n_iter=ctx.options.get("mmp_iter", 100))
+    return {"theta": res.theta}
+
+
+def _maxent(ctx, traj, m, rng, mu_hat):
+    mdp = ctx.world.mdp
+    res = maxent_irl(mdp, mu_hat, l2=ctx.options.get("maxent_l2", 1e-3), max_iter=ctx.options.get("maxent_iter", 100))
+    return {"policy": res.policy, "theta": res.theta, "soft": True}
+
+
+def _mwal(ctx, traj, m, rng, mu_hat):
+    res = mwal(ctx.world.mdp, mu_hat, n_iter=ctx.options.get("mwal_iter", 100), signs=ctx.signs)
+    return {"mu": res.mu, "theta": res.theta}
+
+
+def _lpal(ctx, traj, m, rng, mu_hat):
+    res = lpal(ctx.world.mdp, mu_hat, signs=ctx.signs)
+    return {"policy": res.policy, "theta": res.theta}
+
+
+_RUNNERS: dict[str, Callable] = {
+    "BC (uniform)": _bc("uniform"),
+    "BC (nearest)": _bc("nearest"),
+    "DAgger": _interactive("dagger"),
+    "SMILe": _interactive("smile"),
+    "LP-IRL": _lp_irl,
+    "max-margin": _max_margin("max-margin"),
+    "projection": _max_margin("projection"),
+    "MMP": _mmp,
+    "MaxEnt": _maxent,
+    "MWAL": _mwal,
+    "LPAL": _lpal,
+}
+
+
+@dataclass
+class BakeoffResult:
+    """What :func:`bakeoff` returns.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One per (method, m, repeat): ``method``, ``m``, ``repeat``,
+        ``fraction`` (in-sample, module docstring), ``transfer`` (mean fraction
+        over the held-out worlds; NaN for methods without ``theta`` or without
+        test worlds), ``seconds`` (wall time of the method's call).
+    methods : tuple of str
+    ms : tuple of int
+    expert_value : float
+        ``V(pi_E)`` on the training world (``theta* . mu``, normalised).
+    """
+
+    rows: list
+    methods: tuple
+    ms: tuple
+    expert_value: float
+    world_name: str = ""
+
+    def summary(self, key: str = "fraction", how: Callable = np.median) -> dict:
+        """``{method: array over ms}`` of ``how`` (default: median) of ``key`` over repeats."""
+        out = {}
+        for meth in self.methods:
+            vals = []
+            for m in self.ms:
+                xs = [r[key] for r in self.rows if r["method"] == meth and r["m"] == m]
+                xs = [x for x in xs if np.isfinite(x)]
+                vals.append(float(how(xs)) if xs else float("nan"))
+            out[meth] = np.array(vals)
+        return out
+
+    def table(self) -> str:
+        """A Markdown table: median fraction at each m, transfer at the largest m, median seconds."""
+        frac = self.summary("fraction")
+        tr = self.summary("transfer")
+        sec = self.summary("seconds")
+        head = "| method | " + " | ".join(f"m={m}" for m in self.ms) + f" | transfer (m={self.ms[-1]}) | seconds |"
+        lines = [head, "|" + "---|" * (len(self.ms) + 3)]
+        for meth in self.methods:
+            cells = [f"{x:.3f}" for x in frac[meth]]
+            t = tr[meth][-1]
+            lines.append(f"| {meth} | " + " | ".join(cells) + f" | {'-' if not np.isfinite(t) else f'{t:.3f}'} | "
+                         f"{np.nanmedian(sec[meth]):.2f} |")
+        return "\n".join(lines)
+
+
+def bakeoff(
+    world,
+    ms: Sequence[int],
+    rng: np.random.Generator,
+    *,
+    methods: Optional[Sequence[str]] = None,
+    horizon: Optional[int] = None,
+    test_worlds: Sequence = (),
+    repeats: int = 1,
+    signs=None,
+    rounds: int = 5,
+    options: Optional[dict] = None,
+) -> BakeoffResult:
+    """Run every method on ``world`` for each number ``m`` of expert trajectories.
+
+    Parameters
+    ----------
+    world : GridWorld
+        With a true ``theta``; the expert is its optimal policy.
+    ms : sequence of int
+        Numbers of expert trajectories.
+    rng : numpy.random.Generator
+        The only randomness (demonstrations, interactive rollouts).
+    methods : sequence of str, optional
+        A subset of :data:`METHODS` (default all).
+    horizon : int, optional
+        Trajectory length; default ``ceil(log(1e-3) / log(gamma))`` (688 at
+        ``gamma = 0.99``), where the discounted sum is 99.9% complete.
+    test_worlds : sequence of GridWorld
+        Held-out worlds with the same features for transfer.
+    repeats : int
+        Independent draws of the demonstrations per ``m``.
+    signs : ndarray (k,), optional
+        Known signs of the true weights for MWAL and LPAL (default: the signs of
+        ``world.theta``, +1 where it is 0).
+    rounds : int
+        Rounds of DAgger and SMILe; the ``m`` rollouts are spread over them.
+    options : dict, optional
+        Per-method settings (``maxent_l2``, ``mwal_iter``, ``mmp_lam``, ...).
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    methods = tuple(METHODS if methods is None else methods)
+    for meth in methods:
+        if meth not in _RUNNERS:
+            raise ValueError(f"unknown method {meth!r}; choose from {METHODS}")
+    ms = tuple(_check_int(m, "m", 1) for m in ms)
+    if not ms:
+        raise ValueError("ms must name at least one number of trajectories")
+    repeats = _check_int(repeats, "repeats", 1)
+    if world.theta is None:
+        raise ValueError("world must have a true theta")
+    mdp = world.mdp
+    theta_true = np.asarray(world.theta, dtype=float)
+    if horizon is None:
+        horizon = int(np.ceil(np.log(1e-3) / np.log(mdp.gamma))) if mdp.gamma > 0 else 1
+    horizon = _check_int(horizon, "horizon", 1)
+    sg = np.where(theta_true < 0, -1.0, 1.0) if signs is None else np.asarray(signs, dtype=float)
+    expert = optimal_policy(mdp, theta=theta_true)
+    ctx = _Context(world, expert, theta_true, horizon, sg, _check_int(rounds, "rounds", 1), dict(options or {}))
+    v_e = _value(ctx, mdp, expert)
+    tests = []
+    for tw in test_worlds:
+        te = optimal_policy(tw.mdp, theta=theta_true)
+        tests.append((tw, float(theta_true @ feature_expectations(tw.mdp, te, normalize=True))))
+    rows = []
+    for m in ms:
+        for rep in range(repeats):
+            traj = sample_trajectories(mdp, expert, m, horizon, rng)
+            mu_hat = empirical_feature_expectations(mdp, traj, normalize=True)
+            for meth in methods:
+                t0 = time.perf_counter()
+                out = _RUNNERS[meth](ctx, traj, m, rng, mu_hat)
+                secs = time.perf_counter() - t0
+                if "mixture" in out:
+                    mm = out["mixture"]
+                    v = float(theta_true @ (mm.mixture.weights @ mm.mus))
+                elif out.get("mu") is not None:
+                    v = float(theta_true @ out["mu"])
+                elif out.get("policy") is not None:
+                    v = _value(ctx, mdp, out["policy"])
+                else:
+                    v = _value(ctx, mdp, _plan(mdp, out["theta"], False))
+                transfer = float("nan")
+                if tests and out.get("theta") is not None:
+                    fr = []
+                    for tw, tv in tests:
+                        pol = _plan(tw.mdp, out["theta"], out.get("soft", False))
+                        fr.append(value_fraction(float(theta_true @ feature_expectations(tw.mdp, pol, normalize=True)), tv))
+                    transfer = float(np.mean(fr))
+                rows.append({"method": meth, "m": m, "repeat": rep, "fraction": value_fraction(v, v_e),
+                             "transfer": transfer, "seconds": secs})
+    return BakeoffResult(rows, methods, ms, v_e, getattr(world, "name", ""))
+
+
+def _plan(mdp, theta, soft: bool):
+    theta = np.asarray(theta, dtype=float)
+    if soft:
+        return soft_value_iteration(mdp, theta=theta).policy
+    return optimal_policy(mdp, theta=theta)
