@@ -147,7 +147,7 @@ def lpal(
     *,
     signs=None,
     normalize: bool = True,
-    highs_method: str = "highs",
+    highs_method: str = "highs-ipm",
     options: Optional[dict] = None,
 ) -> LPALResult:
     """Apprenticeship learning by linear programming (LPAL; Syed, Bowling & Schapire 2008).
@@ -169,7 +169,8 @@ def lpal(
     normalize : bool
         Units of ``mu_expert`` and of the returned ``value`` and ``mu``.
     highs_method : {"highs", "highs-ds", "highs-ipm"}
-        ``scipy.optimize.linprog`` method (HiGHS chooses with ``"highs"``).
+        ``scipy.optimize.linprog`` method. Default: HiGHS's interior point, 2.3x
+        faster than its dual simplex on the 64 x 64 Abbeel & Ng world (benchmarks/README.md).
     options : dict, optional
         Passed to ``linprog``.
 

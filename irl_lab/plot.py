@@ -41,6 +41,7 @@ __all__ = [
     "plot_trajectories",
     "plot_labels",
     "label_colors",
+    "plot_bakeoff",
 ]
 
 # ------------------------------------------------------------ book-wide style
@@ -609,4 +610,56 @@ def plot_labels(
     if legend:
         handles = [Patch(facecolor=c, edgecolor="#444444", label=n.replace("_", " ")) for n, c in zip(names, cols)]
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, fontsize=8)
+    return ax
+
+
+# ------------------------------------------------------------------- bake-off
+#: Line styles of the bake-off's method families: imitation dashed, IRL solid, game-theoretic dotted.
+_BAKEOFF_FAMILY = {
+    "BC (uniform)": "--", "BC (nearest)": "--", "DAgger": "--", "SMILe": "--",
+    "LP-IRL": "-", "max-margin": "-", "projection": "-", "MMP": "-", "MaxEnt": "-",
+    "MWAL": ":", "LPAL": ":",
+}
+
+
+def plot_bakeoff(result, key: str = "fraction", *, ax: Optional["Axes"] = None,
+                 title: Optional[str] = None, methods: Optional[Sequence[str]] = None) -> "Axes":
+    """Median ``key`` (``"fraction"``, ``"transfer"`` or ``"seconds"``) against m, one line per method.
+
+    ``result`` is an :class:`irl_lab.BakeoffResult` (anything with ``rows``,
+    ``methods`` and ``ms``). The band shows the range over repeats. Methods
+    with no finite value of ``key`` (e.g. no transfer for behaviour cloning)
+    are left out.
+    """
+    import matplotlib.pyplot as plt
+
+    if key not in ("fraction", "transfer", "seconds"):
+        raise ValueError(f"key must be 'fraction', 'transfer' or 'seconds', got {key!r}")
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.0))
+    ms = np.asarray(result.ms, dtype=float)
+    names = list(result.methods if methods is None else methods)
+    for i, meth in enumerate(names):
+        med, lo, hi = [], [], []
+        for m in result.ms:
+            xs = np.array([r[key] for r in result.rows if r["method"] == meth and r["m"] == m], dtype=float)
+            xs = xs[np.isfinite(xs)]
+            med.append(np.median(xs) if xs.size else np.nan)
+            lo.append(xs.min() if xs.size else np.nan)
+            hi.append(xs.max() if xs.size else np.nan)
+        if not np.isfinite(med).any():
+            continue
+        color = CATEGORICAL_PALETTE[i % len(CATEGORICAL_PALETTE)] if i < 8 else f"C{i}"
+        ax.plot(ms, med, _BAKEOFF_FAMILY.get(meth, "-"), marker="o", ms=3.5, color=color, label=meth, lw=1.6)
+        ax.fill_between(ms, lo, hi, color=color, alpha=0.12, lw=0)
+    ax.set_xscale("log")
+    if key == "seconds":
+        ax.set_yscale("log")
+    ax.set_xlabel("number m of expert trajectories")
+    ax.set_ylabel({"fraction": "value / expert's value", "transfer": "value / expert's, held-out maps",
+                   "seconds": "wall time per call (s)"}[key])
+    if title:
+        ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
     return ax
