@@ -16,6 +16,7 @@ parts:
       - file: 04_svm_analogy
       - file: 05_max_margin_irl
       - file: 06_maximum_margin_planning
+      - file: 08_after_max_margin
       - file: 07_conclusion
   - caption: Back matter
     numbered: false
