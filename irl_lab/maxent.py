@@ -464,7 +464,7 @@ def maxent_irl(
     k = mdp.n_features
     th0 = np.zeros(k) if theta0 is None else validate_theta(mdp, theta0, "theta0")
 
-    state = {"values0": None, "best": None, "n": 0, "t": 0.0, "last": None}
+    state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []
     gaps: list = []
     lls: Optional[list] = [] if demos is not None else None
@@ -472,8 +472,15 @@ def maxent_irl(
     def evaluate(th: np.ndarray):
         t0 = time.perf_counter()
         if horizon is None:
-            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, state["values0"])
-            state["values0"] = sol.values
+            values0 = None
+            if state["prev"] is not None:
+                # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
+                # the previous policy's value, exact to first order for the soft value (envelope
+                # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
+                th_p, sol_p = state["prev"]
+                values0 = sol_p.values + sol_p.evaluator._lu.solve(mdp.features @ (th - th_p))
+            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, values0)
+            state["prev"] = (th.copy(), sol)
         else:
             sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
             mu = c * sol.feature_expectations(mdp)
