@@ -30,7 +30,7 @@ import irl_lab
 from irl_lab.worlds import abbeel_ng
 
 
-def bench_maxent(seeds, size=128, macro=16, max_iter=150):
+def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
     print(f"## MaxEnt IRL, Abbeel & Ng {size}x{size}, {(size // macro) ** 2} features, gamma 0.99, tol 1e-4")
     print("| seed | expert | cold soft VI (s) | Newton steps | MaxEnt total (s) | of which planning (s) "
           "| L-BFGS iters | evaluations | final gap | stop | ||theta|| |")
@@ -47,6 +47,8 @@ def bench_maxent(seeds, size=128, macro=16, max_iter=150):
             "optimal": irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=w.theta), normalize=True),
         }
         for name, mu_e in experts.items():
+            if name == "optimal" and seed not in optimal_seeds:
+                continue
             t0 = time.perf_counter()
             res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=max_iter)
             total = time.perf_counter() - t0
@@ -56,7 +58,8 @@ def bench_maxent(seeds, size=128, macro=16, max_iter=150):
             out.append((seed, name, total, res.gap[-1]))
     for name in ("soft", "optimal"):
         ts = [t for _, n, t, _ in out if n == name]
-        print(f"{name}: median {np.median(ts):.1f} s, worst {max(ts):.1f} s over {len(ts)} worlds")
+        if ts:
+            print(f"{name}: median {np.median(ts):.1f} s, worst {max(ts):.1f} s over {len(ts)} worlds")
     return out
 
 
@@ -78,13 +81,14 @@ def bench_lpal(seeds, size=64, macro=8):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--optimal-seeds", type=int, default=1, help="worlds for the (slow, ill-posed) optimal expert")
     ap.add_argument("--lpal-seeds", type=int, default=2)
     ap.add_argument("--skip-maxent", action="store_true")
     ap.add_argument("--skip-lpal", action="store_true")
     args = ap.parse_args()
     print(f"load average at start: {os.getloadavg()}")
     if not args.skip_maxent:
-        bench_maxent(range(args.seeds))
+        bench_maxent(range(args.seeds), range(args.optimal_seeds))
     if not args.skip_lpal:
         bench_lpal(range(args.lpal_seeds))
     print(f"load average at end: {os.getloadavg()}")
