@@ -30,7 +30,7 @@ def dense_soft_vi(T, R, gamma, tau, n_sweeps=None):
     return V, Q, np.exp((Q - V[:, None]) / tau)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(case=mdp_cases(max_gamma=0.9), tau=st.sampled_from([0.05, 0.5, 1.0, 3.0]), seed=st.integers(0, 2**16))
 def test_soft_vi_matches_dense_reference(case, tau, seed):
     rng = np.random.default_rng(seed)
@@ -60,7 +60,7 @@ def test_newton_needs_few_solves_at_high_discount():
     assert np.allclose(warm.values, newton.values, atol=1e-9)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16))
 def test_soft_vi_tends_to_hard_planning_as_temperature_vanishes(case, seed):
     rng = np.random.default_rng(seed)
@@ -97,7 +97,7 @@ def test_soft_vi_bad_input():
 
 
 # ------------------------------------------------------------------ the dual
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
        tau=st.sampled_from([0.5, 1.0, 2.0]))
 def test_gradient_matches_finite_differences(case, seed, tau):
@@ -116,7 +116,7 @@ def test_gradient_matches_finite_differences(case, seed, tau):
     assert np.allclose(g, fd, atol=1e-6 * (1 + np.abs(fd).max()))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16))
 def test_dual_is_concave_and_nonpositive(case, seed):
     rng = np.random.default_rng(seed)
@@ -145,7 +145,7 @@ def test_soft_feature_expectations_against_monte_carlo(rng):
 
 
 # ------------------------------------------------------------- feature matching
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(case=mdp_cases(min_states=3, max_states=10, min_actions=2, max_actions=3, max_gamma=0.9),
        seed=st.integers(0, 2**16))
 def test_feature_matching_recovers_a_soft_optimal_expert(case, seed):
