@@ -89,8 +89,8 @@ class SoftPlanningResult:
     values: np.ndarray
     q_values: np.ndarray
     policy: np.ndarray
-    temperature: float
-    n_iter: int
+    temperature: float = 1.0
+    n_iter: int = 0
     history: list = field(default_factory=list)
     evaluator: Optional[PolicyEvaluator] = field(default=None, repr=False)
 
