@@ -243,3 +243,16 @@ def test_maxent_bad_input():
         irl_lab.maxent_irl(case.mdp, [(np.array([0, 9]), np.array([0, 1]))])
     with pytest.raises(ValueError, match="theta0"):
         irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, theta0=np.ones(4))
+
+
+def test_finite_horizon_tends_to_the_discounted_fixed_point():
+    case = random_mdp_case(np.random.default_rng(9), 7, 3, n_features=2, gamma=0.8)
+    theta = np.array([0.7, -1.2])
+    inf = irl_lab.soft_value_iteration(case.mdp, theta=theta)
+    H = 200  # 0.8^200 ~ 4e-20: the truncation is below round-off
+    fin = irl_lab.soft_value_iteration_finite(case.mdp, H, theta=theta)
+    assert np.allclose(fin.values[0], inf.values, atol=1e-9)
+    assert np.allclose(fin.policy[0], inf.policy, atol=1e-9)
+    # And the finite-horizon feature expectations tend to the discounted ones.
+    mu_inf = irl_lab.feature_expectations(case.mdp, inf.policy)
+    assert np.allclose(fin.feature_expectations(case.mdp), mu_inf, atol=1e-6)
