@@ -35,9 +35,35 @@ import irl_lab
 from irl_lab.worlds import abbeel_ng, terrain
 
 
+def figures(results: dict, out: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for name, res in results.items():
+        keys = ("fraction", "transfer", "seconds") if name == "terrain" else ("fraction", "seconds")
+        fig, axes = plt.subplots(1, len(keys), figsize=(5.2 * len(keys), 3.8), constrained_layout=True)
+        for ax, key in zip(axes, keys):
+            irl_lab.plot.plot_bakeoff(res, key, ax=ax, title=f"{name}: {key}")
+            if ax is not axes[-1]:
+                ax.get_legend().remove()
+        fig.savefig(out / f"bakeoff_{name}.png", dpi=110)
+        plt.close(fig)
+
+
+def replot(out: Path) -> None:
+    """Redraw the figures from ``bakeoff_results.json`` without rerunning anything."""
+    raw = json.loads((out / "bakeoff_results.json").read_text())
+    results = {name: irl_lab.BakeoffResult(d["rows"], tuple(irl_lab.METHODS), tuple(d["ms"]), float("nan"), name)
+               for name, d in raw.items()}
+    figures(results, out)
+
+
 def run(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        return replot(out)
     rng = np.random.default_rng(args.seed)
     load0 = os.getloadavg()
     t0 = time.perf_counter()
@@ -57,19 +83,7 @@ def run(args):
     print(f"terrain done at {time.perf_counter() - t0:.0f} s", flush=True)
     total = time.perf_counter() - t0
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    for name, res in results.items():
-        keys = ("fraction", "transfer", "seconds") if name == "terrain" else ("fraction", "seconds")
-        fig, axes = plt.subplots(1, len(keys), figsize=(5.2 * len(keys), 3.8), constrained_layout=True)
-        for ax, key in zip(axes, keys):
-            irl_lab.plot.plot_bakeoff(res, key, ax=ax, title=f"{name}: {key}")
-            if ax is not axes[-1]:
-                ax.get_legend().remove()
-        fig.savefig(out / f"bakeoff_{name}.png", dpi=110)
-        plt.close(fig)
+    figures(results, out)
     lines = [f"Bake-off: Abbeel & Ng {args.size}x{args.size} ({(args.size // args.macro) ** 2} features, "
              f"{args.repeats} worlds) and terrain {args.terrain}x{args.terrain} ({args.held_out} held-out maps, "
              f"{args.repeats} draws); median over repeats; total {total:.0f} s; "
@@ -92,6 +106,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="benchmarks/out")
+    ap.add_argument("--replot", action="store_true", help="only redraw the figures from --out's JSON")
     run(ap.parse_args())
 
 

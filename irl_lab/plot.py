@@ -622,6 +622,10 @@ _BAKEOFF_FAMILY = {
 }
 
 
+#: Eleven distinguishable colours: Okabe-Ito's eight (black last) and three of Tol's.
+_BAKEOFF_COLORS = CATEGORICAL_PALETTE[:7] + ("#882255", "#44aa99", "#999933", "#000000")
+
+
 def plot_bakeoff(result, key: str = "fraction", *, ax: Optional["Axes"] = None,
                  title: Optional[str] = None, methods: Optional[Sequence[str]] = None) -> "Axes":
     """Median ``key`` (``"fraction"``, ``"transfer"`` or ``"seconds"``) against m, one line per method.
@@ -649,10 +653,13 @@ def plot_bakeoff(result, key: str = "fraction", *, ax: Optional["Axes"] = None,
             hi.append(xs.max() if xs.size else np.nan)
         if not np.isfinite(med).any():
             continue
-        color = CATEGORICAL_PALETTE[i % len(CATEGORICAL_PALETTE)] if i < 8 else f"C{i}"
+        color = _BAKEOFF_COLORS[i % len(_BAKEOFF_COLORS)]
         ax.plot(ms, med, _BAKEOFF_FAMILY.get(meth, "-"), marker="o", ms=3.5, color=color, label=meth, lw=1.6)
         ax.fill_between(ms, lo, hi, color=color, alpha=0.12, lw=0)
     ax.set_xscale("log")
+    ax.set_xticks(ms)
+    ax.set_xticklabels([str(m) for m in result.ms])
+    ax.minorticks_off()
     if key == "seconds":
         ax.set_yscale("log")
     ax.set_xlabel("number m of expert trajectories")
