@@ -50,7 +50,7 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
             if name == "optimal" and seed not in optimal_seeds:
                 continue
             t0 = time.perf_counter()
-            res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=max_iter)
+            res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=max_iter, normalize=True)
             total = time.perf_counter() - t0
             print(f"| {seed} | {name} | {t_sv:.2f} | {sol.n_iter} | {total:.1f} | {res.planning_time:.1f} | "
                   f"{res.n_iter - 1} | {res.n_evaluations} | {res.gap[-1]:.2e} | {res.stop_reason} | "
@@ -72,7 +72,7 @@ def bench_lpal(seeds, size=64, macro=8):
         mdp = w.mdp
         mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=w.theta), normalize=True)
         for meth in ("highs-ipm", "highs-ds"):
-            r = irl_lab.lpal(mdp, mu_e, highs_method=meth)
+            r = irl_lab.lpal(mdp, mu_e, highs_method=meth, normalize=True)
             z = r.lp_size
             print(f"| {seed} | {meth} | {z['n_variables']} | {z['n_equalities']} | {z['n_inequalities']} | {z['nnz']} | "
                   f"{r.solve_time:.1f} | {r.value:.2e} | {np.min(r.mu - mu_e):.2e} |", flush=True)

@@ -45,8 +45,9 @@ import numpy as np
 import scipy.optimize
 from scipy.special import logsumexp
 
-from .demos import Trajectories
-from .mdp import MDP, _check_finite, _check_int, state_action_reward, validate_theta
+from ._validation import check_finite as _check_finite, check_int as _check_int, check_number
+from .demos import Trajectories, _parse_trajectories
+from .mdp import MDP, state_action_reward, validate_theta
 from .planning import ConvergenceError, PolicyEvaluator
 
 __all__ = [
@@ -96,13 +97,7 @@ class SoftPlanningResult:
 
 
 def _check_positive(x, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {x!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {x!r}")
-    return v
+    return check_number(x, name, minimum=0.0, strict=True)
 
 
 def _soft_backup(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, gamma: Optional[float] = None):
@@ -119,13 +114,13 @@ def _soft_backup(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, gamma: Opti
 
 def soft_value_iteration(
     mdp: MDP,
-    reward=None,
     *,
     theta=None,
+    reward=None,
     temperature: float = 1.0,
     tol: float = 1e-8,
     max_iter: Optional[int] = None,
-    values0=None,
+    initial_values=None,
     method: str = "newton",
 ) -> SoftPlanningResult:
     """Solve the discounted soft Bellman equation (Ziebart et al. 2010).
@@ -150,7 +145,7 @@ def soft_value_iteration(
     max_iter : int, optional
         Cap on Newton steps (default 100) or sweeps (default: twice the
         predicted count).
-    values0 : ndarray (S,), optional
+    initial_values : ndarray (S,), optional
         Warm start, e.g. the soft values of a nearby ``theta`` inside MaxEnt IRL.
     method : {"newton", "sweeps"}
         ``"newton"`` (default): soft policy iteration, one sparse LU per step
@@ -171,20 +166,20 @@ def soft_value_iteration(
     ConvergenceError
         If ``max_iter`` is reached first.
     """
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     tau = _check_positive(temperature, "temperature")
     tol = _check_positive(tol, "tol")
     if method not in ("newton", "sweeps"):
         raise ValueError(f"method must be 'newton' or 'sweeps', got {method!r}")
     S, A = mdp.n_states, mdp.n_actions
     g = mdp.gamma
-    if values0 is None:
+    if initial_values is None:
         V = np.zeros(S)
     else:
-        V = np.array(values0, dtype=float)
+        V = np.array(initial_values, dtype=float)
         if V.shape != (S,):
-            raise ValueError(f"values0 must have shape ({S},), got shape {V.shape}")
-        _check_finite(V, "values0")
+            raise ValueError(f"initial_values must have shape ({S},), got shape {V.shape}")
+        _check_finite(V, "initial_values")
     threshold = tol * (1 - g)
     history: list = []
     if method == "sweeps":
@@ -227,14 +222,15 @@ def soft_value_iteration(
     )
 
 
-def soft_feature_expectations(mdp: MDP, theta, *, temperature: float = 1.0, normalize: bool = True,
-                              values0=None) -> np.ndarray:
-    """``mu(pi_theta)`` (eq. 8) of the soft-optimal policy of ``theta . phi``, shape (k,).
+def soft_feature_expectations(mdp: MDP, *, theta=None, reward=None, temperature: float = 1.0,
+                              normalize: bool = False, initial_values=None) -> np.ndarray:
+    """``mu(pi)`` (eq. 8) of the soft-optimal policy ``pi`` of the reward, shape (k,).
 
     Exact: one soft planning solve, then the occupancy solve of its final
-    factorisation. ``normalize=True`` (default) gives ``(1 - gamma) mu``.
+    factorisation. ``normalize=True`` gives ``(1 - gamma) mu``.
     """
-    sol = soft_value_iteration(mdp, theta=theta, temperature=temperature, values0=values0)
+    sol = soft_value_iteration(mdp, theta=theta, reward=reward, temperature=temperature,
+                               initial_values=initial_values)
     d = sol.evaluator.state_occupancy()
     mu = mdp.features.T @ d
     return mu * (1 - mdp.gamma) if normalize else mu
@@ -252,11 +248,11 @@ def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
     return arr
 
 
-def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, values0=None):
+def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, initial_values=None):
     """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``."""
     # A tight tol (Newton stops at the round-off floor one step later) keeps the
     # dual smooth enough for L-BFGS's line search and for finite differences.
-    sol = soft_value_iteration(mdp, theta=theta, temperature=tau, values0=values0, tol=1e-12)
+    sol = soft_value_iteration(mdp, theta=theta, temperature=tau, initial_values=initial_values, tol=1e-12)
     c = (1 - mdp.gamma) if normalize else 1.0
     d = sol.evaluator.state_occupancy()
     mu = c * (mdp.features.T @ d)
@@ -267,20 +263,24 @@ def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, norma
     return val, grad, sol, mu
 
 
-def maxent_objective(mdp: MDP, theta, mu_expert, *, temperature: float = 1.0, normalize: bool = True) -> float:
+def maxent_objective(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, normalize: bool = False) -> float:
     """The concave dual ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring).
 
-    With ``normalize=True`` both terms carry the factor ``(1 - gamma)`` and
-    ``mu_expert`` is in normalised units. ``g <= 0`` always (the expected
-    causal log-likelihood of a discrete policy).
+    ``theta`` comes first, as the point of evaluation. With ``normalize=True``
+    both terms carry the factor ``(1 - gamma)`` and ``mu_expert`` is in
+    normalised units. ``g <= 0`` always (the expected discounted causal
+    log-likelihood of a discrete policy).
     """
     th = validate_theta(mdp, theta)
     mu_e = _check_mu(mdp, mu_expert)
     return _dual_parts(mdp, th, mu_e, _check_positive(temperature, "temperature"), normalize)[0]
 
 
-def maxent_gradient(mdp: MDP, theta, mu_expert, *, temperature: float = 1.0, normalize: bool = True) -> np.ndarray:
-    """``grad g(theta) = (mu_E - mu(pi_theta)) / tau``, shape (k,): exact, from the occupancy solve."""
+def maxent_gradient(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, normalize: bool = False) -> np.ndarray:
+    """``grad g(theta) = (mu_E - mu(pi_theta)) / tau``, shape (k,): exact, from the occupancy solve.
+
+    ``theta`` comes first, as the point of evaluation; units as ``mu_expert``'s (``normalize``).
+    """
     th = validate_theta(mdp, theta)
     mu_e = _check_mu(mdp, mu_expert)
     return _dual_parts(mdp, th, mu_e, _check_positive(temperature, "temperature"), normalize)[1]
@@ -302,7 +302,7 @@ class MaxEntResult:
         ``mu(policy)``, in the units of ``mu_expert`` (normalised by default).
     mu_expert : ndarray (k,)
     objective : list of float
-        The dual objective at ``theta0``, then at every accepted L-BFGS
+        The dual objective at ``initial_theta``, then at every accepted L-BFGS
         iterate, and last at the returned ``theta`` (history).
     gap : list of float
         ``||mu(pi_theta) - mu_E||_2`` at the same points.
@@ -350,31 +350,21 @@ class _Converged(Exception):
 
 
 def _as_demos(mdp: MDP, mu_expert, c: float, g: float, horizon: Optional[int]):
-    """``(mu_E, trajectories or None)`` from a mu vector or demonstrations."""
+    """``(mu_E, (states, actions) lists or None)`` from a mu vector or demonstrations."""
     if isinstance(mu_expert, Trajectories) or (
-        isinstance(mu_expert, (list, tuple)) and len(mu_expert) > 0
-        and isinstance(mu_expert[0], (list, tuple)) and len(mu_expert[0]) == 2
+        isinstance(mu_expert, (list, tuple)) and len(mu_expert) > 0 and isinstance(mu_expert[0], (list, tuple))
     ):
-        pairs = list(mu_expert)
-        states, actions = [], []
-        for i, (s, a) in enumerate(pairs):
-            s, a = np.asarray(s), np.asarray(a)
-            if s.shape != a.shape or s.ndim != 1 or s.size == 0:
-                raise ValueError(f"trajectory {i} must be two equal-length non-empty 1-D arrays (states, actions)")
-            if s.dtype.kind not in "iu" or a.dtype.kind not in "iu":
-                raise ValueError(f"trajectory {i} must hold integer states and actions")
-            if s.min() < 0 or s.max() >= mdp.n_states:
-                raise ValueError(f"trajectory {i} has a state outside 0..{mdp.n_states - 1}")
-            if a.min() < 0 or a.max() >= mdp.n_actions:
-                raise ValueError(f"trajectory {i} has an action outside 0..{mdp.n_actions - 1}")
-            if horizon is not None and s.size > horizon:
-                raise ValueError(f"trajectory {i} is longer ({s.size}) than horizon={horizon}")
-            states.append(s.astype(np.int64))
-            actions.append(a.astype(np.int64))
+        batches = _parse_trajectories(mu_expert, mdp.n_states, mdp.n_actions, actions=True, name="mu_expert")
+        states = [row for st, _ in batches for row in st]
+        actions = [row for _, ac in batches for row in ac]
+        if horizon is not None:
+            for i, st in enumerate(states):
+                if st.size > horizon:
+                    raise ValueError(f"mu_expert: trajectory {i} is longer ({st.size}) than horizon={horizon}")
         # Discounted empirical sums (eq. 8), truncated where each trajectory ends.
         total = np.zeros(mdp.n_features)
-        for s in states:
-            total += (g ** np.arange(s.size)) @ mdp.features[s]
+        for st in states:
+            total += (g ** np.arange(st.size)) @ mdp.features[st]
         return c * total / len(states), (states, actions)
     return _check_mu(mdp, mu_expert), None
 
@@ -385,8 +375,8 @@ def maxent_irl(
     *,
     temperature: float = 1.0,
     l2: float = 0.0,
-    normalize: bool = True,
-    theta0=None,
+    normalize: bool = False,
+    initial_theta=None,
     tol: float = 1e-4,
     max_iter: int = 500,
     horizon: Optional[int] = None,
@@ -418,9 +408,10 @@ def maxent_irl(
     l2 : float >= 0
         Weight of the L2 penalty (a Gaussian prior on ``theta``).
     normalize : bool
-        Units of ``mu``: ``(1 - gamma) mu`` (default, the scale of
-        Abbeel & Ng 2004) or unnormalised.
-    theta0 : ndarray (k,), optional
+        Units of ``mu`` (and of ``tol`` and the objective): unnormalised
+        (default) or ``(1 - gamma) mu`` (``True``, the scale of Abbeel & Ng
+        2004, where ``tol = 1e-4`` is the target of ``benchmarks/README.md``).
+    initial_theta : ndarray (k,), optional
         Start (default zeros: the uniform random policy).
     tol : float > 0
         Stop once ``||mu(pi_theta) - mu_E||_2 <= tol`` (``l2 = 0``) or
@@ -462,7 +453,7 @@ def maxent_irl(
     c = (1 / _horizon_mass(g, horizon) if horizon is not None else 1 - g) if normalize else 1.0
     mu_e, demos = _as_demos(mdp, mu_expert, c, g, horizon)
     k = mdp.n_features
-    th0 = np.zeros(k) if theta0 is None else validate_theta(mdp, theta0, "theta0")
+    th0 = np.zeros(k) if initial_theta is None else validate_theta(mdp, initial_theta, "initial_theta")
 
     state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []
@@ -472,14 +463,14 @@ def maxent_irl(
     def evaluate(th: np.ndarray):
         t0 = time.perf_counter()
         if horizon is None:
-            values0 = None
+            initial_values = None
             if state["prev"] is not None:
                 # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
                 # the previous policy's value, exact to first order for the soft value (envelope
                 # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
                 th_p, sol_p = state["prev"]
-                values0 = sol_p.values + sol_p.evaluator._lu.solve(mdp.features @ (th - th_p))
-            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, values0)
+                initial_values = sol_p.values + sol_p.evaluator._lu.solve(mdp.features @ (th - th_p))
+            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values)
             state["prev"] = (th.copy(), sol)
         else:
             sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
@@ -494,7 +485,7 @@ def maxent_irl(
         rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)))
         state["last"] = rec
         if state["n"] == 1:
-            record(rec)  # the history starts at theta0
+            record(rec)  # the history starts at initial_theta
         if state["best"] is None or val > state["best"][0]:
             state["best"] = rec
         return val, grad, rec
@@ -598,7 +589,7 @@ class FiniteSoftResult:
         return mdp.features.T @ (disc @ D)
 
 
-def soft_value_iteration_finite(mdp: MDP, horizon: int, reward=None, *, theta=None,
+def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=None,
                                 temperature: float = 1.0, discount: Optional[float] = None) -> FiniteSoftResult:
     """Finite-horizon soft Bellman recursion (backward, exact, ``horizon`` sweeps).
 
@@ -609,7 +600,7 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, reward=None, *, theta=No
     """
     H = _check_int(horizon, "horizon", 1)
     g = _check_discount(mdp, discount)
-    R = state_action_reward(mdp, reward, theta=theta)
+    R = state_action_reward(mdp, theta=theta, reward=reward)
     tau = _check_positive(temperature, "temperature")
     S, A = mdp.n_states, mdp.n_actions
     V = np.zeros((H + 1, S))

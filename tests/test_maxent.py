@@ -55,7 +55,7 @@ def test_newton_needs_few_solves_at_high_discount():
     assert newton.n_iter <= 15 < 1000 < sweeps.n_iter
     assert np.allclose(newton.values, sweeps.values, atol=1e-6)
     # A warm start from the solution converges in one step.
-    warm = irl_lab.soft_value_iteration(case.mdp, reward=R, values0=newton.values)
+    warm = irl_lab.soft_value_iteration(case.mdp, reward=R, initial_values=newton.values)
     assert warm.n_iter == 1
     assert np.allclose(warm.values, newton.values, atol=1e-9)
 
@@ -88,8 +88,8 @@ def test_soft_vi_bad_input():
         irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), temperature=float("nan"))
     with pytest.raises(ValueError, match="reward|theta"):
         irl_lab.soft_value_iteration(case.mdp)
-    with pytest.raises(ValueError, match="values0"):
-        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), values0=np.zeros(5))
+    with pytest.raises(ValueError, match="initial_values"):
+        irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), initial_values=np.zeros(5))
     with pytest.raises(ValueError, match="method"):
         irl_lab.soft_value_iteration(case.mdp, theta=np.ones(3), method="hard")
     with pytest.raises(ConvergenceError):
@@ -106,13 +106,16 @@ def test_gradient_matches_finite_differences(case, seed, tau):
     k = mdp.n_features
     mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=True)
     theta = rng.normal(size=k)
-    g = irl_lab.maxent_gradient(mdp, theta, mu_e, temperature=tau)
+    g = irl_lab.maxent_gradient(theta, mdp, mu_e, temperature=tau, normalize=True)
     h = 1e-5
     fd = np.array([
-        (irl_lab.maxent_objective(mdp, theta + h * e, mu_e, temperature=tau)
-         - irl_lab.maxent_objective(mdp, theta - h * e, mu_e, temperature=tau)) / (2 * h)
+        (irl_lab.maxent_objective(theta + h * e, mdp, mu_e, temperature=tau, normalize=True)
+         - irl_lab.maxent_objective(theta - h * e, mdp, mu_e, temperature=tau, normalize=True)) / (2 * h)
         for e in np.eye(k)
     ])
+    # Unnormalised units: the same gradient times 1 / (1 - gamma).
+    g_raw = irl_lab.maxent_gradient(theta, mdp, mu_e / (1 - case.gamma), temperature=tau)
+    assert np.allclose(g_raw * (1 - case.gamma), g, atol=1e-9)
     assert np.allclose(g, fd, atol=1e-6 * (1 + np.abs(fd).max()))
 
 
@@ -124,20 +127,20 @@ def test_dual_is_concave_and_nonpositive(case, seed):
     mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=True)
     a, b = rng.normal(size=(2, mdp.n_features)) * 2
     ts = np.linspace(0, 1, 7)
-    vals = np.array([irl_lab.maxent_objective(mdp, (1 - t) * a + t * b, mu_e) for t in ts])
+    vals = np.array([irl_lab.maxent_objective((1 - t) * a + t * b, mdp, mu_e, normalize=True) for t in ts])
     # Concave along the segment: second differences <= 0 (to round-off).
     assert np.all(np.diff(vals, 2) <= 1e-9 * (1 + np.abs(vals).max()))
     # An expected log-likelihood of a discrete policy: never positive.
     assert vals.max() <= 1e-9
     # First-order condition of concavity: g(b) <= g(a) + grad(a) . (b - a).
-    ga = irl_lab.maxent_gradient(mdp, a, mu_e)
+    ga = irl_lab.maxent_gradient(a, mdp, mu_e, normalize=True)
     assert vals[-1] <= vals[0] + ga @ (b - a) + 1e-9 * (1 + abs(vals[0]))
 
 
 def test_soft_feature_expectations_against_monte_carlo(rng):
     case = random_mdp_case(rng, 8, 3, n_features=3, gamma=0.8, density=0.4)
     theta = np.array([1.0, -2.0, 0.5])
-    mu = irl_lab.soft_feature_expectations(case.mdp, theta, normalize=False)
+    mu = irl_lab.soft_feature_expectations(case.mdp, theta=theta)
     pi = irl_lab.soft_value_iteration(case.mdp, theta=theta).policy
     tr = irl_lab.sample_trajectories(case.mdp, pi, 20000, 120, rng)
     mc = irl_lab.empirical_feature_expectations(case.mdp, tr)
@@ -155,7 +158,7 @@ def test_feature_matching_recovers_a_soft_optimal_expert(case, seed):
     theta_true = rng.normal(size=mdp.n_features)
     expert = irl_lab.soft_value_iteration(mdp, theta=theta_true)
     mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
-    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-9, max_iter=2000)
+    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-9, max_iter=2000, normalize=True)
     assert res.gap[-1] <= 1e-7 or res.stop_reason.startswith("lbfgs")
     assert np.linalg.norm(res.mu - mu_e) <= 1e-6
     # The policies agree where the expert's state visitation is non-negligible.
@@ -171,7 +174,7 @@ def test_maxent_on_a_gridworld_matches_and_records_history():
     mdp = w.mdp
     expert = irl_lab.soft_value_iteration(mdp, theta=30 * w.theta)
     mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
-    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-6)
+    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-6, normalize=True)
     assert res.stop_reason == "feature match"
     assert res.gap[-1] <= 1e-6
     assert len(res.objective) == len(res.gap) >= 2
@@ -190,7 +193,7 @@ def test_maxent_l2_stationarity_and_trajectories(rng):
     mdp = w.mdp
     pi = irl_lab.optimal_policy(mdp, theta=w.theta)
     tr = irl_lab.sample_trajectories(mdp, pi, 10, 60, rng)
-    res = irl_lab.maxent_irl(mdp, tr, l2=0.01, tol=1e-6)
+    res = irl_lab.maxent_irl(mdp, tr, l2=0.01, tol=1e-6, normalize=True)
     assert res.stop_reason == "gradient"
     # Stationarity of the penalised dual: mu_E - mu = l2 theta.
     assert np.allclose(res.mu_expert - res.mu, 0.01 * res.theta, atol=1e-6)
@@ -220,7 +223,7 @@ def test_maxent_finite_horizon():
         V = logsumexp(Q, axis=1)
         assert np.allclose(fin.values[t], V)
     mu_e = fin.feature_expectations(mdp) / H
-    res = irl_lab.maxent_irl(mdp, mu_e, horizon=H, discount=1.0, tol=1e-9, max_iter=2000)
+    res = irl_lab.maxent_irl(mdp, mu_e, horizon=H, discount=1.0, tol=1e-9, max_iter=2000, normalize=True)
     assert np.linalg.norm(res.mu - mu_e) <= 1e-7
     assert res.policy.shape == (H, 6, 3)
     d = fin.state_visitation(mdp)
@@ -241,8 +244,8 @@ def test_maxent_bad_input():
         irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, l2=-1)
     with pytest.raises(ValueError, match="trajectory 0"):
         irl_lab.maxent_irl(case.mdp, [(np.array([0, 9]), np.array([0, 1]))])
-    with pytest.raises(ValueError, match="theta0"):
-        irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, theta0=np.ones(4))
+    with pytest.raises(ValueError, match="initial_theta"):
+        irl_lab.maxent_irl(case.mdp, np.ones(3) / 3, initial_theta=np.ones(4))
 
 
 def test_finite_horizon_tends_to_the_discounted_fixed_point():

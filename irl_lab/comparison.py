@@ -32,15 +32,16 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .demos import Trajectories, empirical_feature_expectations, sample_trajectories
+from ._cvx import SolverError
+from ._validation import check_int as _check_int, check_rng
+from .demos import empirical_feature_expectations, sample_trajectories
 from .imitation import behavior_cloning, dagger, smile
-from .lp_irl import lp_irl
-from .lpal import lpal
+from .linear_irl import lp_irl
+from .apprenticeship_game import lpal, mwal
 from .max_margin import max_margin_irl
+from .max_margin_planning import Demonstration, mmp
 from .maxent import maxent_irl, soft_value_iteration
-from .mdp import MDP, _check_int
-from .mmp import Demonstration, mmp
-from .mwal import mwal
+from .mdp import MDP
 from .occupancy import feature_expectations
 from .planning import optimal_policy
 
@@ -115,16 +116,16 @@ def _lp_irl(ctx, traj, m, rng, mu_hat):
     mdp = ctx.world.mdp
     # LP-IRL needs the expert's whole policy: give it the behaviour-cloned one.
     bc = behavior_cloning(mdp, traj, fallback="nearest", nearest_by=ctx.world.state_cell)
-    res = lp_irl(mdp, bc.actions, basis="features", soft_penalty=2.0, l1=ctx.options.get("lp_l1", 0.0),
+    res = lp_irl(mdp, bc.actions, basis="features", soft_penalty=2.0, lam=ctx.options.get("lp_lam", 0.0),
                  solver=ctx.options.get("lp_solver", "CLARABEL"))
-    return {"theta": res.theta}
+    return {"theta": res.alpha}
 
 
 def _max_margin(method):
     def run(ctx, traj, m, rng, mu_hat):
         mdp = ctx.world.mdp
         res = max_margin_irl(mdp, mu_hat, method=method, epsilon=ctx.options.get("mm_epsilon", 1e-3),
-                             max_iter=ctx.options.get("mm_max_iter", 30))
+                             max_iter=ctx.options.get("mm_max_iter", 30), normalize=True)
         return {"mixture": res, "theta": res.theta}
     return run
 
@@ -140,26 +141,27 @@ def _mmp(ctx, traj, m, rng, mu_hat):
     mdp_d = MDP(mdp.P, mdp.features, mdp.gamma, starts)
     demo = Demonstration.from_trajectories(mdp_d, traj)
     try:
-        res = mmp(None, demo, None, lam, method="qp")
-    except RuntimeError:
+        res = mmp(demo, lam=lam, method="qp")
+    except SolverError:
         # The QP can stop at reduced accuracy on large maps at gamma = 0.99 (see irl_lab.mmp).
-        res = mmp(None, demo, None, lam, n_iter=ctx.options.get("mmp_iter", 100))
+        res = mmp(demo, lam=lam, n_iter=ctx.options.get("mmp_iter", 100))
     return {"theta": res.theta}
 
 
 def _maxent(ctx, traj, m, rng, mu_hat):
     mdp = ctx.world.mdp
-    res = maxent_irl(mdp, mu_hat, l2=ctx.options.get("maxent_l2", 1e-3), max_iter=ctx.options.get("maxent_iter", 100))
+    res = maxent_irl(mdp, mu_hat, l2=ctx.options.get("maxent_l2", 1e-3), max_iter=ctx.options.get("maxent_iter", 100),
+                     normalize=True)
     return {"policy": res.policy, "theta": res.theta, "soft": True}
 
 
 def _mwal(ctx, traj, m, rng, mu_hat):
-    res = mwal(ctx.world.mdp, mu_hat, n_iter=ctx.options.get("mwal_iter", 100), signs=ctx.signs)
+    res = mwal(ctx.world.mdp, mu_hat, n_iter=ctx.options.get("mwal_iter", 100), signs=ctx.signs, normalize=True)
     return {"mu": res.mu, "theta": res.theta}
 
 
 def _lpal(ctx, traj, m, rng, mu_hat):
-    res = lpal(ctx.world.mdp, mu_hat, signs=ctx.signs)
+    res = lpal(ctx.world.mdp, mu_hat, signs=ctx.signs, normalize=True)
     return {"policy": res.policy, "theta": res.theta}
 
 
@@ -268,8 +270,7 @@ def bakeoff(
     options : dict, optional
         Per-method settings (``maxent_l2``, ``mwal_iter``, ``mmp_lam``, ...).
     """
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    check_rng(rng)
     methods = tuple(METHODS if methods is None else methods)
     for meth in methods:
         if meth not in _RUNNERS:

@@ -1,4 +1,4 @@
-"""Tests of irl_lab.bakeoff: the metric, the runner's bookkeeping, and the values it reports."""
+"""Tests of irl_lab.comparison (the bake-off): the metric, the runner's bookkeeping, and the values it reports."""
 from __future__ import annotations
 
 import numpy as np

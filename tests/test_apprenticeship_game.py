@@ -1,4 +1,4 @@
-"""Tests of irl_lab.lpal and irl_lab.mwal: the game-theoretic apprenticeship learners.
+"""Tests of irl_lab.apprenticeship_game: LPAL and MWAL, the game-theoretic apprenticeship learners.
 
 Independent checks: the LP value against the exact evaluation of the policy it
 returns; the occupancy LP's constraints against the occupancy solver; LPAL's
@@ -21,10 +21,10 @@ from tests.strategies import mdp_cases, random_mdp_case, random_stochastic_polic
 def test_bellman_flow_constraints_hold_for_every_occupancy(case, seed):
     rng = np.random.default_rng(seed)
     pi = random_stochastic_policy(rng, case.n_states, case.n_actions)
-    A_eq, b = irl_lab.bellman_flow_constraints(case.mdp)
+    A_eq, b = irl_lab.bellman_flow_constraints(case.mdp, normalize=True)
     eta = irl_lab.occupancy_measure(case.mdp, pi, normalize=True)
     assert np.allclose(A_eq @ eta.ravel(), b, atol=1e-10)
-    A_un, b_un = irl_lab.bellman_flow_constraints(case.mdp, normalize=False)
+    A_un, b_un = irl_lab.bellman_flow_constraints(case.mdp)
     eta_un = irl_lab.occupancy_measure(case.mdp, pi)
     assert np.allclose(A_un @ eta_un.ravel(), b_un, atol=1e-9)
     # Dense reference: sum_a x(s,a) - gamma sum P(s|s',a') x(s',a') = (1-gamma) p0(s).
@@ -46,7 +46,7 @@ def test_lpal_value_equals_exact_evaluation_and_beats_every_deterministic_policy
     signs = rng.choice([-1.0, 1.0], size=mdp.n_features)
     expert = random_stochastic_policy(rng, case.n_states, case.n_actions)
     mu_e = irl_lab.feature_expectations(mdp, expert, normalize=True)
-    res = irl_lab.lpal(mdp, mu_e, signs=signs)
+    res = irl_lab.lpal(mdp, mu_e, signs=signs, normalize=True)
     # The LP's v against the exact evaluation of the policy it returns.
     assert np.isclose(res.value, _game_value(mdp, res.policy, mu_e, signs), atol=1e-6)
     assert np.allclose(res.mu, irl_lab.feature_expectations(mdp, res.policy, normalize=True))
@@ -71,7 +71,7 @@ def test_lpal_beats_the_expert_when_the_signs_are_known():
     # A mediocre expert: uniformly random.
     expert = np.full((mdp.n_states, mdp.n_actions), 1 / mdp.n_actions)
     mu_e = irl_lab.feature_expectations(mdp, expert, normalize=True)
-    res = irl_lab.lpal(mdp, mu_e, signs=-np.ones(5))
+    res = irl_lab.lpal(mdp, mu_e, signs=-np.ones(5), normalize=True)
     assert res.value > 0
     # The true theta <= 0 is |theta|_1 times a point of the signed simplex, so the
     # LPAL policy beats the expert under it by at least |theta|_1 v* > 0.
@@ -87,7 +87,11 @@ def test_lpal_accepts_trajectories_and_rejects_bad_input(rng):
     case = random_mdp_case(rng, 5, 2, n_features=3)
     tr = irl_lab.sample_trajectories(case.mdp, np.zeros(5, dtype=int), 5, 30, rng)
     res = irl_lab.lpal(case.mdp, tr)
-    assert np.allclose(res.mu_expert, irl_lab.empirical_feature_expectations(case.mdp, tr, normalize=True))
+    assert np.allclose(res.mu_expert, irl_lab.empirical_feature_expectations(case.mdp, tr))
+    # The two units agree: value and mu scale by (1 - gamma).
+    nrm = irl_lab.lpal(case.mdp, tr, normalize=True)
+    assert np.isclose(nrm.value, (1 - case.gamma) * res.value, atol=1e-7)
+    assert np.allclose(nrm.mu, (1 - case.gamma) * res.mu, atol=1e-9)
     with pytest.raises(ValueError, match="signs"):
         irl_lab.lpal(case.mdp, res.mu_expert, signs=[1, 0, 1])
     with pytest.raises(ValueError, match="mu_expert"):
@@ -126,8 +130,8 @@ def test_mwal_game_value_brackets_lpal_and_meets_its_guarantee(case, seed):
     signs = rng.choice([-1.0, 1.0], size=mdp.n_features)
     expert = random_stochastic_policy(rng, case.n_states, case.n_actions)
     mu_e = irl_lab.feature_expectations(mdp, expert, normalize=True)
-    res = irl_lab.mwal(mdp, mu_e, n_iter=60, signs=signs)
-    v_star = irl_lab.lpal(mdp, mu_e, signs=signs).value
+    res = irl_lab.mwal(mdp, mu_e, n_iter=60, signs=signs, normalize=True)
+    v_star = irl_lab.lpal(mdp, mu_e, signs=signs, normalize=True).value
     # The mixture's margin >= its guarantee, and lower <= v* <= upper.
     assert res.value >= res.guarantee - 1e-9
     assert res.value <= v_star + 1e-6
@@ -146,9 +150,13 @@ def test_mwal_converges_towards_v_star():
     mdp = w.mdp
     expert = np.full((mdp.n_states, mdp.n_actions), 1 / mdp.n_actions)
     mu_e = irl_lab.feature_expectations(mdp, expert, normalize=True)
-    v_star = irl_lab.lpal(mdp, mu_e, signs=-np.ones(5)).value
-    short = irl_lab.mwal(mdp, mu_e, n_iter=10, signs=-np.ones(5))
-    long = irl_lab.mwal(mdp, mu_e, n_iter=200, signs=-np.ones(5))
+    v_star = irl_lab.lpal(mdp, mu_e, signs=-np.ones(5), normalize=True).value
+    short = irl_lab.mwal(mdp, mu_e, n_iter=10, signs=-np.ones(5), normalize=True)
+    long = irl_lab.mwal(mdp, mu_e, n_iter=200, signs=-np.ones(5), normalize=True)
+    # Unnormalised input gives the same game, reported in unnormalised units.
+    raw = irl_lab.mwal(mdp, mu_e / (1 - mdp.gamma), n_iter=10, signs=-np.ones(5))
+    assert np.isclose(raw.value * (1 - mdp.gamma), short.value)
+    assert np.allclose(raw.mu * (1 - mdp.gamma), short.mu)
     assert long.value_upper - long.value <= short.value_upper - short.value + 1e-12
     assert long.value > 0.5 * v_star > 0
     # It beats the uniform expert under the true cost.
