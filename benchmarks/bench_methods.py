@@ -27,14 +27,15 @@ import time
 import numpy as np
 
 import irl_lab
+from irl_lab.planning import PolicyEvaluator
 from irl_lab.worlds import abbeel_ng
 
 
 def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
     print(f"## MaxEnt IRL, Abbeel & Ng {size}x{size}, {(size // macro) ** 2} features, gamma 0.99, tol 1e-4")
-    print("| seed | expert | cold soft VI (s) | Newton steps | MaxEnt total (s) | of which planning (s) "
-          "| L-BFGS iters | evaluations | final gap | stop | ||theta|| |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| seed | expert | cold soft VI (s) | Newton steps | MaxEnt wall (s) | MaxEnt CPU (s) | of which planning (s) "
+          "| L-BFGS iters | evaluations | LUs | final gap | stop | ||theta|| |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     out = []
     for seed in seeds:
         w = abbeel_ng(size, macro, rng=np.random.default_rng(seed))
@@ -49,17 +50,30 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
         for name, mu_e in experts.items():
             if name == "optimal" and seed not in optimal_seeds:
                 continue
-            t0 = time.perf_counter()
-            res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=max_iter, normalize=True)
-            total = time.perf_counter() - t0
-            print(f"| {seed} | {name} | {t_sv:.2f} | {sol.n_iter} | {total:.1f} | {res.planning_time:.1f} | "
-                  f"{res.n_iter - 1} | {res.n_evaluations} | {res.gap[-1]:.2e} | {res.stop_reason} | "
+            n_lu = [0]
+            orig = PolicyEvaluator.__init__
+
+            def counted(self, *a, **k):
+                n_lu[0] += 1
+                orig(self, *a, **k)
+
+            PolicyEvaluator.__init__ = counted
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=max_iter, normalize=True)
+            finally:
+                PolicyEvaluator.__init__ = orig
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
+            print(f"| {seed} | {name} | {t_sv:.2f} | {sol.n_iter} | {total:.1f} | {cpu:.1f} | {res.planning_time:.1f} | "
+                  f"{res.n_iter - 1} | {res.n_evaluations} | {n_lu[0]} | {res.gap[-1]:.2e} | {res.stop_reason} | "
                   f"{np.linalg.norm(res.theta):.3g} |", flush=True)
-            out.append((seed, name, total, res.gap[-1]))
+            out.append((seed, name, total, cpu))
     for name in ("soft", "optimal"):
         ts = [t for _, n, t, _ in out if n == name]
+        cs = [c for _, n, _, c in out if n == name]
         if ts:
-            print(f"{name}: median {np.median(ts):.1f} s, worst {max(ts):.1f} s over {len(ts)} worlds")
+            print(f"{name}: wall median {np.median(ts):.1f} s, worst {max(ts):.1f} s; CPU median "
+                  f"{np.median(cs):.1f} s, worst {max(cs):.1f} s over {len(ts)} worlds")
     return out
 
 

@@ -259,3 +259,31 @@ def test_finite_horizon_tends_to_the_discounted_fixed_point():
     # And the finite-horizon feature expectations tend to the discounted ones.
     mu_inf = irl_lab.feature_expectations(case.mdp, inf.policy)
     assert np.allclose(fin.feature_expectations(case.mdp), mu_inf, atol=1e-6)
+
+
+def test_refinement_through_a_nearby_factorisation_is_exact_and_knows_when_to_stop():
+    """MaxEnt's cheap solves (iterative refinement with a nearby policy's LU) against fresh LUs."""
+    from irl_lab.maxent import _NearbyEvaluator, _refine
+    from irl_lab.mdp import policy_matrix
+    from irl_lab.planning import PolicyEvaluator
+
+    rng = np.random.default_rng(4)
+    case = random_mdp_case(rng, 30, 3, gamma=0.95, density=0.2)
+    mdp = case.mdp
+    pi = rng.dirichlet(np.ones(3), size=30)
+    near = 0.99 * pi + 0.01 * rng.dirichlet(np.ones(3), size=30)
+    base = PolicyEvaluator(mdp, pi)
+    P_near = policy_matrix(near) @ mdp.P
+    exact = PolicyEvaluator(mdp, near)
+    b = rng.normal(size=30)
+    x = _refine(mdp, base, P_near, b, False)
+    assert np.allclose(x, exact._lu.solve(b), rtol=0, atol=1e-12 * np.abs(x).max())
+    ev = _NearbyEvaluator(mdp, near, base, P_near)
+    assert np.allclose(ev.state_occupancy(), exact.state_occupancy(), atol=1e-12)
+    # It stands in for a PolicyEvaluator in the occupancy functions.
+    assert np.allclose(irl_lab.feature_expectations(mdp, near, evaluator=ev),
+                       irl_lab.feature_expectations(mdp, near), atol=1e-11)
+    # A far policy: refinement does not contract, and says so instead of returning junk.
+    far = np.eye(3)[rng.integers(0, 3, 30)]
+    assert _refine(mdp, PolicyEvaluator(mdp, far), P_near, b, False) is None or np.allclose(
+        _refine(mdp, PolicyEvaluator(mdp, far), P_near, b, False), exact._lu.solve(b), atol=1e-10)
