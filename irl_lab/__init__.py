@@ -61,12 +61,14 @@ from .imitation import (
     smile_weights,
 )
 from .linear_irl import LPIRLResult, lp_irl
-from .svm import SVMResult, soft_svm
+from .svm import SVMResult, hinge_objective, soft_svm
 from .max_margin import (
+    ClosestIterate,
     MarginStep,
     MaxMarginResult,
     MixtureResult,
     ProjectionStep,
+    closest_iterate,
     max_margin_irl,
     max_margin_step,
     mix_policies,
@@ -74,7 +76,7 @@ from .max_margin import (
     mixture_policy,
     projection_step,
 )
-from .losses import hamming_loss, trajectory_distance_loss
+from .losses import equivalent_actions, hamming_loss, trajectory_distance_loss
 from .max_margin_planning import (
     Demonstration,
     LossAugmentedResult,
@@ -82,6 +84,7 @@ from .max_margin_planning import (
     MMPResult,
     loss_augmented_planning,
     loss_augmented_policy,
+    loss_augmented_reward,
     mmp,
     mmp_objective,
     mmp_subgradient,
@@ -101,8 +104,9 @@ from .maxent import (
 )
 from .apprenticeship_game import FlowConstraints, LPALResult, MWALResult, bellman_flow_constraints, lpal, mwal, mwal_round
 from .comparison import METHODS, BakeoffResult, bakeoff, value_fraction
-# Submodules: worlds (gridworlds) and plot (figures; imports matplotlib only when drawing).
-from . import plot, worlds
+# Submodules: worlds (gridworlds), plot (figures; imports matplotlib only when drawing)
+# and compounding (behaviour cloning against DAgger over the horizon, chapter 1).
+from . import compounding, plot, worlds
 
 __version__ = "0.1.0"
 
@@ -147,17 +151,21 @@ __all__ = [
     "LPIRLResult",
     "lp_irl",
     "SVMResult",
+    "hinge_objective",
     "soft_svm",
+    "ClosestIterate",
     "MarginStep",
     "MaxMarginResult",
     "MixtureResult",
     "ProjectionStep",
+    "closest_iterate",
     "max_margin_irl",
     "max_margin_step",
     "mix_policies",
     "mixture_feature_expectations",
     "mixture_policy",
     "projection_step",
+    "equivalent_actions",
     "hamming_loss",
     "trajectory_distance_loss",
     "Demonstration",
@@ -166,6 +174,7 @@ __all__ = [
     "MMPResult",
     "loss_augmented_planning",
     "loss_augmented_policy",
+    "loss_augmented_reward",
     "mmp",
     "mmp_objective",
     "mmp_subgradient",
@@ -190,6 +199,7 @@ __all__ = [
     "BakeoffResult",
     "bakeoff",
     "value_fraction",
+    "compounding",
     "worlds",
     "plot",
 ]
