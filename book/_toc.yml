@@ -17,6 +17,7 @@ parts:
       - file: 05_max_margin_irl
       - file: 06_structured_margins
       - file: 07_maximum_margin_planning
+      - file: 08_after_max_margin
       - file: 08_conclusion
   - caption: Exercises
     numbered: false

@@ -14,8 +14,8 @@ The dialect (one convention for every function)
 * **Rewards** are passed by keyword only: ``theta=`` (weights (k,), eq. 7) or
   ``reward=`` ((S,) or (S, A)), exactly one, validated by
   :func:`state_action_reward`. Functions *of* ``theta`` (``mmp_objective``,
-  ``mmp_subgradient``, ``mmp_subgradient_step``) take it first, as the point
-  of evaluation.
+  ``mmp_subgradient``, ``mmp_subgradient_step``, ``maxent_objective``,
+  ``maxent_gradient``) take it first, as the point of evaluation.
 * **Order.** The data come first, positionally (``mdp``, then the expert's
   ``mu_expert`` before the competitors' ``mus``); everything else is keyword
   only.
@@ -48,7 +48,18 @@ from .planning import (
 from .occupancy import feature_expectations, occupancy_measure, policy_value, state_occupancy
 from .demos import Trajectories, discounted_returns, empirical_feature_expectations, sample_trajectories
 from .metrics import expected_value_difference, feature_expectation_gap, policy_disagreement, value_gap
-from .imitation import BCResult, DaggerResult, DaggerStep, behavior_cloning, dagger, dagger_step, policy_from_counts
+from .imitation import (
+    BCResult,
+    DaggerResult,
+    DaggerStep,
+    SmileResult,
+    behavior_cloning,
+    dagger,
+    dagger_step,
+    policy_from_counts,
+    smile,
+    smile_weights,
+)
 from .linear_irl import LPIRLResult, lp_irl
 from .svm import SVMResult, hinge_objective, soft_svm
 from .max_margin import (
@@ -79,6 +90,20 @@ from .max_margin_planning import (
     mmp_subgradient,
     mmp_subgradient_step,
 )
+# Beyond the lecture (chapter "After max-margin"): maximum entropy IRL and the game-theoretic methods.
+from .maxent import (
+    FiniteSoftResult,
+    MaxEntResult,
+    SoftPlanningResult,
+    maxent_gradient,
+    maxent_irl,
+    maxent_objective,
+    soft_feature_expectations,
+    soft_value_iteration,
+    soft_value_iteration_finite,
+)
+from .apprenticeship_game import FlowConstraints, LPALResult, MWALResult, bellman_flow_constraints, lpal, mwal, mwal_round
+from .comparison import METHODS, BakeoffResult, bakeoff, value_fraction
 # Submodules: worlds (gridworlds), plot (figures; imports matplotlib only when drawing)
 # and compounding (behaviour cloning against DAgger over the horizon, chapter 1).
 from . import compounding, plot, worlds
@@ -120,6 +145,9 @@ __all__ = [
     "dagger",
     "dagger_step",
     "policy_from_counts",
+    "SmileResult",
+    "smile",
+    "smile_weights",
     "LPIRLResult",
     "lp_irl",
     "SVMResult",
@@ -151,6 +179,26 @@ __all__ = [
     "mmp_objective",
     "mmp_subgradient",
     "mmp_subgradient_step",
+    "FiniteSoftResult",
+    "MaxEntResult",
+    "SoftPlanningResult",
+    "maxent_gradient",
+    "maxent_irl",
+    "maxent_objective",
+    "soft_feature_expectations",
+    "soft_value_iteration",
+    "soft_value_iteration_finite",
+    "FlowConstraints",
+    "LPALResult",
+    "bellman_flow_constraints",
+    "lpal",
+    "MWALResult",
+    "mwal",
+    "mwal_round",
+    "METHODS",
+    "BakeoffResult",
+    "bakeoff",
+    "value_fraction",
     "compounding",
     "worlds",
     "plot",
