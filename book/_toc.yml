@@ -1,4 +1,4 @@
-# Table of contents. Chapters 1-7 are numbered, so that equations, figures and
+# Table of contents. Chapters 1-9 are numbered, so that equations, figures and
 # tables number per chapter ("(3.2)" is the second equation of chapter 3).
 format: jb-book
 root: intro
@@ -18,7 +18,7 @@ parts:
       - file: 06_structured_margins
       - file: 07_maximum_margin_planning
       - file: 08_after_max_margin
-      - file: 08_conclusion
+      - file: 09_conclusion
   - caption: Exercises
     numbered: false
     chapters:
