@@ -65,6 +65,16 @@ def _scratch_book() -> Path:
         if src.exists():
             src.unlink()
             (SCRATCH / nb.name).write_text(_for_print(nb.read_text(encoding="utf-8")), encoding="utf-8")
+    # Links written to a chapter's source ("../01_imitation_learning.md", from
+    # the exercise pages) must now name its notebook.
+    replaced = [nb.stem for nb in EXECUTED.glob("*.ipynb") if (SCRATCH / nb.name).exists()]
+    for page in list(SCRATCH.rglob("*.md")) + list(SCRATCH.rglob("*.ipynb")):
+        text = page.read_text(encoding="utf-8")
+        new = text
+        for stem in replaced:
+            new = new.replace(f"{stem}.md", f"{stem}.ipynb")
+        if new != text:
+            page.write_text(new, encoding="utf-8")
     for png in EXECUTED.glob("*.png"):  # figures the notebooks refer to by file
         shutil.copy2(png, SCRATCH / png.name)
     config = (SCRATCH / "_config.yml").read_text(encoding="utf-8")
