@@ -21,6 +21,8 @@ TOOLS = ("pdftoppm", "pdftotext", "pdfimages", "pdfinfo")
 
 #: TeX source that would show if MathJax had not run before printing.
 RAW_TEX = re.compile(r"\$\$|\\begin\{|\\end\{|\\(?:frac|theta|mu|lVert|mathbb|sum|pi|eta|lambda|tag)\b")
+#: TeX in printed code is fine: matplotlib labels are raw strings (r"$\theta$").
+CODE_STRING = re.compile(r"""\b(?:r|rf|fr)["']""")
 
 
 def _need_pdf() -> None:
@@ -77,7 +79,9 @@ def test_pdf_pages_are_not_blank(text_pages, tmp_path):
 
 def test_pdf_math_is_typeset(text_pages, tmp_path):
     """No TeX source in the text layer, and MathJax's glyphs are there instead."""
-    raw = [(i + 1, m.group(0)) for i, page in enumerate(text_pages) for m in RAW_TEX.finditer(page)]
+    raw = [(i + 1, m.group(0)) for i, page in enumerate(text_pages)
+           for line in page.splitlines() if not CODE_STRING.search(line)
+           for m in RAW_TEX.finditer(line)]
     assert not raw, f"raw TeX in the PDF (page, text): {raw[:10]}"
     text = "\n".join(text_pages)
     # theta, mu and pi are typeset by MathJax as single glyphs; a book about
