@@ -9,6 +9,6 @@
 Nothing outside this package imports it, and it imports nothing that runs
 student code except :mod:`irl_lab.grading.sandbox`.
 """
-from .checks import check
+from .notebook import check
 
 __all__ = ["check"]

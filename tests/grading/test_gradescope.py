@@ -53,7 +53,7 @@ def test_zip_layout_is_gradescopes_and_carries_no_solution(package, tmp_path):
         assert mode["grading_secret"] == 0o600
         assert z.read("grading_secret").decode().strip() == SECRET
         assert json.loads(z.read("autograder.json")) == {"exercise": EXERCISE}
-        assert "irl_lab/grading/sandbox.py" in infos and "irl_lab/__init__.py" in infos
+        assert "irl_lab/grading/sandbox/child.py" in infos and "irl_lab/__init__.py" in infos
         assert not any(n.startswith(("tests/", "exercises/")) or "solution" in n or "__pycache__" in n
                        for n in infos)
         reqs = z.read("requirements.txt").decode()

@@ -225,7 +225,7 @@ def f():
 def test_without_root_the_sandbox_still_limits_and_isolates_the_process(monkeypatch):
     # The same uid as the grader: no privilege drop, but the limits, the fresh
     # directory, the clean environment and the process-tree memory watch remain.
-    monkeypatch.setattr(sb, "_is_root", lambda: False)
+    monkeypatch.setattr(sb.grader, "_is_root", lambda: False)
     src = "import os, resource\ndef f():\n    return [resource.getrlimit(resource.RLIMIT_AS)[0], len(os.listdir('.')),\n            sum('SECRET' in k for k in os.environ)]\n"
     rep, res, _ = run(src)
     assert rep.ok and res.status == "ok"

@@ -32,7 +32,7 @@ import numpy as np
 
 import irl_lab
 
-from .checks import Case, Check, Exercise, GradedFunction, _visible_rng, numeric, register
+from ..framework import (Case, Check, Exercise, GradedFunction, _visible_rng, numeric)
 
 W_TOL = 1e-4     # w, in units of max(1, max|w*|)
 OBJ_TOL = 1e-3   # objectives, relative to max(1, f*)
@@ -210,7 +210,7 @@ def _svm_mirrored_cases(rng) -> list:
     By symmetry b = 0 is optimal. C is drawn below the hard-margin regime, so that slacks
     (and the factor 2 of the textbook convention) matter.
     """
-    from .checks_max_margin import expert_and_policies
+    from .max_margin_objective import expert_and_policies
 
     out = []
     for _ in range(200):
@@ -264,9 +264,9 @@ _SVM = GradedFunction(
     output={"attrs": ["w", "b", "xi", "objective"]},
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="04_svm_analogy",
     title="The soft-margin SVM in cvxpy",
     chapter="../book/04_svm_analogy.md",
     functions=(_SVM,),
-))
+)

@@ -29,24 +29,8 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from .checks import (
-    Case,
-    Check,
-    Exercise,
-    GradedFunction,
-    RTOL,
-    _enough,
-    _label,
-    _scale,
-    _state_mutants,
-    _visible_rng,
-    close,
-    diagnose,
-    numeric,
-    random_mdp,
-    random_policy,
-    register,
-)
+from ..framework import (Case, Check, Exercise, GradedFunction, RTOL, _enough, _label, _scale, _visible_rng, close, diagnose, numeric, random_mdp, random_policy)
+from .policy_value import _state_mutants
 
 __all__ = ["int_vector", "example_road"]
 
@@ -621,9 +605,9 @@ _GAP = GradedFunction(
     allowed="mdp.policy_transitions, irl_lab.as_stochastic_policy, np.linalg.solve",
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="01_imitation_learning",
     title="Behaviour cloning, DAgger and the value gap",
     chapter="../book/01_imitation_learning.md",
     functions=(_BC, _DAGGER, _GAP),
-))
+)

@@ -33,27 +33,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Demonstration
 
-from .checks import (
-    RTOL,
-    Case,
-    Check,
-    Exercise,
-    GradedFunction,
-    _absorbing_mdp,
-    _enough,
-    _label,
-    _sa_labels,
-    _visible_rng,
-    close,
-    diagnose,
-    locate_mismatch,
-    numeric,
-    policy_cases,
-    random_mdp,
-    random_policy,
-    register,
-)
-from .checks_imitation import int_vector
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _label, _visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
+from .policy_value import _absorbing_mdp, _sa_labels
+from .imitation_learning import int_vector
 
 OPT_TOL = 1e-7   # Bellman optimality of a policy, relative to max(1, max|Q|)
 GAP_MIN = 1e-4   # hidden cases: best action ahead of the next by this much, same units
@@ -409,9 +391,9 @@ _SUB = GradedFunction(
             ".mdp, .eta, .loss, .weight, .mu",
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="06_maximum_margin_planning",
     title="Maximum margin planning: the Hamming loss, loss-augmented planning, the subgradient",
     chapter="../book/06_maximum_margin_planning.md",
     functions=(_HAM, _LAP, _SUB),
-))
+)

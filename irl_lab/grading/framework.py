@@ -1,0 +1,326 @@
+"""The grading framework: cases, checks, graded functions, exercises, judging helpers.
+
+No exercise lives here (they are in :mod:`irl_lab.grading.exercises`, one module
+each), and nothing here runs student code.
+
+A *graded function* is a student's version of an ``irl_lab`` function, with
+the same name and signature. Its :class:`GradedFunction` entry says
+
+* ``reference``: the ``irl_lab`` function whose answers are the truth;
+* ``checks``: named groups of hidden cases, each worth some points, scored
+  all-or-nothing (partial credit is check by check);
+* ``visible``: the example cases :func:`irl_lab.grading.check` runs in the student's notebook;
+* ``judge(case, output)``: ``None`` if the output is right, else feedback that
+  says what is wrong without revealing the expected answer;
+* ``forbidden``: what must never be reachable while this function is graded.
+
+Judging always happens in the grader's own process, on data that came back
+from the sandbox.
+
+Judging helpers: start a judge with :func:`numeric` (type, shape, NaN), accept
+with :func:`close`, then try :func:`diagnose` against *mutated references* (the
+answers of plausible mistakes) and fall back to :func:`locate_mismatch`.
+Functions returning several values use ``output={"tuple": n}`` or
+``output={"attrs": ["theta", ...]}``; the judge then receives a tuple or a
+dict of arrays. Arguments may be numbers, arrays, :class:`irl_lab.MDP`,
+:class:`irl_lab.Trajectories`, :class:`RngSeed` (a fresh generator on each
+side), and lists, tuples and dicts of those.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+import irl_lab
+from irl_lab import MDP, Trajectories
+
+from .sandbox.wire import RngSeed
+
+#: Secret used when none is configured: fine for practice, useless for real
+#: grading (anyone can regenerate the "hidden" cases from it). Instructors set
+#: ``IRL_LAB_GRADING_SECRET`` (or ``IRL_LAB_GRADING_SECRET_FILE``); the
+#: Gradescope package carries its own secret.
+DEFAULT_SECRET = "irl-lab-local-practice"
+
+
+def resolve_secret(explicit: Optional[str] = None) -> bytes:
+    """The grading secret: ``explicit``, else ``$IRL_LAB_GRADING_SECRET``,
+    else the contents of ``$IRL_LAB_GRADING_SECRET_FILE``, else :data:`DEFAULT_SECRET`."""
+    if explicit:
+        return explicit.encode()
+    env = os.environ.get("IRL_LAB_GRADING_SECRET")
+    if env:
+        return env.encode()
+    path = os.environ.get("IRL_LAB_GRADING_SECRET_FILE")
+    if path:
+        with open(path, "rb") as f:
+            data = f.read().strip()
+        if not data:
+            raise ValueError(f"IRL_LAB_GRADING_SECRET_FILE={path} is empty")
+        return data
+    return DEFAULT_SECRET.encode()
+
+
+# ---------------------------------------------------------------------------
+# Registry
+# ---------------------------------------------------------------------------
+@dataclass
+class Case:
+    """One call of a graded function: its arguments and a short public label."""
+
+    args: tuple
+    kwargs: dict = field(default_factory=dict)
+    label: str = ""
+    _memo: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def materialised(self) -> tuple[tuple, dict]:
+        """Arguments with :class:`RngSeed` replaced by fresh generators (for in-process calls)."""
+
+        def m(v):
+            if isinstance(v, RngSeed):
+                return np.random.default_rng(v.seed)
+            if isinstance(v, np.ndarray):
+                return v.copy()
+            if isinstance(v, (list, tuple)):
+                return type(v)(m(x) for x in v)
+            if isinstance(v, dict):
+                return {k: m(x) for k, x in v.items()}
+            return v
+
+        return m(self.args), m(self.kwargs)
+
+    def memo(self, key: str, compute: Callable[[], Any]) -> Any:
+        """Cache a parent-side computation (the expected answer, a mutant) on the case."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
+
+
+@dataclass(frozen=True)
+class Check:
+    """A named group of hidden cases worth ``points``, passed only if every case passes."""
+
+    title: str
+    points: float
+    cases: Callable[[np.random.Generator], list]
+
+
+@dataclass(frozen=True)
+class GradedFunction:
+    name: str
+    reference: Callable
+    checks: tuple
+    visible: Callable[[], list]
+    judge: Callable[[Case, Any], Optional[str]]
+    forbidden: tuple = ()
+    allowed: str = ""
+    output: Any = "array"
+
+    @property
+    def points(self) -> float:
+        return float(sum(c.points for c in self.checks))
+
+    def to_data(self, ret: Any) -> Any:
+        """A return value as the judge receives it from the sandbox (arrays, tuples or dicts of arrays).
+
+        Raises the sandbox's ``_BadOutput`` (with the message a student sees) when it is not numeric data.
+        """
+        from .sandbox.wire import _decode_output, _encode_output
+
+        tree, arrays = _encode_output(ret, self.output, 1 << 30)
+        return _decode_output(tree, arrays)
+
+    def expected(self, case: Case) -> Any:
+        """The reference's answer for ``case`` (computed once per case)."""
+
+        def run():
+            args, kwargs = case.materialised()
+            return self.reference(*args, **kwargs)
+
+        return case.memo("expected", run)
+
+
+@dataclass(frozen=True)
+class Exercise:
+    name: str
+    title: str
+    chapter: str
+    functions: tuple
+
+    @property
+    def points(self) -> float:
+        return float(sum(f.points for f in self.functions))
+
+    def function(self, name: str) -> GradedFunction:
+        for f in self.functions:
+            if f.name == name:
+                return f
+        raise KeyError(f"{self.name} has no graded function {name!r}")
+
+
+# ---------------------------------------------------------------------------
+# Judging helpers
+# ---------------------------------------------------------------------------
+# Tolerances. Every reference here is an exact computation (a sparse LU
+# solve or a finite sum), accurate to ~1e-12 relative. Outputs are compared
+# normwise: max|out - expected| <= RTOL * max(1, max|expected|). A correct
+# answer by any direct method (np.linalg.solve, a dense inverse) agrees to
+# ~1e-12; an iterative one stopped when its update falls below 1e-8 is off by
+# at most ~1e-8/(1-gamma) in total mass, which is below RTOL * max|eta| for
+# every case here (max|eta| >= 1/(S A (1-gamma)) with S A <= 28). The
+# mistakes diagnosed below change the answer by far more than 1e-6 of its
+# largest entry; even a truncated horizon does (gamma^H is still 4e-5 at
+# H = 1000 for gamma = 0.99). Entrywise relative tolerances would instead
+# fail sound iterative answers on tiny entries.
+RTOL = 1e-6
+# A mutant only has to explain a wrong answer, not grade it: looser.
+DIAG_RTOL = 1e-4
+
+
+def _scale(expected: np.ndarray) -> float:
+    return max(1.0, float(np.max(np.abs(expected)))) if np.size(expected) else 1.0
+
+
+def close(out: np.ndarray, expected: np.ndarray, scale: Optional[float] = None) -> bool:
+    """``max|out - expected| <= RTOL * scale``, ``scale`` defaulting to ``max(1, max|expected|)``."""
+    expected = np.asarray(expected, dtype=float)
+    scale = _scale(expected) if scale is None else scale
+    return bool(np.all(np.abs(out - expected) <= RTOL * scale))
+
+
+def _loosely(out: np.ndarray, m: np.ndarray) -> bool:
+    m = np.asarray(m, dtype=float)
+    if m.shape != out.shape or not np.all(np.isfinite(m)):
+        return False
+    # Relative to the mutant's own size (floored at 1e-2, so an all-zero mutant still
+    # matches an all-zero answer): a floor of 1 would let small values, say V = 0.02,
+    # match unrelated mistakes within 0.5%.
+    size = float(np.max(np.abs(m))) if m.size else 0.0
+    return bool(np.all(np.abs(out - m) <= DIAG_RTOL * max(size, 1e-2)))
+
+
+def numeric(out: Any, shape: tuple, what: str, hints: Optional[dict] = None) -> tuple[Optional[np.ndarray], Optional[str]]:
+    """Check an output is a finite real array of ``shape``: (array, None) or (None, message).
+
+    ``hints`` maps a wrong shape to an explanation of the usual reason for it.
+    """
+    if not isinstance(out, np.ndarray):
+        return None, f"{what} should be a numeric array, got {type(out).__name__}"
+    if out.dtype.kind not in "biuf":
+        return None, f"{what} should hold real numbers, got dtype {out.dtype}"
+    if out.shape != shape:
+        if shape == ():
+            return None, (f"{what} should be a single number, got an array of shape {out.shape}"
+                          " (return float(...))")
+        hint = (hints or {}).get(out.shape)
+        msg = f"{what} should have shape {shape}, got shape {out.shape}"
+        return None, msg + (f": {hint}" if hint else "")
+    arr = out.astype(float)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        val = arr[where] if where else arr
+        at = f" at index {where}" if where else ""
+        return None, f"{what} contains {float(val)}{at} (NaN or inf): check for 0/0, or a diverging sum"
+    return arr, None
+
+
+def diagnose(out: np.ndarray, mutants: Sequence) -> Optional[str]:
+    """The message of the first mutated reference ``(message, array)`` that ``out`` matches."""
+    for message, m in mutants:
+        if _loosely(out, m):
+            return message
+    return None
+
+
+def locate_mismatch(out: np.ndarray, expected: np.ndarray, labels: Callable[[tuple], str]) -> str:
+    """'wrong value at <labels(index)>' for the worst entry, without revealing any value."""
+    err = np.abs(out - expected)
+    idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape)) if err.ndim else ()
+    n_bad = int(np.sum(err > RTOL * _scale(expected)))
+    more = f" ({n_bad} of {out.size} entries are wrong)" if out.size > 1 else ""
+    return f"wrong value at {labels(idx)}{more}"
+
+
+# ---------------------------------------------------------------------------
+# Random small worlds (parent side; rng is the only source of randomness)
+# ---------------------------------------------------------------------------
+def random_mdp(rng: np.random.Generator, *, S: Optional[int] = None, A: Optional[int] = None,
+               k: Optional[int] = None, gamma: Optional[float] = None, density: float = 0.6,
+               features: str = "normal") -> MDP:
+    """A random MDP with sparse transition rows and a diffuse (never one-hot) p0."""
+    S = int(rng.integers(3, 8)) if S is None else S
+    A = int(rng.integers(2, 5)) if A is None else A
+    k = int(rng.integers(2, 5)) if k is None else k
+    gamma = float(rng.uniform(0.5, 0.95)) if gamma is None else gamma
+    raw = rng.dirichlet(np.ones(S), size=(S, A))
+    keep = rng.random((S, A, S)) < density
+    keep[np.arange(S)[:, None], np.arange(A)[None, :], rng.integers(0, S, size=(S, A))] = True
+    P = raw * keep
+    P /= P.sum(axis=2, keepdims=True)
+    if features == "onehot":
+        phi = np.eye(S)
+    else:
+        phi = rng.normal(size=(S, k))
+    p0 = rng.dirichlet(np.ones(S))
+    return MDP(P, phi, gamma, p0)
+
+
+def random_policy(rng: np.random.Generator, mdp: MDP, stochastic: bool) -> np.ndarray:
+    if stochastic:
+        return rng.dirichlet(np.ones(mdp.n_actions), size=mdp.n_states)
+    return rng.integers(0, mdp.n_actions, size=mdp.n_states)
+
+
+def policy_cases(rng: np.random.Generator, n: int, *, stochastic) -> list:
+    """``n`` cases ``(mdp, policy)``, each a fresh random MDP and then a random policy on it.
+
+    ``stochastic`` is a bool, or ``"alternate"`` for deterministic, stochastic, ... in turn.
+    Draws from ``rng`` in that order, case by case: the hidden cases depend on it.
+    """
+    out = []
+    for i in range(n):
+        mdp = random_mdp(rng)
+        pol = random_policy(rng, mdp, stochastic=bool(i % 2) if stochastic == "alternate" else stochastic)
+        out.append(Case((mdp, pol), label=_label(mdp, pol)))
+    return out
+
+
+def _enough(cases: list, n: int) -> list:
+    """Rejection sampling gave ``n`` cases (a grader bug otherwise, never the student's)."""
+    if len(cases) < n:
+        raise RuntimeError(f"hidden-case generator found only {len(cases)} of {n} suitable cases")
+    return cases
+
+
+def _label(mdp: MDP, policy=None, extra: str = "") -> str:
+    parts = [f"S={mdp.n_states}", f"A={mdp.n_actions}", f"γ={mdp.gamma:.3g}"]
+    if policy is not None:
+        parts.append("stochastic policy" if np.ndim(policy) == 2 else "deterministic policy")
+    if extra:
+        parts.append(extra)
+    return ", ".join(parts)
+
+
+
+def _seed(secret: bytes, *parts: str) -> int:
+    h = hashlib.sha256(secret)
+    for p in parts:
+        h.update(b"\x00" + p.encode())
+    return int.from_bytes(h.digest()[:16], "big")
+
+
+def _visible_rng(name: str) -> np.random.Generator:
+    return np.random.default_rng(_seed(b"public", "visible", name))
+
+
+def _public_name(target: str) -> str:
+    """'irl_lab.occupancy.occupancy_measure' -> 'irl_lab.occupancy_measure' when exported at top level."""
+    parts = target.split(".")
+    if len(parts) == 3 and parts[0] == "irl_lab" and hasattr(irl_lab, parts[2]):
+        return f"irl_lab.{parts[2]}"
+    return target

@@ -1,0 +1,127 @@
+"""In the notebook: instant feedback on the visible cases (:func:`check`)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+from .exercises import graded_function
+from .framework import _public_name
+from .sandbox.isolation import SANDBOX_ENV_FLAG
+from .sandbox.traps import GradingTrapError
+
+__all__ = ["check", "CheckReport"]
+
+
+@dataclass
+class CheckReport:
+    """What :func:`check` found; truthy when every visible case passed."""
+
+    name: str
+    passed: int
+    total: int
+    lines: list
+    skipped: bool = False
+
+    def __bool__(self) -> bool:
+        return not self.skipped and self.passed == self.total
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines)
+
+    def _repr_pretty_(self, p, cycle) -> None:  # IPython: show the report, not the dataclass
+        p.text(str(self))
+
+
+def _trap_forbidden(targets: Sequence[str]):
+    """Context manager: swap the code of ``targets`` for a trap in this process, then restore it."""
+    import builtins
+    import contextlib
+
+    from .sandbox.traps import _resolve, _trap_code
+
+    @contextlib.contextmanager
+    def cm():
+        hits: list = []
+        saved = []
+
+        def handler(target):
+            hits.append(target)
+            raise GradingTrapError(f"{_public_name(target)} is the reference of the function being graded")
+
+        old = getattr(builtins, "__irl_lab_trap__", None)
+        builtins.__irl_lab_trap__ = handler
+        try:
+            for t in targets:
+                fn, _ = _resolve(t)
+                if fn is not None:
+                    saved.append((fn, fn.__code__))
+                    fn.__code__ = _trap_code(fn, t)
+            yield hits
+        finally:
+            for fn, code in saved:
+                fn.__code__ = code
+            if old is None:
+                del builtins.__irl_lab_trap__
+            else:
+                builtins.__irl_lab_trap__ = old
+
+    return cm()
+
+
+def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> CheckReport:
+    """Run a graded function on its visible example cases and print feedback.
+
+    ``check(occupancy_measure)`` or ``check("occupancy_measure", my_fn)``. The
+    function runs in this process (fast; this is your own notebook), against
+    the same judge the grader uses on the hidden cases, with the graded
+    reference trapped as it is in grading. Passing here does not guarantee
+    full marks: the hidden cases are other, random MDPs.
+    """
+    from .sandbox.wire import _BadOutput
+
+    if isinstance(function, str):
+        name, f = function, fn
+    else:
+        f = function
+        name = getattr(function, "__name__", "")
+    gf = graded_function(name)
+    if os.environ.get(SANDBOX_ENV_FLAG):
+        return CheckReport(name, 0, 0, [f"check({name}) is skipped while grading"], skipped=True)
+    if not callable(f):
+        raise TypeError(f"check needs the function to test, got {type(f).__name__}")
+    cases = gf.visible()
+    lines, passed = [], 0
+    for i, case in enumerate(cases, 1):
+        gf.expected(case)  # computed (and cached) before the reference is trapped
+        args, kwargs = case.materialised()
+        problem = None
+        with _trap_forbidden(gf.forbidden) as hits:
+            try:
+                ret = f(*args, **kwargs)
+            except NotImplementedError:
+                problem = "not implemented yet (it raises NotImplementedError)"
+            except GradingTrapError:
+                problem = None
+            except Exception as exc:  # the student's own bug: report it briefly
+                problem = f"raised {type(exc).__name__}: {exc}"
+        if hits:
+            problem = (f"calls {_public_name(hits[0])}, the reference of the function being graded: "
+                       f"in grading this scores 0. Allowed: {gf.allowed}")
+        if problem is None:
+            try:
+                problem = gf.judge(case, gf.to_data(ret))
+            except _BadOutput as exc:
+                problem = str(exc)
+        if problem is None:
+            passed += 1
+            lines.append(f"  ✓ case {i} ({case.label})")
+        else:
+            lines.append(f"  ✗ case {i} ({case.label}): {problem}")
+    head = f"{name}: {passed}/{len(cases)} visible cases passed"
+    if passed == len(cases):
+        head += " — now the hidden cases decide"
+    report = CheckReport(name, passed, len(cases), [head] + lines)
+    if not quiet:
+        print(report)
+    return report

@@ -1,0 +1,248 @@
+"""What runs inside a sandbox process: confinement, then the harness around student code."""
+from __future__ import annotations
+
+import builtins
+import json
+import os
+import sys
+import tempfile
+import threading
+import types
+from typing import Optional
+
+from .isolation import _EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, _anchor_import_roots
+from .traps import GradingTrapError, _install_audit_hook, _resolve, _short_module, _trap_code
+from .wire import _FRAME, _MAGIC, _BadOutput, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays, decode_value
+
+
+def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - runs in the sandbox
+    """In a fresh fork of the zygote: isolate, limit, drop privileges, then run the harness."""
+    import fcntl
+    import resource
+
+    os.setsid()  # own session and process group: killpg() reaches all of it
+    high = [fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in fds]  # out of the way of 0..3
+    sock.close()
+    cmd_r, out_w, res_w = high
+    os.dup2(cmd_r, 0)
+    os.dup2(out_w, 1)
+    os.dup2(out_w, 2)
+    os.dup2(res_w, _RESULT_FD)
+    os.closerange(_RESULT_FD + 1, 1 << 16)  # nothing of the zygote's stays open
+    workdir = cfg["workdir"]
+    os.environ.update({"HOME": workdir, "TMPDIR": workdir, "MPLCONFIGDIR": workdir})
+    tempfile.tempdir = None
+    uid, gid = cfg["uid"], cfg["gid"]
+    if uid is not None:
+        _anchor_import_roots()
+    for name, soft, hard in cfg["rlimits"]:
+        resource.setrlimit(getattr(resource, name), (soft, hard))
+    os.chdir(workdir)
+    if uid is not None:
+        os.setgroups([])
+        os.setgid(gid)
+        os.setuid(uid)
+        if os.getuid() != uid or os.geteuid() != uid or os.getegid() != gid or os.getgroups():
+            os._exit(_EXIT_SETUP)
+        try:
+            os.setuid(0)
+        except PermissionError:
+            pass
+        else:
+            os._exit(_EXIT_SETUP)  # privileges were not dropped for good
+        try:  # setuid() made us non-dumpable: /proc/self/fd (the import roots) would be root's
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(4, 1, 0, 0, 0)  # PR_SET_DUMPABLE
+        except Exception:
+            pass
+    os.umask(0o077)
+    try:
+        _child_main(dict(cfg, result_fd=_RESULT_FD))
+    except BaseException:
+        # Student code has run by now: a harness failure means it broke the channel.
+        os._exit(_EXIT_CHANNEL)
+    os._exit(0)
+
+
+def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
+    """The harness: run the notebook's cells, then serve graded calls until told to exit."""
+    # Capture what the harness needs before student code can monkeypatch it.
+    _write, _read, _getpid, _exit = os.write, os.read, os.getpid, os._exit
+    res_fd = int(cfg["result_fd"])
+    max_message = int(cfg["max_message"])
+    harness_pid = _getpid()
+    lock = threading.Lock()
+    state = {"call": None}
+
+    def send(header: dict, payload: bytes = b"") -> None:
+        if _getpid() != harness_pid:
+            return  # a fork of the student's: only the harness speaks
+        data = memoryview(_frame(header, payload))
+        with lock:
+            while data:
+                n = _write(res_fd, data)
+                data = data[n:]
+
+    buf = bytearray()
+
+    def recv() -> tuple[dict, bytes]:
+        while True:
+            if len(buf) >= _FRAME.size:
+                magic, hl, pl = _FRAME.unpack_from(buf)
+                if magic != _MAGIC:
+                    _exit(_EXIT_CHANNEL)
+                total = _FRAME.size + hl + pl
+                if len(buf) >= total:
+                    head = json.loads(bytes(buf[_FRAME.size:_FRAME.size + hl]))
+                    payload = bytes(buf[_FRAME.size + hl:total])
+                    del buf[:total]
+                    return head, payload
+            chunk = _read(0, 1 << 20)
+            if not chunk:
+                _exit(0)
+            buf.extend(chunk)
+
+    program, _ = recv()
+    cells = [(int(i), str(src)) for i, src in program["cells"]]
+    forbidden = list(program.get("forbidden", []))
+
+    def student_location(tb_or_frame) -> Optional[dict]:
+        loc = None
+        if isinstance(tb_or_frame, types.TracebackType):
+            tb = tb_or_frame
+            while tb is not None:
+                co = tb.tb_frame.f_code
+                if co.co_filename.startswith("<cell "):
+                    loc = {"cell": int(co.co_filename[6:-1]), "line": tb.tb_lineno, "function": co.co_name}
+                tb = tb.tb_next
+        else:
+            f = tb_or_frame
+            while f is not None:
+                co = f.f_code
+                if co.co_filename.startswith("<cell "):
+                    return {"cell": int(co.co_filename[6:-1]), "line": f.f_lineno, "function": co.co_name}
+                f = f.f_back
+        return loc
+
+    def describe(exc: BaseException) -> dict:
+        try:
+            msg = str(exc)
+        except BaseException:
+            msg = "<the exception's message could not be printed>"
+        tb = exc.__traceback__
+        raised_in = ""
+        last = tb
+        while last is not None and last.tb_next is not None:
+            last = last.tb_next
+        if last is not None:
+            fn = last.tb_frame.f_code.co_filename
+            if not fn.startswith("<cell "):
+                raised_in = _short_module(fn)
+        try:
+            tname = type(exc).__name__
+        except BaseException:
+            tname = "Exception"
+        return {
+            "type": str(tname),
+            "message": msg[:2000],
+            "location": student_location(tb),
+            "raised_in": raised_in,
+            "not_implemented": isinstance(exc, NotImplementedError),
+            "trap": isinstance(exc, GradingTrapError),
+        }
+
+    # -- traps -----------------------------------------------------------------
+    def trap_handler(target: str):
+        send({"kind": "trap", "target": target, "during_call": state["call"] is not None,
+              "location": student_location(sys._getframe(1))})
+        raise GradingTrapError(
+            f"{target} is the reference solution of the function being graded, so it is disabled "
+            f"while {cfg.get('grading_for') or 'this function'} is graded. Write it yourself "
+            f"(numpy, scipy, cvxpy and lower-level irl_lab helpers are allowed)."
+        )
+
+    builtins.__irl_lab_trap__ = trap_handler
+    trapped_files = set()
+    for target in forbidden:
+        fn, module = _resolve(target)
+        if fn is None:
+            continue
+        fn.__code__ = _trap_code(fn, target)
+        if module is not None and getattr(module, "__file__", None):
+            trapped_files.add(module.__file__)
+    if trapped_files:
+        _install_audit_hook(frozenset(trapped_files), send, state, student_location)
+
+    # -- the notebook's top level ----------------------------------------------
+    main = types.ModuleType("__main__")
+    main.__dict__["__builtins__"] = builtins
+    main.__dict__["display"] = lambda *a, **k: None
+    sys.modules["__main__"] = main
+    ns = main.__dict__
+    notes = []
+    for index, source in cells:
+        try:
+            code = compile(source, f"<cell {index}>", "exec")
+        except BaseException as exc:  # SyntaxError, or worse
+            err = describe(exc)
+            if isinstance(exc, SyntaxError) and exc.lineno:
+                err["location"] = {"cell": index, "line": int(exc.lineno), "function": "<module>"}
+            notes.append({"cell": index, "error": err})
+            continue
+        try:
+            exec(code, ns)
+        except BaseException as exc:  # SystemExit, KeyboardInterrupt: keep going
+            if _getpid() != harness_pid:
+                _exit(0)
+            notes.append({"cell": index, "error": describe(exc)})
+        if _getpid() != harness_pid:
+            _exit(0)
+    defined = {}
+    for name in program.get("functions", []):
+        obj = ns.get(name, None)
+        defined[name] = "missing" if name not in ns else ("function" if callable(obj) else type(obj).__name__)
+    send({"kind": "ready", "notes": notes, "defined": defined})
+
+    # -- graded calls ------------------------------------------------------------
+    while True:
+        head, payload = recv()
+        if head.get("kind") != "call":
+            _exit(0)
+        cid = head["id"]
+        try:
+            arrays = _unpack_arrays(payload)
+            call = decode_value(head["tree"], arrays)
+        except Exception as exc:  # student code has run: it may have broken numpy or irl_lab
+            send({"kind": "error", "id": cid, "error": {"type": "GraderError", "message": (
+                f"the sandbox could not build this hidden case's inputs ({type(exc).__name__}: {exc}); "
+                "if your code modifies numpy or irl_lab, that is why, otherwise tell your instructor")[:400]}})
+            continue
+        fn = ns.get(head["function"])
+        if not callable(fn):
+            send({"kind": "error", "id": cid, "error": {
+                "type": "NameError", "message": f"{head['function']} is not defined in your notebook"}})
+            continue
+        state["call"] = cid
+        try:
+            ret = fn(*call["args"], **call["kwargs"])
+        except BaseException as exc:
+            state["call"] = None
+            if _getpid() != harness_pid:
+                _exit(0)
+            send({"kind": "error", "id": cid, "error": describe(exc)})
+            continue
+        state["call"] = None
+        if _getpid() != harness_pid:
+            _exit(0)
+        try:
+            rtype = type(ret).__name__
+        except BaseException:
+            rtype = "object"
+        try:
+            tree, out = _encode_output(ret, head.get("output", "array"), max_message)
+            payload = _pack_arrays(out)
+        except BaseException as exc:
+            send({"kind": "bad_output", "id": cid, "returned_type": str(rtype), "message": _bad_output_message(exc)})
+            continue
+        send({"kind": "result", "id": cid, "returned_type": str(rtype), "value": tree}, payload)

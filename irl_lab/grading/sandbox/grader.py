@@ -1,0 +1,678 @@
+"""The grader's side of the sandbox: slots, the zygote handle, one sandbox session."""
+from __future__ import annotations
+
+import json
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _clean_env, _is_root, _slot_lock_dir, _tree_rss, _uid_pids,
+                        _uid_rss, _user_name, ensure_user)
+from .wire import (_FRAME, _MAGIC, _MAX_HEADER, _NUMERIC_KINDS, GiB, MiB, Cell, _decode_output, _frame,
+                   _pack_arrays, _unpack_arrays, encode_value)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Resource limits of one sandbox process.
+
+    The defaults leave a correct chapter-sized solution an order of magnitude
+    of headroom (a sandbox maps ~0.3 GiB after the zygote's imports, and a
+    graded call on a small MDP takes milliseconds) while bounding a hostile one.
+    """
+
+    cpu_seconds: int = 120
+    memory_bytes: int = 2 * GiB
+    max_processes: int = 16
+    file_size_bytes: int = 16 * MiB
+    open_files: int = 256
+    startup_timeout: float = 60.0
+    call_timeout: float = 10.0
+    output_bytes: int = 64 * 1024
+    message_bytes: int = 32 * MiB
+    # Total resident memory of everything the sandbox user runs; only matters
+    # when a submission forks, since RLIMIT_AS binds each process alone.
+    memory_watch_bytes: int = 3 * GiB
+
+
+@dataclass
+class Slot:
+    """A claim on one sandbox user for the lifetime of one sandbox process."""
+
+    index: int
+    uid: Optional[int]
+    gid: Optional[int]
+    _fd: int = field(repr=False, default=-1)
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)  # closing drops the flock
+            self._fd = -1
+
+
+class SlotPool:
+    """Exclusive sandbox users, shared safely by threads and processes.
+
+    A slot is held with ``flock`` on a file in a directory only the grader can
+    use, so two graders (say, two pytest-xdist workers) never run sandboxes
+    under the same uid at once, and killing "every process of this uid" after
+    a run can only hit that run's leftovers.
+    """
+
+    def __init__(self, max_slots: int = 16):
+        self.max_slots = max_slots
+
+    def acquire(self, timeout: float = 600.0) -> Slot:
+        import fcntl
+
+        root = _is_root()
+        lock_dir = _slot_lock_dir()
+        deadline = time.monotonic() + timeout
+        while True:
+            for i in range(self.max_slots):
+                fd = os.open(lock_dir / f"slot{i}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    os.close(fd)
+                    continue
+                try:
+                    if root:
+                        uid, gid = ensure_user(_user_name(i))
+                        slot = Slot(i, uid, gid, fd)
+                        zygote().kill_user(uid, gid)  # leftovers of a grader that died
+                    else:
+                        slot = Slot(i, None, None, fd)
+                except BaseException:
+                    os.close(fd)
+                    raise
+                return slot
+            if time.monotonic() > deadline:
+                raise TimeoutError("no free sandbox slot")
+            time.sleep(0.05)
+
+
+_ZYGOTE_BOOT = r"""
+import sys, json
+cfg = json.loads(sys.argv[1])
+sys.path.insert(0, cfg["path"])
+import irl_lab.grading.sandbox.zygote as _sb
+_sb._zygote_main(cfg)
+"""
+
+
+class Zygote:
+    """Parent-side handle on the zygote process.
+
+    The zygote is started with a clean environment (no secret), imports
+    :data:`PRELOAD`, and never runs student code nor sees a hidden case: on
+    request it forks a child that sets its limits, drops privileges and only
+    then reads the submission. It is a child subreaper, so everything a
+    sandbox leaves behind is reaped and no zombie counts against a user's
+    process limit. One zygote serves every sandbox of a grading run.
+    """
+
+    def __init__(self):
+        import socket
+
+        import irl_lab
+
+        self._lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._replies: dict = {}
+        self._exits: dict = {}
+        self._next = 0
+        # SEQPACKET keeps message boundaries, so each request arrives with exactly its own fds.
+        parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        cfg = {"path": str(Path(irl_lab.__file__).resolve().parent.parent), "fd": child_sock.fileno()}
+        env = _clean_env()
+        # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
+        # each sandbox gets its own empty HOME.
+        env["HOME"] = os.environ.get("HOME", "/")
+        del env["MPLCONFIGDIR"], env["TMPDIR"]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-s", "-P", "-B", "-c", _ZYGOTE_BOOT, json.dumps(cfg)],
+            pass_fds=(child_sock.fileno(),), close_fds=True, env=env, cwd="/",
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        child_sock.close()
+        self.sock = parent_sock
+        self._reader = threading.Thread(target=self._read_loop, name="irl_lab-zygote", daemon=True)
+        self._reader.start()
+        self.request({"op": "ping"}, timeout=120)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None and self._reader.is_alive()
+
+    def _read_loop(self) -> None:
+        while True:
+            try:
+                chunk = self.sock.recv(65536)
+            except OSError:
+                chunk = b""
+            if not chunk:
+                with self._cond:
+                    self._replies["dead"] = True
+                    self._cond.notify_all()
+                return
+            msg = json.loads(chunk)
+            with self._cond:
+                if "exited" in msg:
+                    self._exits[int(msg["exited"])] = int(msg["status"])
+                else:
+                    self._replies[msg["reply"]] = msg
+                self._cond.notify_all()
+
+    def request(self, msg: dict, fds: Sequence[int] = (), timeout: float = 30.0) -> dict:
+        import socket
+
+        with self._lock:
+            self._next += 1
+            rid = self._next
+            socket.send_fds(self.sock, [json.dumps(dict(msg, id=rid)).encode()], list(fds))
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while rid not in self._replies:
+                if self._replies.get("dead"):
+                    raise RuntimeError("the sandbox zygote died")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise RuntimeError("the sandbox zygote did not answer")
+                self._cond.wait(left)
+            return self._replies.pop(rid)
+
+    def spawn(self, cfg: dict, cmd_r: int, out_w: int, res_w: int) -> int:
+        reply = self.request({"op": "spawn", "cfg": cfg}, fds=(cmd_r, out_w, res_w))
+        if "error" in reply:
+            raise RuntimeError(f"could not start a sandbox: {reply['error']}")
+        return int(reply["pid"])
+
+    def exit_status(self, pid: int, timeout: float) -> Optional[int]:
+        """The raw wait status of sandbox ``pid``, waiting up to ``timeout`` s for it to end."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while pid not in self._exits:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._replies.get("dead"):
+                    return None
+                self._cond.wait(left)
+            return self._exits[pid]
+
+    def forget(self, pid: int) -> None:
+        with self._cond:
+            self._exits.pop(pid, None)
+
+    def kill_user(self, uid: int, gid: int) -> None:
+        """SIGKILL every process of ``uid`` (root only).
+
+        ``kill(-1, SIGKILL)`` issued *as* that user reaches all its processes
+        in one pass over the kernel's task list, which a fork bomb cannot
+        outrun. Repeated until /proc shows none alive.
+        """
+        for _ in range(50):
+            if not _uid_pids(uid):
+                return
+            self.request({"op": "kill_user", "uid": uid, "gid": gid})
+            time.sleep(0.01)
+        if _uid_pids(uid):
+            raise RuntimeError(f"could not stop the processes of sandbox uid {uid}")
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        finally:
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+_ZYGOTE: Optional[Zygote] = None
+
+
+_ZYGOTE_LOCK = threading.Lock()
+
+
+def zygote() -> Zygote:
+    """The process-wide zygote, (re)started on first use or if it died."""
+    global _ZYGOTE
+    with _ZYGOTE_LOCK:
+        if _ZYGOTE is None or not _ZYGOTE.alive():
+            _ZYGOTE = Zygote()
+        return _ZYGOTE
+
+
+@dataclass
+class StartReport:
+    """What the child reports once the notebook's top-level code has run."""
+
+    ok: bool
+    notes: list = field(default_factory=list)  # top-level errors: {"cell": n, "error": {...}}
+    defined: dict = field(default_factory=dict)  # name -> "function" | "missing" | type name
+    traps: list = field(default_factory=list)
+    failure: Optional[str] = None  # why the process died before it was ready
+
+
+@dataclass
+class CallResult:
+    """The outcome of one graded call.
+
+    ``status`` is ``"ok"`` (``value`` holds the decoded data), ``"error"`` (the
+    student's code raised: ``error`` describes it), ``"bad_output"`` (the return
+    value is not numeric data: ``error["message"]`` says why) or ``"crash"``
+    (the process died, hung or broke the protocol: ``failure`` says how; the
+    session is then dead).
+    """
+
+    status: str
+    value: Any = None
+    returned_type: Optional[str] = None
+    error: Optional[dict] = None
+    failure: Optional[str] = None
+    traps: list = field(default_factory=list)
+
+
+def _signal_name(sig: int) -> str:
+    try:
+        name = signal.Signals(sig).name
+    except ValueError:
+        return f"signal {sig}"
+    meaning = {
+        "SIGSEGV": "segmentation fault",
+        "SIGKILL": "killed",
+        "SIGXCPU": "CPU time limit exceeded",
+        "SIGXFSZ": "file size limit exceeded",
+        "SIGABRT": "aborted",
+        "SIGBUS": "bus error",
+        "SIGFPE": "floating-point exception",
+        "SIGILL": "illegal instruction",
+    }.get(name)
+    return f"{name} ({meaning})" if meaning else name
+
+
+class _Dead(Exception):
+    """The child can no longer be talked to; ``args[0]`` says why, for the student."""
+
+
+class Session:
+    """One sandbox process running one submission with one set of traps.
+
+    Use as a context manager::
+
+        with Session(cells, forbidden=[...], functions=["f"], pool=pool) as s:
+            report = s.start()
+            result = s.call("f", (mdp, policy), {})
+    """
+
+    def __init__(
+        self,
+        cells: Sequence[Cell],
+        *,
+        forbidden: Sequence[str] = (),
+        functions: Sequence[str] = (),
+        limits: Limits = Limits(),
+        pool: Optional[SlotPool] = None,
+        grading_for: str = "",
+    ):
+        self.cells = list(cells)
+        self.forbidden = list(forbidden)
+        self.functions = list(functions)
+        self.limits = limits
+        self.pool = pool or SlotPool()
+        self.grading_for = grading_for
+        self.pid: Optional[int] = None
+        self.slot: Optional[Slot] = None
+        self.workdir: Optional[str] = None
+        self.output = bytearray()
+        self.output_total = 0
+        self.dead: Optional[str] = None
+        self._res_r = -1
+        self._out_r = -1
+        self._cmd_w = -1
+        self._buf = bytearray()
+        self._poller = None
+        self._call_id = 0
+        self._pending_traps: list = []
+
+    # -- lifecycle ---------------------------------------------------------
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _rlimits(self) -> list:
+        L = self.limits
+        nproc = L.max_processes
+        if self.slot is not None and self.slot.uid is None:
+            # Same uid as the grader: RLIMIT_NPROC counts all of that user's processes.
+            nproc += len(_uid_pids(os.geteuid())) + 64
+        return [
+            ("RLIMIT_CPU", L.cpu_seconds, L.cpu_seconds + 5),
+            ("RLIMIT_AS", L.memory_bytes, L.memory_bytes),
+            ("RLIMIT_NPROC", nproc, nproc),
+            ("RLIMIT_FSIZE", L.file_size_bytes, L.file_size_bytes),
+            ("RLIMIT_NOFILE", L.open_files, L.open_files),
+            ("RLIMIT_CORE", 0, 0),
+        ]
+
+    def start(self) -> StartReport:
+        """Fork the sandbox, send it the program, wait until its top level has run."""
+        self.slot = self.pool.acquire()
+        self.workdir = tempfile.mkdtemp(prefix="irl_lab_sandbox_")
+        uid, gid = self.slot.uid, self.slot.gid
+        if uid is not None:
+            os.chown(self.workdir, uid, gid)
+        res_r, res_w = os.pipe()
+        out_r, out_w = os.pipe()
+        cmd_r, cmd_w = os.pipe()
+        try:  # a 1 MiB pipe: a flood of output costs 16x fewer reads to drain
+            import fcntl
+
+            fcntl.fcntl(out_r, 1031, 1 << 20)  # F_SETPIPE_SZ
+        except OSError:
+            pass
+        cfg = {
+            "uid": uid,
+            "gid": gid,
+            "workdir": self.workdir,
+            "rlimits": self._rlimits(),
+            "max_message": self.limits.message_bytes,
+            "grading_for": self.grading_for,
+        }
+        self._res_r, self._out_r, self._cmd_w = res_r, out_r, cmd_w
+        try:
+            self.pid = zygote().spawn(cfg, cmd_r, out_w, res_w)
+        finally:
+            for fd in (res_w, out_w, cmd_r):
+                os.close(fd)
+        os.set_blocking(res_r, False)
+        os.set_blocking(out_r, False)
+        deadline = time.monotonic() + self.limits.startup_timeout
+        try:
+            self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
+                        "forbidden": self.forbidden, "functions": self.functions})
+            header, _ = self._recv(deadline, phase="startup")
+            while header.get("kind") == "trap":
+                self._pending_traps.append(_clean_trap(header))
+                header, _ = self._recv(deadline, phase="startup")
+            if header.get("kind") != "ready":
+                raise _Dead("the sandbox broke the grading protocol during start-up "
+                            "(did your code write to the grader's file descriptors?)")
+        except _Dead as exc:
+            self._die(str(exc))
+            return StartReport(ok=False, failure=self.dead, traps=self._take_traps())
+        notes = [_clean_note(n) for n in header.get("notes", [])][:50]
+        defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
+        return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps())
+
+    def call(self, function: str, args: tuple, kwargs: dict, output: Any = "array") -> CallResult:
+        """Run ``function(*args, **kwargs)`` in the child and bring back its output as data.
+
+        ``output`` tells the child how to turn the return value into arrays:
+        ``"array"`` (``np.asarray`` of it), ``{"tuple": n}`` or ``{"attrs": [names]}``.
+        """
+        if self.dead:
+            return CallResult("crash", failure=self.dead)
+        self._call_id += 1
+        tree, arrays = encode_value({"args": tuple(args), "kwargs": dict(kwargs)})
+        deadline = time.monotonic() + self.limits.call_timeout
+        try:
+            self._send({"kind": "call", "id": self._call_id, "function": function,
+                        "tree": tree, "output": output}, _pack_arrays(arrays))
+            while True:
+                header, payload = self._recv(deadline, phase="call")
+                if header.get("kind") == "trap":
+                    self._pending_traps.append(_clean_trap(header))
+                    continue
+                break
+            if header.get("id") != self._call_id or header.get("kind") not in ("result", "error", "bad_output"):
+                raise _Dead("the sandbox broke the grading protocol "
+                            "(did your code write to the grader's file descriptors or fork?)")
+        except _Dead as exc:
+            self._die(str(exc))
+            return CallResult("crash", failure=self.dead, traps=self._take_traps())
+        traps = self._take_traps()
+        kind = header["kind"]
+        rtype = _clean_text(header.get("returned_type", ""), 80) or None
+        if kind == "error":
+            return CallResult("error", error=_clean_error(header.get("error", {})), traps=traps)
+        if kind == "bad_output":
+            return CallResult("bad_output", returned_type=rtype,
+                              error={"message": _clean_text(header.get("message", ""), 400)}, traps=traps)
+        try:
+            arrays_in = _unpack_arrays(payload)
+            for a in arrays_in.values():
+                if a.dtype.kind not in _NUMERIC_KINDS:
+                    raise ValueError(f"non-numeric dtype {a.dtype}")
+            value = _decode_output(header.get("value"), arrays_in)
+        except Exception as exc:  # malformed data from the child: refuse it
+            return CallResult("bad_output", returned_type=rtype,
+                              error={"message": f"the returned data could not be read ({type(exc).__name__})"},
+                              traps=traps)
+        return CallResult("ok", value=value, returned_type=rtype, traps=traps)
+
+    def close(self) -> None:
+        """Stop the child (politely if alive), kill what it left, clean up."""
+        if self.pid is not None:
+            if self.dead is None:
+                try:
+                    self._send({"kind": "exit"})
+                except _Dead:
+                    pass
+                zygote().exit_status(self.pid, timeout=2.0)
+            self._kill()
+            zygote().forget(self.pid)
+            self.pid = None
+        for fd in (self._res_r, self._out_r, self._cmd_w):
+            if fd >= 0:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._res_r = self._out_r = self._cmd_w = -1
+        if self.workdir:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+            self.workdir = None
+        if self.slot is not None:
+            self.slot.release()
+            self.slot = None
+
+    # -- internals ---------------------------------------------------------
+    def _take_traps(self) -> list:
+        t, self._pending_traps = self._pending_traps, []
+        return t
+
+    def _kill(self) -> None:
+        if self.pid is None:
+            return
+        try:
+            os.killpg(self.pid, signal.SIGKILL)  # the sandbox is a session leader
+        except (ProcessLookupError, PermissionError):
+            pass
+        if self.slot is not None and self.slot.uid is not None:
+            zygote().kill_user(self.slot.uid, self.slot.gid)
+
+    def _die(self, reason: str) -> None:
+        if self.dead is None:
+            self.dead = reason
+        self._kill()
+
+    def _send(self, header: dict, payload: bytes = b"") -> None:
+        data = memoryview(_frame(header, payload))
+        try:
+            while data:
+                n = os.write(self._cmd_w, data)
+                data = data[n:]
+        except (BrokenPipeError, OSError):
+            raise _Dead(self._exit_reason("the sandbox stopped reading its input"))
+
+    def _drain_output(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self._out_r, 1 << 20)
+            except BlockingIOError:
+                return
+            except OSError:
+                return
+            if not chunk:
+                return
+            self.output_total += len(chunk)
+            room = self.limits.output_bytes - len(self.output)
+            if room > 0:
+                self.output += chunk[:room]
+
+    def _exit_reason(self, default: str) -> str:
+        if self.pid is None:
+            return default
+        status = zygote().exit_status(self.pid, timeout=1.0)
+        if status is None:
+            return default
+        if os.WIFSIGNALED(status):
+            sig = os.WTERMSIG(status)
+            if sig == signal.SIGXCPU:
+                return f"the CPU time limit of {self.limits.cpu_seconds} s was exceeded"
+            if sig == signal.SIGKILL:
+                return ("the process was killed by SIGKILL (the CPU time limit, the out-of-memory "
+                        "killer, or your own code)")
+            return f"the process was killed by {_signal_name(sig)}"
+        code = os.WEXITSTATUS(status)
+        if code == _EXIT_SETUP:
+            return "the sandbox could not be set up (a grader problem, not yours)"
+        if code == _EXIT_CHANNEL:
+            return ("the grader's channel to the sandbox was closed or corrupted "
+                    "(did your code close or write to file descriptors it did not open?)")
+        return (f"the process exited with status {code} (did your code call sys.exit/os._exit, "
+                "or close the grader's file descriptors?)")
+
+    def _watch_memory(self) -> None:
+        if self.pid is None:
+            return
+        if self.slot is not None and self.slot.uid is not None:
+            rss = _uid_rss(self.slot.uid)
+        else:
+            rss = _tree_rss(self.pid)
+        if rss > self.limits.memory_watch_bytes:
+            raise _Dead(f"your code used more than {_bytes(self.limits.memory_watch_bytes)} of memory "
+                        "across its processes and was stopped")
+
+    def _recv(self, deadline: float, phase: str) -> tuple[dict, bytes]:
+        need = _FRAME.size
+        have_prefix = False
+        payload_len = head_len = 0
+        # Memory is only worth watching (~10 ms per look) once a call has run a while.
+        last_watch = time.monotonic()
+        while True:
+            if not have_prefix and len(self._buf) >= need:
+                magic, head_len, payload_len = _FRAME.unpack_from(self._buf)
+                if magic != _MAGIC or head_len > _MAX_HEADER:
+                    raise _Dead("the sandbox broke the grading protocol "
+                                "(did your code write to the grader's file descriptors?)")
+                if payload_len > self.limits.message_bytes:
+                    raise _Dead(f"your function's output is larger than "
+                                f"{self.limits.message_bytes // MiB} MiB")
+                have_prefix = True
+                need = _FRAME.size + head_len + payload_len
+            if have_prefix and len(self._buf) >= need:
+                raw = bytes(self._buf[:need])
+                del self._buf[:need]
+                try:
+                    head = json.loads(raw[_FRAME.size:_FRAME.size + head_len].decode("utf-8"))
+                    if not isinstance(head, dict):
+                        raise ValueError
+                except ValueError:
+                    raise _Dead("the sandbox broke the grading protocol (unreadable message)")
+                return head, raw[_FRAME.size + head_len:]
+            now = time.monotonic()
+            if now >= deadline:
+                self._drain_output()
+                if phase == "startup":
+                    raise _Dead(f"your notebook's top-level code did not finish within "
+                                f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
+                raise _Dead(f"timed out after {self.limits.call_timeout:g} s "
+                            f"(an infinite loop, or much too slow?)")
+            if now - last_watch > 0.25:
+                last_watch = now
+                self._watch_memory()
+            if self._poller is None:
+                self._poller = select.poll()  # unlike select(), no limit on fd numbers
+                for fd in (self._res_r, self._out_r):
+                    self._poller.register(fd, select.POLLIN | select.POLLHUP | select.POLLERR)
+            try:
+                ready = {fd for fd, _ in self._poller.poll(max(1, int(min(0.25, deadline - now) * 1000)))}
+            except InterruptedError:
+                continue
+            if self._out_r in ready:
+                self._drain_output()
+            if self._res_r in ready:
+                try:
+                    chunk = os.read(self._res_r, 1 << 20)
+                except BlockingIOError:
+                    chunk = None
+                if chunk == b"":
+                    self._drain_output()
+                    what = "during start-up" if phase == "startup" else "while your function ran"
+                    raise _Dead(self._exit_reason("the sandbox closed its result channel") + f" {what}")
+                if chunk:
+                    self._buf += chunk
+                    if len(self._buf) > self.limits.message_bytes + _MAX_HEADER + _FRAME.size:
+                        raise _Dead("your function's output is too large")
+
+
+def _bytes(n: int) -> str:
+    return f"{n / GiB:g} GiB" if n >= GiB else f"{n / MiB:g} MiB"
+
+
+def _clean_text(s: Any, n: int) -> str:
+    s = str(s)
+    s = "".join(ch if ch.isprintable() or ch in "\n\t" else "?" for ch in s)
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def _clean_loc(loc: Any) -> Optional[dict]:
+    if not isinstance(loc, dict):
+        return None
+    try:
+        return {"cell": int(loc["cell"]), "line": int(loc["line"]), "function": _clean_text(loc.get("function", ""), 80)}
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _clean_error(e: Any) -> dict:
+    e = e if isinstance(e, dict) else {}
+    return {
+        "type": _clean_text(e.get("type", "Exception"), 80),
+        "message": _clean_text(e.get("message", ""), 400),
+        "location": _clean_loc(e.get("location")),
+        "raised_in": _clean_text(e.get("raised_in", ""), 120),
+        "not_implemented": bool(e.get("not_implemented", False)),
+        "trap": bool(e.get("trap", False)),
+    }
+
+
+def _clean_note(n: Any) -> dict:
+    n = n if isinstance(n, dict) else {}
+    try:
+        cell = int(n.get("cell", 0))
+    except (TypeError, ValueError):
+        cell = 0
+    return {"cell": cell, "error": _clean_error(n.get("error", {}))}
+
+
+def _clean_trap(h: dict) -> dict:
+    return {
+        "target": _clean_text(h.get("target", ""), 120),
+        "during_call": bool(h.get("during_call", False)),
+        "evasion": _clean_text(h.get("evasion", ""), 200),
+        "location": _clean_loc(h.get("location")),
+    }
