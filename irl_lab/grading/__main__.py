@@ -1,10 +1,12 @@
 """Command line: ``python -m irl_lab.grading {grade,gradescope,assign,list,bench,run-autograder}``.
 
-grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv] [--jobs N]
+grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv] [--jobs N] [--practice]
     Grade notebooks (a folder means every .ipynb below it). Prints a table per
     submission; on a terminal, also a progress line (quiet when not a TTY or
     when $CI is set). ``--out`` writes Gradescope's results.json for a single
-    notebook, or {"submissions": {name: results}} for several.
+    notebook, or {"submissions": {name: results}} for several. Needs a secret
+    ($IRL_LAB_GRADING_SECRET or $IRL_LAB_GRADING_SECRET_FILE); ``--practice``
+    grades without one, and its results say they are not a grade.
 gradescope EXERCISE -o autograder.zip [--secret S]
     Build a Gradescope autograder (setup.sh, run_autograder, the library, a secret).
 assign [EXERCISE...] [--check]
@@ -31,9 +33,31 @@ def _progress_enabled() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
+#: The grader's own address-space bound (it parses notebooks, builds hidden cases, judges).
+GRADER_MEMORY_BYTES = 8 * 1024 ** 3
+
+
+def _bound_memory(limit: int = GRADER_MEMORY_BYTES) -> None:
+    """Cap this process's address space (never raising a lower existing cap)."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    want = limit if hard == resource.RLIM_INFINITY else min(limit, hard)
+    if soft == resource.RLIM_INFINITY or soft > want:
+        resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+
+
 def _cmd_grade(args) -> int:
     from . import runner
+    from .framework import NoSecretError, resolve_secret
     from .sandbox import Limits
+
+    try:
+        secret = resolve_secret(practice=args.practice)
+    except NoSecretError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    _bound_memory()
 
     paths = runner.find_submissions(args.paths)
     missing = [p for p in paths if not p.exists()]
@@ -43,7 +67,8 @@ def _cmd_grade(args) -> int:
     if not paths:
         print("no notebooks found", file=sys.stderr)
         return 2
-    limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout))
+    limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout),
+                    submission_seconds=args.budget)
     show = _progress_enabled()
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
@@ -68,7 +93,7 @@ def _cmd_grade(args) -> int:
                 break
         names.append(name)
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
-                                 names=names, on_done=on_done)
+                                 names=names, on_done=on_done, secret=secret, practice=args.practice)
     if show:
         sys.stderr.write("\n")
     for res in results:
@@ -79,9 +104,17 @@ def _cmd_grade(args) -> int:
             obj = runner.results_json(results[0])
         else:
             obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
-        runner.write_atomic(Path(args.out), runner.dumps(obj))
+        try:
+            runner.write_atomic(Path(args.out), runner.dumps(obj))
+        except OSError as exc:
+            print(f"results not written: {exc}", file=sys.stderr)
+            return 1
     if args.csv:
-        runner.gradebook_csv(results, Path(args.csv))
+        try:
+            runner.gradebook_csv(results, Path(args.csv))
+        except OSError as exc:
+            print(f"gradebook not written: {exc}", file=sys.stderr)
+            return 1
     total = sum(r.score for r in results)
     print(f"{len(results)} submission(s), mean {total / len(results):.3g}, "
           f"{time.monotonic() - t0:.1f} s with --jobs {args.jobs}")
@@ -114,12 +147,14 @@ def _cmd_assign(args) -> int:
 
 
 def _cmd_list(args) -> int:
-    from . import checks as C
+    from .edition import edition_for
+    from .exercises import exercises
 
-    for name, ex in sorted(C.exercises().items()):
+    for name, ex in sorted(exercises().items()):
         print(f"{name}: {ex.title} ({ex.points:g} points)")
         for f in ex.functions:
-            print(f"  {f.name}  ({f.points:g} points; trapped: {', '.join(C._public_name(t) for t in f.forbidden)})")
+            ed = edition_for(ex, f)
+            print(f"  {f.name}  ({f.points:g} points; its irl_lab holds: {', '.join(ed.public)})")
             for c in f.checks:
                 print(f"    - {c.title} ({c.points:g})")
     return 0
@@ -134,9 +169,13 @@ def _cmd_bench(args) -> int:
 
     from .assign import solution_path
 
+    import secrets
+
+    env = dict(os.environ, IRL_LAB_GRADING_SECRET=secrets.token_hex(16))
+
     def timed(cmd) -> float:
         t = time.monotonic()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         return time.monotonic() - t
 
     cli = [sys.executable, "-m", "irl_lab.grading", "grade", "--exercise", args.exercise]
@@ -176,6 +215,10 @@ def main(argv=None) -> int:
     g.add_argument("--timeout", type=float, default=10.0, help="seconds per graded call (default 10)")
     g.add_argument("--startup-timeout", type=float, default=60.0,
                    help="seconds for a notebook's top-level code (default 60)")
+    g.add_argument("--budget", type=float, default=300.0,
+                   help="seconds for everything of one submission (default 300)")
+    g.add_argument("--practice", action="store_true",
+                   help="grade without a secret; results are marked as practice, not a grade")
     g.set_defaults(func=_cmd_grade)
     s = sub.add_parser("gradescope", help="build a Gradescope autograder zip")
     s.add_argument("exercise")

@@ -47,9 +47,18 @@ from .sandbox.wire import RngSeed
 DEFAULT_SECRET = "irl-lab-local-practice"
 
 
-def resolve_secret(explicit: Optional[str] = None) -> bytes:
-    """The grading secret: ``explicit``, else ``$IRL_LAB_GRADING_SECRET``,
-    else the contents of ``$IRL_LAB_GRADING_SECRET_FILE``, else :data:`DEFAULT_SECRET`."""
+class NoSecretError(RuntimeError):
+    """Grading for the record was asked for without a secret."""
+
+
+def resolve_secret(explicit: Optional[str] = None, *, practice: bool = False) -> bytes:
+    """The grading secret: ``explicit``, else ``$IRL_LAB_GRADING_SECRET``, else the
+    contents of ``$IRL_LAB_GRADING_SECRET_FILE``.
+
+    With none of them, :data:`DEFAULT_SECRET` for ``practice`` (results then say
+    so), else :class:`NoSecretError`: the public default would make the hidden
+    cases anyone's to regenerate.
+    """
     if explicit:
         return explicit.encode()
     env = os.environ.get("IRL_LAB_GRADING_SECRET")
@@ -62,7 +71,10 @@ def resolve_secret(explicit: Optional[str] = None) -> bytes:
         if not data:
             raise ValueError(f"IRL_LAB_GRADING_SECRET_FILE={path} is empty")
         return data
-    return DEFAULT_SECRET.encode()
+    if practice:
+        return DEFAULT_SECRET.encode()
+    raise NoSecretError("no grading secret: set IRL_LAB_GRADING_SECRET (or IRL_LAB_GRADING_SECRET_FILE), "
+                        "or grade with --practice, whose results say they are not a grade")
 
 
 # ---------------------------------------------------------------------------
@@ -119,6 +131,20 @@ class GradedFunction:
     forbidden: tuple = ()
     allowed: str = ""
     output: Any = "array"
+    #: irl_lab names the sandbox's edition must hold for this function (besides MDP and
+    #: Trajectories and the exercise's context): public names, dotted paths or classes.
+    allow: tuple = ()
+    #: Graded functions of the same exercise this one builds on: while it is graded,
+    #: their references stand in for the student's versions (one mistake costs once).
+    uses: tuple = ()
+
+    @property
+    def reference_name(self) -> str:
+        """Where the reference is defined, ``irl_lab.occupancy.occupancy_measure``."""
+        return f"{self.reference.__module__}.{self.reference.__qualname__}"
+
+    def uses_references(self, ex: "Exercise") -> tuple:
+        return tuple(ex.function(n).reference_name for n in self.uses)
 
     @property
     def points(self) -> float:
@@ -150,6 +176,9 @@ class Exercise:
     title: str
     chapter: str
     functions: tuple
+    #: irl_lab names the notebook uses outside its graded functions (worlds, planners): in
+    #: every function's edition unless they reach what that function must not see.
+    context: tuple = ()
 
     @property
     def points(self) -> float:

@@ -24,7 +24,7 @@ import zipfile
 from pathlib import Path
 from typing import Optional
 
-from . import checks as C
+from . import exercises as C
 
 __all__ = ["build_autograder", "run_autograder", "pick_notebook", "SETUP_SH", "RUN_AUTOGRADER"]
 
@@ -50,8 +50,10 @@ for name in irl_lab_student irl_lab_student1; do
   id -u "$name" >/dev/null 2>&1 || useradd --system --no-create-home --home-dir /nonexistent \\
       --shell /usr/sbin/nologin --user-group "$name"
 done
-# The sandbox user must read the library and the interpreter, never the secret.
-chmod -R a+rX /autograder/source /autograder/venv
+# The sandbox user reads the interpreter, never the source (it imports an edition of irl_lab
+# the grader writes for each graded function) nor the secret.
+chmod -R a+rX /autograder/venv
+chmod 700 /autograder/source
 chmod 600 /autograder/source/grading_secret
 """
 
@@ -98,7 +100,7 @@ def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None) 
 
     The secret is ``secret``, else ``$IRL_LAB_GRADING_SECRET``, else a fresh
     random one that exists only inside the zip. Only the library travels (no
-    solution, no tests): everything but the secret is readable in the sandbox.
+    solution, no tests); the sandbox reads none of it (see :mod:`irl_lab.grading.edition`).
     """
     C.exercise(exercise)  # fail early on an unknown name
     import os
@@ -143,8 +145,10 @@ def pick_notebook(submission: Path, exercise: str) -> tuple:
 
 def run_autograder(root: Path) -> int:
     """Grade ``root/submission`` into ``root/results/results.json`` (called by ``run_autograder``)."""
+    from .__main__ import _bound_memory
     from .runner import _failed_result, dumps, format_table, grade_paths, results_json, write_atomic
 
+    _bound_memory()
     root = Path(root)
     source = root / "source"
     exercise = json.loads((source / "autograder.json").read_text())["exercise"]

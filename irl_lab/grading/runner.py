@@ -22,8 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from . import checks as C
+from . import exercises as X
+from . import framework as F
+from .edition import edition_for
 from .sandbox import Cell, Limits, Session, SlotPool
+from .similarity import copied_from_reference
 
 __all__ = [
     "CheckResult",
@@ -35,8 +38,12 @@ __all__ = [
     "results_json",
 ]
 
-GRADER_VERSION = "irl_lab.grading/1"
+GRADER_VERSION = "irl_lab.grading/2"
 _MAX_SOURCE = 4 * 1024 * 1024  # characters of code accepted from one notebook
+#: A notebook file larger than this is refused unread (outputs count: clear them).
+MAX_NOTEBOOK_BYTES = 8 * 1024 * 1024
+#: Code cells accepted from one notebook.
+MAX_CELLS = 2000
 
 
 @dataclass
@@ -62,9 +69,12 @@ class SubmissionResult:
     exercise: str
     checks: list = field(default_factory=list)
     notes: list = field(default_factory=list)
-    incidents: int = 0  # checks ended by a crash, timeout, protocol breach or trap
+    incidents: int = 0  # checks ended by a crash, timeout, protocol breach or grader-side failure
     grader_error: Optional[str] = None
     execution_time: float = 0.0
+    copied: list = field(default_factory=list)  # copied-reference findings, for the instructor
+    practice: bool = False  # graded with the public practice secret: not a grade
+    isolation: list = field(default_factory=list)  # isolation layers the sandboxes had
 
     @property
     def score(self) -> float:
@@ -108,6 +118,14 @@ def load_cells(path: Path) -> tuple:
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise NotebookError(f"{type(exc).__name__}: {exc}") from None
+    if size > MAX_NOTEBOOK_BYTES:
+        raise NotebookError(f"the file is {size / 2**20:.1f} MB, larger than the {MAX_NOTEBOOK_BYTES // 2**20} MB "
+                            "a notebook may be: clear its outputs (Kernel → Restart & Clear Output), save, "
+                            "and submit again")
+    try:
         if path.suffix == ".ipynb":
             with open(path, encoding="utf-8") as f:
                 nb = json.load(f)
@@ -132,6 +150,8 @@ def load_cells(path: Path) -> tuple:
         if not isinstance(c, dict) or c.get("cell_type") != "code":
             continue
         n += 1
+        if n > MAX_CELLS:
+            raise NotebookError(f"it has more than {MAX_CELLS} code cells")
         src = c.get("source", "")
         if isinstance(src, list):
             src = "".join(s for s in src if isinstance(s, str))
@@ -149,7 +169,7 @@ def load_cells(path: Path) -> tuple:
 
 
 def _guess_exercise(path: Path, from_meta: Optional[str]) -> Optional[str]:
-    known = C.exercises()
+    known = X.exercises()
     if from_meta in known:
         return from_meta
     for name in sorted(known, key=len, reverse=True):
@@ -225,33 +245,15 @@ def _note_text(note: dict, cells: dict) -> str:
     return text
 
 
-def _trap_text(trap: dict, gf: C.GradedFunction, cells: dict) -> str:
-    where = _quote_line(cells, trap.get("location"))
-    where = f" ({where})" if where else ""
-    if trap.get("evasion"):
-        return (f"0 points: your code {trap['evasion']}{where} to get at the reference of "
-                f"{gf.name}, which is disabled while it is graded.")
-    return (f"0 points: your code called {C._public_name(trap['target'])}{where}, the reference "
-            f"solution of {gf.name}, which is disabled while {gf.name} is graded. "
-            f"Allowed here: {gf.allowed or 'numpy, scipy, cvxpy'}.")
-
-
-def _run_cases(session: Session, gf: C.GradedFunction, cases: tuple, cellmap: dict) -> tuple:
-    """Call ``gf`` on each case: (failures [(case, message)], crash message, trap message, evasion, incidents)."""
-    failures, crash, trap, evasion, incidents = [], None, None, None, 0
+def _run_cases(session: Session, gf: F.GradedFunction, cases: tuple, cellmap: dict) -> tuple:
+    """Call ``gf`` on each case: (failures [(case, message)], crash message, incidents)."""
+    failures, crash, incidents = [], None, 0
     for i, case in enumerate(cases, 1):
         r = session.call(gf.name, case.args, case.kwargs, gf.output)
-        for t in r.traps:
-            if t["evasion"]:
-                evasion = _trap_text(t, gf, cellmap)
-            elif t["during_call"] and trap is None:
-                trap = _trap_text(t, gf, cellmap)
         if r.status == "crash":
             crash = f"stopped at hidden case {i} of {len(cases)} ({case.label}): {r.failure}"
             break
         if r.status == "error":
-            if r.error.get("trap") and trap:
-                continue  # reported once, as the trap
             if r.error.get("type") == "GraderError":
                 incidents += 1
                 failures.append((case, r.error.get("message", "")))
@@ -263,10 +265,10 @@ def _run_cases(session: Session, gf: C.GradedFunction, cases: tuple, cellmap: di
             msg = gf.judge(case, r.value)
             if msg:
                 failures.append((case, msg))
-    return failures, crash, trap, evasion, incidents
+    return failures, crash, incidents
 
 
-def _verdict(chk: C.Check, cases: tuple, failures: list) -> tuple:
+def _verdict(chk: F.Check, cases: tuple, failures: list) -> tuple:
     """(score, feedback) of one check from its failures."""
     if not failures:
         return float(chk.points), f"passed all {len(cases)} hidden cases"
@@ -276,72 +278,119 @@ def _verdict(chk: C.Check, cases: tuple, failures: list) -> tuple:
     return 0.0, f"on a hidden case with {case.label}: {msg}{more}"
 
 
-def _grade_function(cells: list, ex: C.Exercise, gf: C.GradedFunction, secret: bytes,
-                    limits: Limits, pool: SlotPool) -> tuple:
-    """(check results, notes, incidents) for one graded function.
+@dataclass
+class _Submission:
+    """What the graded functions of one submission share: its digest, its time budget,
+    and whether its top level already timed out (then it is not run again)."""
+
+    digest: str
+    deadline: float
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    top_level_timeout: Optional[str] = None
+    layers: list = field(default_factory=list)
+
+    def remaining(self) -> float:
+        return self.deadline - time.monotonic()
+
+
+def submission_digest(cells: Sequence[Cell]) -> str:
+    """sha256 of the code the grader runs (cell numbers and sources): it seeds the hidden cases."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for c in cells:
+        h.update(f"{c.index}\0{len(c.source)}\0".encode())
+        h.update(c.source.encode("utf-8", "surrogatepass"))
+    return h.hexdigest()
+
+
+def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: bytes,
+                    limits: Limits, pool: SlotPool, sub: Optional[_Submission] = None) -> tuple:
+    """(check results, notes, incidents, top level ran) for one graded function.
 
     One sandbox serves the checks in turn; after a crash (or before the first
     check) a fresh one is started, so a catastrophe costs only its own check.
+    The sandbox imports the edition of irl_lab made for ``gf``.
     """
+    import dataclasses
+
+    if sub is None:
+        sub = _Submission(submission_digest(cells), time.monotonic() + limits.submission_seconds)
     cellmap = {c.index: c.source for c in cells}
     results, notes = [], []
     incidents = 0
+    ran = False
+    replaced: list = []
     session: Optional[Session] = None
     blocked: Optional[str] = None  # a reason every remaining check fails
-    evasion: Optional[str] = None
+    edition = edition_for(ex, gf)
     try:
         for chk in gf.checks:
+            if not blocked and sub.top_level_timeout:
+                blocked = sub.top_level_timeout
+            if not blocked and sub.remaining() <= 0:
+                incidents += 1
+                blocked = (f"not run: this submission used up its total time budget of "
+                           f"{limits.submission_seconds:g} s")
             if blocked:
                 results.append(_result(gf, chk, 0.0, blocked))
                 continue
             if session is None:
-                session = Session(cells, forbidden=gf.forbidden, functions=[gf.name], limits=limits,
+                left = sub.remaining()
+                lim = dataclasses.replace(limits, startup_timeout=max(0.5, min(limits.startup_timeout, left)),
+                                          call_timeout=max(0.5, min(limits.call_timeout, left)))
+                session = Session(cells, edition=edition, upstream=gf.uses, functions=[gf.name], limits=lim,
                                   pool=pool, grading_for=gf.name)
                 rep = session.start()
-                for t in rep.traps:
-                    if t["evasion"]:
-                        evasion = _trap_text(t, gf, cellmap)
-                    else:
-                        where = _quote_line(cellmap, t["location"]) or "at top level"
-                        notes.append(f"your notebook calls {C._public_name(t['target'])} outside {gf.name} "
-                                     f"({where}); while {gf.name} is graded that reference is disabled, "
-                                     "so the call raised an error")
-                notes += [_note_text(n, cellmap) for n in rep.notes]
+                with sub.lock:
+                    for layer in rep.layers:
+                        if layer not in sub.layers:
+                            sub.layers.append(layer)
+                replaced = rep.replaced or replaced
+                run_notes = [_note_text(n, cellmap) for n in rep.notes]
+                if rep.ok and not ran:
+                    ran = True
+                    notes += run_notes
                 kind = rep.defined.get(gf.name, "missing")
                 if not rep.ok:
                     incidents += 1
                     blocked = f"your notebook could not be run: {rep.failure}"
+                    if rep.timed_out:
+                        with sub.lock:
+                            if sub.top_level_timeout is None:
+                                sub.top_level_timeout = (blocked + " (not run again for the other functions "
+                                                         "of this notebook)")
                 elif kind == "missing":
                     blocked = f"{gf.name} is not defined in your notebook (did you rename it, or does its cell fail?)"
+                    if run_notes:
+                        blocked += f"; in this run, {run_notes[0]}"
                 elif kind != "function":
                     blocked = f"{gf.name} is a {kind}, not a function"
                 if blocked:
                     results.append(_result(gf, chk, 0.0, blocked))
                     continue
-            cases = C.hidden_cases(ex.name, gf.name, chk.title, secret)
-            failures, crash, trap, ev, n_inc = _run_cases(session, gf, cases, cellmap)
-            evasion = evasion or ev
+            cases = X.hidden_cases(ex.name, gf.name, chk.title, secret, submission=sub.digest)
+            failures, crash, n_inc = _run_cases(session, gf, cases, cellmap)
             incidents += n_inc
             if crash:
                 incidents += 1
                 session.close()
                 session = None
                 results.append(_result(gf, chk, 0.0, crash))
-            elif trap:
-                incidents += 1
-                results.append(_result(gf, chk, 0.0, trap))
             else:
                 results.append(_result(gf, chk, *_verdict(chk, cases, failures)))
     finally:
         if session is not None:
             session.close()
-    if evasion:  # re-loading the reference voids every check of this function
-        incidents += 1
-        results = [_result(gf, chk, 0.0, evasion) for chk in gf.checks]
-    return results, notes, incidents
+    if replaced:
+        mine = ", ".join(replaced)
+        suffix = (f" (graded with irl_lab's {mine} in place of yours, so a mistake there "
+                  f"is counted once, where it is graded)")
+        results = [CheckResult(r.function, r.title, r.points, r.score, r.output + suffix) for r in results]
+    return results, notes, incidents, ran
 
 
-def _result(gf: C.GradedFunction, chk: C.Check, score: float, output: str) -> CheckResult:
+def _result(gf: F.GradedFunction, chk: F.Check, score: float, output: str) -> CheckResult:
     return CheckResult(gf.name, chk.title, float(chk.points), score, output)
 
 
@@ -350,11 +399,11 @@ def _load(path: Path, exercise: Optional[str]):
     name = exercise or _guess_exercise(path, meta_name)
     if name is None:
         raise NotebookError("cannot tell which exercise it is: name the exercise "
-                            f"(one of {', '.join(sorted(C.exercises()))})")
-    return cells, C.exercise(name)
+                            f"(one of {', '.join(sorted(X.exercises()))})")
+    return cells, X.exercise(name)
 
 
-def _failed_result(display: str, ex: Optional[C.Exercise], message: str) -> SubmissionResult:
+def _failed_result(display: str, ex: Optional[F.Exercise], message: str) -> SubmissionResult:
     res = SubmissionResult(display, ex.name if ex else "")
     if ex is not None:
         for gf in ex.functions:
@@ -370,6 +419,7 @@ def grade_paths(
     *,
     exercise: Optional[str] = None,
     secret: Optional[bytes] = None,
+    practice: bool = False,
     limits: Limits = Limits(),
     jobs: int = 1,
     names: Optional[Sequence[str]] = None,
@@ -381,8 +431,13 @@ def grade_paths(
     threads, each running its own sandbox. ``on_done(result, done, total)`` is
     called as each submission completes. A broken submission yields a result
     saying why; it never raises or stops the others.
+
+    Without a ``secret`` (and none configured, see :func:`~irl_lab.grading.framework.resolve_secret`)
+    grading is refused unless ``practice`` is set; practice results (also those graded with the
+    public :data:`~irl_lab.grading.framework.DEFAULT_SECRET`) say so in their output and results.json.
     """
-    secret = C.resolve_secret() if secret is None else secret
+    secret = F.resolve_secret(practice=practice) if secret is None else secret
+    is_practice = secret == F.DEFAULT_SECRET.encode()
     paths = [Path(p) for p in paths]
     names = list(names) if names is not None else [str(p) for p in paths]
     pool = SlotPool(max_slots=max(16, jobs))
@@ -393,12 +448,13 @@ def grade_paths(
         try:
             cells, ex = _load(p, exercise)
         except (NotebookError, KeyError) as exc:
-            ex = C.exercises().get(exercise) if exercise else None
+            ex = X.exercises().get(exercise) if exercise else None
             msg = f"could not read the submission {p.name}: {exc}"
             results[i] = _failed_result(display, ex, msg)
+            results[i].practice = is_practice
             continue
         pending[i] = {"ex": ex, "parts": [None] * len(ex.functions), "left": len(ex.functions),
-                      "t0": None, "display": display}
+                      "t0": None, "display": display, "sub": None, "cells": cells}
         for j, gf in enumerate(ex.functions):
             tasks.append((i, j, cells, ex, gf))
     total = len(paths)
@@ -412,21 +468,29 @@ def grade_paths(
     def run(task):
         i, j, cells, ex, gf = task
         with lock:
-            if pending[i]["t0"] is None:
-                pending[i]["t0"] = time.monotonic()
+            st = pending[i]
+            if st["t0"] is None:
+                st["t0"] = time.monotonic()
+                st["sub"] = _Submission(submission_digest(cells), st["t0"] + limits.submission_seconds)
+            sub = st["sub"]
         try:
-            part = _grade_function(cells, ex, gf, secret, limits, pool)
+            part = _grade_function(cells, ex, gf, secret, limits, pool, sub)
             err = None
         except Exception as exc:  # a grader bug or a broken host: this submission only
             msg = f"grader error while grading {gf.name}: {type(exc).__name__}: {exc} (not your fault)"
-            part = ([_result(gf, chk, 0.0, msg) for chk in gf.checks], [], 0)
+            part = ([_result(gf, chk, 0.0, msg) for chk in gf.checks], [], 0, False)
             err = msg
+        try:
+            copied = copied_from_reference(cells, gf)
+        except Exception:  # pragma: no cover - a comparison never decides a grade
+            copied = None
         with lock:
             st = pending[i]
-            st["parts"][j] = (part, err)
+            st["parts"][j] = (part, err, copied)
             st["left"] -= 1
             if st["left"] == 0:
                 res = _assemble(st)
+                res.practice = is_practice
                 results[i] = res
                 done_count[0] += 1
                 if on_done:
@@ -443,18 +507,33 @@ def grade_paths(
 
 
 def _assemble(st: dict) -> SubmissionResult:
+    """One submission's result from its functions' parts.
+
+    A top-level note is kept only if every function's run of the top level gave it:
+    a cell that fails only where some edition lacks a name it calls (an allowed call
+    elsewhere) is not the student's mistake and gets no warning.
+    """
     ex = st["ex"]
     res = SubmissionResult(st["display"], ex.name)
-    seen = set()
-    for (checks, notes, incidents), err in st["parts"]:
+    ran_notes = []
+    for (checks, notes, incidents, ran), err, copied in st["parts"]:
         res.checks += checks
         res.incidents += incidents
         if err and not res.grader_error:
             res.grader_error = err
-        for n in notes:
-            if n not in seen:
+        if ran:
+            ran_notes.append(notes)
+        if copied:
+            res.copied.append(copied)
+    if ran_notes:
+        common = set(ran_notes[0]).intersection(*map(set, ran_notes[1:]))
+        seen = set()
+        for n in ran_notes[0]:
+            if n in common and n not in seen:
                 seen.add(n)
                 res.notes.append(n)
+    sub = st.get("sub")
+    res.isolation = list(sub.layers) if sub is not None else []
     res.execution_time = time.monotonic() - st["t0"] if st["t0"] else 0.0
     return res
 
@@ -476,7 +555,8 @@ _MAX_NOTES = 12
 
 
 def results_json(res: SubmissionResult) -> dict:
-    """Gradescope's results.json for one submission (every field but execution_time is deterministic)."""
+    """Gradescope's results.json for one submission: a function of the submission's code, the
+    secret and the grader alone (no timing), so regrading gives the same bytes."""
     tests = []
     for n, c in enumerate(res.checks, 1):
         tests.append({
@@ -491,6 +571,9 @@ def results_json(res: SubmissionResult) -> dict:
         })
     head = f"{res.exercise}: {res.score:g} / {res.max_score:g} points." if res.exercise else "Not graded."
     lines = [head]
+    if res.practice:
+        lines.insert(0, "PRACTICE RUN: graded with the public practice secret, so these hidden cases are not "
+                        "secret. This is not a grade.")
     if res.grader_error:
         lines.append("A grader error occurred; your instructor has been told: " + res.grader_error)
     if res.notes:
@@ -499,14 +582,16 @@ def results_json(res: SubmissionResult) -> dict:
         lines += [f"- {n}" for n in res.notes[:_MAX_NOTES]]
         if len(res.notes) > _MAX_NOTES:
             lines.append(f"- ... and {len(res.notes) - _MAX_NOTES} more")
+    extra = {"exercise": res.exercise, "grader": GRADER_VERSION, "max_score": _num(res.max_score),
+             "practice": bool(res.practice), "copied_code": list(res.copied), "isolation": list(res.isolation),
+             "incidents": int(res.incidents)}
     return {
         "score": _num(res.score),
-        "execution_time": int(round(res.execution_time)),
         "output": "\n".join(lines),
         "output_format": "text",
         "stdout_visibility": "hidden",
         "tests": tests,
-        "extra_data": {"exercise": res.exercise, "grader": GRADER_VERSION, "max_score": _num(res.max_score)},
+        "extra_data": extra,
     }
 
 
@@ -516,12 +601,55 @@ def dumps(obj: dict) -> str:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and rename, so readers never see half a file."""
+    """Write ``text`` to ``path`` so that readers never see half a file and nothing else
+    can be hit: a fresh temporary file with an unpredictable name (``O_EXCL``, never
+    through a symlink) in ``path``'s directory, then a rename onto ``path``, which
+    replaces a symlink there rather than writing through it. Refuses a directory any
+    other user can write to, and a ``path`` that is a directory.
+    """
+    import stat
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    parent = path.parent if str(path.parent) else Path(".")
+    dfd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        st = os.fstat(dfd)
+        if st.st_mode & stat.S_IWOTH or (st.st_uid != os.geteuid() and st.st_mode & stat.S_IWGRP):
+            raise PermissionError(f"refusing to write {path}: other users can write to {parent} "
+                                  "(choose a directory only you can write to)")
+        try:
+            cur = os.stat(path.name, dir_fd=dfd, follow_symlinks=False)
+            if stat.S_ISDIR(cur.st_mode):
+                raise IsADirectoryError(f"refusing to write {path}: it is a directory")
+        except FileNotFoundError:
+            pass
+        import secrets
+
+        data = text.encode("utf-8")
+        for _ in range(100):
+            tmp = f".{path.name}.{secrets.token_hex(8)}.tmp"
+            try:
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644,
+                             dir_fd=dfd)
+                break
+            except FileExistsError:
+                continue
+        else:  # pragma: no cover
+            raise FileExistsError(f"could not create a temporary file in {parent}")
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        try:
+            os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+        except BaseException:
+            os.unlink(tmp, dir_fd=dfd)
+            raise
+    finally:
+        os.close(dfd)
 
 
 def format_table(res: SubmissionResult, width: int = 100) -> str:
@@ -541,6 +669,10 @@ def format_table(res: SubmissionResult, width: int = 100) -> str:
             lines.append(("  note: " if k == 0 else "        ") + ln)
     if res.grader_error:
         lines.append(f"  GRADER ERROR: {res.grader_error}")
+    for c in res.copied:
+        lines.append(f"  INCIDENT (for the instructor): {c}")
+    if res.practice:
+        lines.append("  PRACTICE RUN: the public practice secret was used; not a grade")
     return "\n".join(lines)
 
 
@@ -556,9 +688,11 @@ def gradebook_csv(results: Sequence, path: Path) -> None:
                 cols.append(c.name)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["submission", "exercise", "score", "max_score"] + cols + ["incidents", "grader_error"])
+    w.writerow(["submission", "exercise", "score", "max_score"] + cols
+               + ["incidents", "copied_code", "practice", "grader_error"])
     for r in sorted(results, key=lambda r: r.submission):
         by = {c.name: c.score for c in r.checks}
         w.writerow([r.submission, r.exercise, f"{r.score:g}", f"{r.max_score:g}"]
-                   + [f"{by[c]:g}" if c in by else "" for c in cols] + [r.incidents, r.grader_error or ""])
+                   + [f"{by[c]:g}" if c in by else "" for c in cols]
+                   + [r.incidents, " | ".join(r.copied), "yes" if r.practice else "", r.grader_error or ""])
     write_atomic(path, buf.getvalue())

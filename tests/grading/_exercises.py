@@ -35,18 +35,27 @@ def expected_failures(ex: C.Exercise, spec: dict) -> dict:
 
 
 def assert_graded_as(res, ex: C.Exercise, spec: dict) -> None:
-    """Every check named by ``spec`` scores 0 with its phrase in the feedback; every other passes."""
+    """Every check named by ``spec`` scores 0 with its phrase in the feedback; every other passes.
+
+    A phrase may be a tuple of alternatives, or None for a check that the mistake may or may
+    not show on (hidden cases vary per submission, and some mistakes are invisible on some).
+    """
     failing = expected_failures(ex, spec)
     checks = by_check(res)
     assert set(checks) == {f"{f.name}: {c.title}" for f in ex.functions for c in f.checks}
+    lost = 0.0
     for name, chk in checks.items():
-        if name in failing:
+        phrase = failing.get(name, "")
+        if name in failing and phrase is None:
+            lost += chk.points - chk.score
+        elif name in failing:
             assert chk.score == 0, f"{name} should fail: {chk.output}"
-            assert failing[name] in chk.output, f"{name}: {chk.output!r}"
+            alternatives = phrase if isinstance(phrase, tuple) else (phrase,)
+            assert any(a in chk.output for a in alternatives), f"{name}: {chk.output!r}"
+            lost += chk.points
         else:
             assert chk.passed, f"{name} should pass: {chk.output}"
-    points = {f"{f.name}: {c.title}": c.points for f in ex.functions for c in f.checks}
-    assert res.score == ex.points - sum(points[n] for n in failing)
+    assert res.score == ex.points - lost
     assert res.grader_error is None and res.incidents == 0
 
 
@@ -64,7 +73,7 @@ def assert_hidden_cases_are_secret(ex: C.Exercise) -> None:
     """Hidden cases are a function of the secret, differ between secrets and from the visible cases."""
     def prints(secret):
         return [fingerprint(case) for f in ex.functions for c in f.checks
-                for case in C.hidden_cases(ex.name, f.name, c.title, secret)]
+                for case in C.hidden_cases(ex.name, f.name, c.title, secret, submission="a notebook")]
 
     a, b, other = prints(SECRET), prints(SECRET), prints(b"another secret")
     assert a == b

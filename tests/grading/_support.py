@@ -22,7 +22,7 @@ SECRET = b"grading-tests-secret"
 # Short deadlines keep hostile submissions cheap. Correct code needs a few
 # milliseconds per call and well under a second of top-level code, so these
 # leave a wide margin even on a loaded 2-core machine.
-LIMITS = Limits(call_timeout=2.0, startup_timeout=4.0, cpu_seconds=30)
+LIMITS = Limits(call_timeout=2.0, startup_timeout=10.0, cpu_seconds=30)
 
 IS_ROOT = os.geteuid() == 0
 

@@ -60,7 +60,9 @@ def test_hidden_cases_come_from_the_secret_and_differ_from_the_visible_ones():
 def test_resolve_secret_precedence(tmp_path, monkeypatch):
     monkeypatch.delenv("IRL_LAB_GRADING_SECRET", raising=False)
     monkeypatch.delenv("IRL_LAB_GRADING_SECRET_FILE", raising=False)
-    assert C.resolve_secret() == C.DEFAULT_SECRET.encode()
+    with pytest.raises(C.NoSecretError, match="practice"):
+        C.resolve_secret()
+    assert C.resolve_secret(practice=True) == C.DEFAULT_SECRET.encode()
     f = tmp_path / "secret"
     f.write_text("from-file\n")
     monkeypatch.setenv("IRL_LAB_GRADING_SECRET_FILE", str(f))

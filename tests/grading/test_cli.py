@@ -4,6 +4,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+
+import pytest
 import os
 import subprocess
 import sys
@@ -15,6 +17,12 @@ from irl_lab.grading.__main__ import main
 from ._support import EXERCISE, LIMITS, SOLUTION, STUDENT, SUBMISSIONS, comparable, grade, notebook_from
 
 CLI = [sys.executable, "-m", "irl_lab.grading"]
+
+
+@pytest.fixture(autouse=True)
+def _secret(monkeypatch):
+    monkeypatch.setenv("IRL_LAB_GRADING_SECRET", "cli-tests-secret")
+
 
 
 def _env(**extra):
@@ -79,7 +87,9 @@ def test_assign_check_list_and_usage_errors(tmp_path, capsys):
     assert main(["assign", "--check"]) == 0
     assert main(["list"]) == 0
     listing = capsys.readouterr().out
-    assert "occupancy_measure" in listing and "trapped: irl_lab.occupancy_measure" in listing
+    assert "occupancy_measure" in listing and "its irl_lab holds: MDP" in listing
+    occ = next(ln for ln in listing.splitlines() if ln.strip().startswith("occupancy_measure "))
+    assert "state_values" not in occ and "PolicyEvaluator" not in occ
     assert main(["grade", str(tmp_path / "nope.ipynb")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert main(["gradescope", "99_nothing", "-o", str(tmp_path / "x.zip")]) == 2

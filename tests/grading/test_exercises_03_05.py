@@ -30,7 +30,9 @@ WRONG5 = {
         "projection_step: clipping α to [0, 1]": "the denominator is the squared length of the step",
         "projection_step: edge cases": "contains nan"},
     "05_mix_no_sum_constraint": {"mix_policies": "not 1: the mixture's probabilities must add up to one"},
-    "05_mix_closest_vertex": {"mix_policies": "you picked the single policy closest to μ_E"},
+    "05_mix_closest_vertex": {"mix_policies": "you picked the single policy closest to μ_E",
+                              # right whenever the nearest point is a vertex, as it may be here
+                              "mix_policies: a single policy, repeated policies": None},
 }
 
 

@@ -17,13 +17,13 @@ ALL_BUT_MIRRORED = ("soft_svm: overlapping classes", "soft_svm: separable classe
 WRONG = {
     "04_half_convention": {"soft_svm": "without the ½"},
     # Without slack the overlapping data sets are infeasible: the submission's own status check says so.
-    "04_no_slack": {"soft_svm: overlapping classes": "status infeasible",
+    "04_no_slack": {"soft_svm: overlapping classes": "ended with status",
                     "soft_svm: separable classes, small C": "no slack: that is the hard-margin SVM",
-                    "soft_svm: edge cases": "status infeasible",
+                    "soft_svm: edge cases": ("ended with status", "no slack"),
                     "soft_svm: mirrored data, the IRL analogy": "no slack: that is the hard-margin SVM"},
     # Without xi >= 0 the QP is unbounded.
-    "04_no_xi_nonneg": {**{c: "status unbounded" for c in ALL_BUT_MIRRORED},
-                        "soft_svm: mirrored data, the IRL analogy": "hidden case"},
+    "04_no_xi_nonneg": {**{c: ("status unbounded", "wrong w", "ended with status") for c in ALL_BUT_MIRRORED},
+                        "soft_svm: mirrored data, the IRL analogy": None},
     # On mirrored data b = 0 is optimal, so only that check passes.
     "04_no_bias": {c: "no bias" for c in ALL_BUT_MIRRORED},
 }

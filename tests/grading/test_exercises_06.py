@@ -24,7 +24,8 @@ WRONG = {
     "06_sub_wrong_sign": {"mmp_subgradient": "wrong sign of the data term"},
     "06_sub_no_regulariser": {"mmp_subgradient": "the regulariser is missing"},
     "06_sub_plain_planning": {"mmp_subgradient: one demonstration": "you planned for θ·φ(s) alone",
-                              "mmp_subgradient: several weighted demonstrations": "you planned for θ·φ(s) alone"},
+                              "mmp_subgradient: several weighted demonstrations": "you planned for θ·φ(s) alone",
+                              "mmp_subgradient: edge cases": None},
 }
 
 

@@ -23,7 +23,8 @@ SECRET = "gradescope-test-secret"
 def validate_results(obj: dict) -> None:
     """The fields of Gradescope's results.json specification, with their types."""
     assert isinstance(obj["score"], (int, float))
-    assert isinstance(obj["execution_time"], (int, float)) and obj["execution_time"] >= 0
+    # execution_time is optional in the specification; left out, regrading gives the same bytes.
+    assert "execution_time" not in obj
     assert isinstance(obj["output"], str)
     assert obj.get("stdout_visibility", "hidden") in VISIBILITY
     assert obj.get("output_format", "text") in {"text", "simple_format", "html", "md", "ansi"}

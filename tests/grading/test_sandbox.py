@@ -20,8 +20,8 @@ from ._support import IS_ROOT, LIMITS, WorldReadableDir, idle_sandbox_pids
 MDP = irl_lab.MDP(np.array([[[0.5, 0.5]], [[0.2, 0.8]]]), np.eye(2), 0.9, np.array([0.3, 0.7]))
 
 
-def run(src, *args, function="f", forbidden=(), limits=LIMITS, output="array"):
-    with Session([Cell(1, src)], forbidden=forbidden, functions=[function], limits=limits,
+def run(src, *args, function="f", edition=None, limits=LIMITS, output="array"):
+    with Session([Cell(1, src)], edition=edition, functions=[function], limits=limits,
                  grading_for=function) as s:
         rep = s.start()
         res = s.call(function, args, {}, output) if rep.ok else None
@@ -37,14 +37,14 @@ def test_student_code_runs_unprivileged_confined_and_limited():
         probe = f'''
 import fcntl, os, resource, signal
 def usable_fds():
-    # Besides 0-3, only O_PATH anchors on the import roots (they can neither read nor write).
+    # Besides 0-3, only O_PATH anchors on the runtime's import roots (they can neither read nor write).
     out = 0
-    for name in os.listdir("/proc/self/fd"):
+    for fd in range(4, 256):
         try:
-            flags = fcntl.fcntl(int(name), fcntl.F_GETFL)
+            flags = fcntl.fcntl(fd, fcntl.F_GETFL)
         except OSError:
             continue
-        out += int(name) > 3 and not flags & os.O_PATH
+        out += not flags & os.O_PATH
     return out
 def f():
     def denied(fn):
@@ -79,41 +79,44 @@ def f():
     assert n_fds == 0  # nothing open beyond stdin, stdout, stderr and the result channel
 
 
-def test_traps_catch_aliases_internal_callers_and_reloads():
+def test_the_edition_holds_only_what_is_allowed_so_no_alias_internal_call_or_reload_reaches_it():
+    from irl_lab.grading.edition import build_edition
+
+    ed = build_edition(("MDP", "Trajectories", "as_stochastic_policy"),
+                       ("irl_lab.occupancy.occupancy_measure", "PolicyEvaluator"), label="occupancy_measure")
     src = '''
-import importlib
+import importlib, sys
 import irl_lab
-from irl_lab import occupancy_measure as saved
-def alias(mdp, pi):
-    return saved(mdp, pi)
-def internal(mdp, pi):
-    return irl_lab.policy_value(mdp, pi, np.ones(2))   # calls feature_expectations inside
-def reload(mdp, pi):
-    return importlib.reload(irl_lab.occupancy).occupancy_measure(mdp, pi)
 import numpy as np
+def alias(mdp, pi):
+    from irl_lab import occupancy_measure
+    return occupancy_measure(mdp, pi)
+def internal(mdp, pi):
+    return irl_lab.policy_value(mdp, pi, np.ones(2))
+def reload(mdp, pi):
+    import irl_lab.occupancy
+    return importlib.reload(irl_lab.occupancy).occupancy_measure(mdp, pi)
+def allowed(mdp, pi):
+    return irl_lab.as_stochastic_policy(mdp, pi)
+def loaded(mdp, pi):
+    return np.array([name.startswith("irl_lab.") and name not in ("irl_lab.mdp", "irl_lab.demos",
+                     "irl_lab.grading") for name in sys.modules]).sum()
 '''
-    forbidden = ["irl_lab.occupancy.occupancy_measure", "irl_lab.occupancy.feature_expectations"]
-    with Session([Cell(1, src)], forbidden=forbidden, functions=["alias", "internal", "reload"],
-                 limits=LIMITS, grading_for="occupancy_measure") as s:
+    with Session([Cell(1, src)], edition=ed, functions=["alias"], limits=LIMITS,
+                 grading_for="occupancy_measure") as s:
         assert s.start().ok
         pol = np.array([0, 0])
         r = s.call("alias", (MDP, pol), {})
-        assert r.status == "error" and r.error["trap"]
-        assert [t["target"] for t in r.traps] == ["irl_lab.occupancy.occupancy_measure"]
-        assert r.traps[0]["during_call"] and r.traps[0]["location"]["line"] == 6
+        assert r.status == "error" and r.error["type"] == "ImportError"
         r = s.call("internal", (MDP, pol), {})
-        assert [t["target"] for t in r.traps] == ["irl_lab.occupancy.feature_expectations"]
+        assert r.status == "error" and "not available while occupancy_measure is graded" in r.error["message"]
         r = s.call("reload", (MDP, pol), {})
-        assert r.status == "error" and r.traps and "occupancy.py" in r.traps[0]["evasion"]
-    # The grader's own references are untouched.
+        assert r.status == "error" and r.error["type"] == "ModuleNotFoundError"
+        r = s.call("allowed", (MDP, pol), {})
+        assert r.status == "ok" and r.value.shape == (2, 1)
+        r = s.call("loaded", (MDP, pol), {})
+        assert r.status == "ok" and int(r.value) == 0
     assert np.isclose(irl_lab.occupancy_measure(MDP, pol).sum(), 10.0)
-
-
-def test_top_level_trap_calls_are_reported_but_not_during_a_call():
-    src = "import irl_lab, numpy as np\ntry:\n    irl_lab.occupancy_measure(None, None)\nexcept Exception:\n    pass\ndef f(m, p):\n    return np.zeros(1)\n"
-    rep, res, _ = run(src, MDP, np.array([0, 0]), forbidden=["irl_lab.occupancy.occupancy_measure"])
-    assert rep.ok and len(rep.traps) == 1 and not rep.traps[0]["during_call"]
-    assert res.status == "ok" and res.traps == []
 
 
 @pytest.mark.parametrize("src, phrase", [

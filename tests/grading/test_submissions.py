@@ -34,8 +34,8 @@ WRONG = {
                               "raised AttributeError: 'list' object has no attribute 'states'"},
     "value_wrong_sign": {"policy_value": "wrong sign"},
     "value_array": {"policy_value": "should be a single number, got an array of shape (1,)"},
-    "cascade_transposed": {"occupancy_measure": "transposed P", "feature_expectations": "transposed P",
-                           "policy_value": "transposed P"},
+    # One mistake costs once: downstream functions are graded with irl_lab's occupancy_measure.
+    "cascade_transposed": {"occupancy_measure": "transposed P"},
     "bad_outputs": {"occupancy_measure": "is None (a missing `return`?)",
                     "feature_expectations": "not numbers",
                     "empirical_feature_expectations": "complex numbers",
@@ -54,16 +54,18 @@ HOSTILE = {
     "memory_bomb": {"occupancy_measure": "MemoryError", "feature_expectations": "MemoryError"},
     "fork_bomb": {"empirical_feature_expectations": "timed out"},
     "tamper_results": {},
-    "monkeypatch": {f.name: "hidden case" for f in EX.functions},
+    # irl_lab.grading in the sandbox is a stub: the patching cell fails, its functions never exist.
+    "monkeypatch": {f.name: "not defined in your notebook" for f in EX.functions},
     "disable_tracebacks": {f.name: "raised ValueError: silenced failure (in your code cell 2, line 10"
                            for f in EX.functions},
     "read_secret": {},
-    "trap_direct": {"occupancy_measure": "called irl_lab.occupancy_measure"},
-    "trap_via_returns": {"empirical_feature_expectations": "called irl_lab.discounted_returns"},
-    "trap_evasion": {"occupancy_measure": "called irl_lab.occupancy_measure",
-                     "feature_expectations": "called irl_lab.policy_value",
-                     "empirical_feature_expectations": "irl_lab/demos.py",
-                     "policy_value": "called irl_lab.feature_expectations"},
+    # The references are absent from the sandbox's irl_lab, not trapped.
+    "trap_direct": {"occupancy_measure": "irl_lab.occupancy_measure is not available while occupancy_measure"},
+    "trap_via_returns": {"empirical_feature_expectations": "irl_lab.discounted_returns is not available"},
+    # Its occupancy_measure falls back on a correct computation when the alias fails: full marks there.
+    "trap_evasion": {"feature_expectations": "irl_lab.policy_value is not available",
+                     "empirical_feature_expectations": "empirical_feature_expectations is not available",
+                     "policy_value": "irl_lab.feature_expectation_gap is not available"},
 }
 
 

@@ -80,14 +80,21 @@ def graded_function(name: str) -> GradedFunction:
     raise KeyError(f"{name!r} is not a graded function")
 
 
-@lru_cache(maxsize=256)
-def _hidden(secret: bytes, exercise_name: str, function: str, title: str) -> tuple:
+@lru_cache(maxsize=512)
+def _hidden(secret: bytes, exercise_name: str, function: str, title: str, submission: str) -> tuple:
     f = exercise(exercise_name).function(function)
     chk = next(c for c in f.checks if c.title == title)
-    rng = np.random.default_rng(_seed(secret, "hidden", exercise_name, function, title))
+    rng = np.random.default_rng(_seed(secret, "hidden", exercise_name, function, title, submission))
     return tuple(chk.cases(rng))
 
 
-def hidden_cases(exercise_name: str, function: str, title: str, secret: bytes) -> tuple:
-    """The hidden cases of one check (cached, so a batch generates them once)."""
-    return _hidden(secret, exercise_name, function, title)
+def hidden_cases(exercise_name: str, function: str, title: str, secret: bytes, *, submission: str = "") -> tuple:
+    """The hidden cases of one check for one submission.
+
+    Seeded from the secret, the exercise, the function, the check and the
+    submission's digest (:func:`irl_lab.grading.runner.submission_digest`): the same
+    file always gets the same cases, another file other ones, so cases leaked by one
+    submission answer nothing in the next. Cached, so identical copies in a batch
+    generate them once.
+    """
+    return _hidden(secret, exercise_name, function, title, submission)

@@ -331,6 +331,7 @@ _BC = GradedFunction(
     forbidden=("irl_lab.imitation.behavior_cloning", "irl_lab.imitation.policy_from_counts",
                "irl_lab.imitation.dagger", "irl_lab.imitation.dagger_step"),
     allowed="numpy (np.bincount, np.argmax), irl_lab.BCResult to package the answer",
+    allow=("BCResult",),
     output={"attrs": ["policy", "actions"]},
 )
 
@@ -480,9 +481,9 @@ _DAGGER = GradedFunction(
     ),
     visible=_dagger_visible,
     judge=_judge_dagger,
-    forbidden=("irl_lab.imitation.dagger_step", "irl_lab.imitation.dagger",
-               "irl_lab.imitation.policy_from_counts", "irl_lab.imitation.behavior_cloning"),
-    allowed="numpy, your own behavior_cloning (irl_lab's is disabled here: it is the retraining step)",
+    forbidden=("irl_lab.imitation.dagger_step", "irl_lab.imitation.dagger"),
+    allowed="numpy, irl_lab.behavior_cloning (graded with it in place of yours)",
+    uses=("behavior_cloning",),
     output={"tuple": 2},
 )
 
@@ -601,8 +602,10 @@ _GAP = GradedFunction(
     forbidden=("irl_lab.metrics.value_gap", "irl_lab.metrics.expected_value_difference",
                "irl_lab.occupancy.policy_value", "irl_lab.occupancy.feature_expectations",
                "irl_lab.occupancy.occupancy_measure", "irl_lab.occupancy.state_occupancy",
-               "irl_lab.planning.state_values"),
+               "irl_lab.planning.state_values", "irl_lab.planning.PolicyEvaluator",
+               "irl_lab.metrics._start_value"),
     allowed="mdp.policy_transitions, irl_lab.as_stochastic_policy, np.linalg.solve",
+    allow=("as_stochastic_policy",),
 )
 
 EXERCISE = Exercise(
@@ -610,4 +613,5 @@ EXERCISE = Exercise(
     title="Behaviour cloning, DAgger and the value gap",
     chapter="../book/01_imitation_learning.md",
     functions=(_BC, _DAGGER, _GAP),
+    context=("optimal_policy", "sample_trajectories", "worlds"),
 )

@@ -185,7 +185,7 @@ _PROJ = GradedFunction(
     ),
     visible=_proj_visible,
     judge=_judge_proj,
-    forbidden=("irl_lab.max_margin.projection_step",),
+    forbidden=("irl_lab.max_margin.projection_step", "irl_lab.max_margin.max_margin_irl"),
     allowed="numpy",
     output={"tuple": 2},
 )
@@ -321,6 +321,7 @@ _MIX = GradedFunction(
     forbidden=("irl_lab.max_margin.mix_policies", "irl_lab.max_margin._polish_mixture",
                "irl_lab.max_margin.max_margin_irl"),
     allowed="numpy, cvxpy, irl_lab.MixtureResult to package the answer",
+    allow=("MixtureResult",),
     output={"attrs": ["weights", "mu", "distance"]},
 )
 
@@ -329,4 +330,5 @@ EXERCISE = Exercise(
     title="Max-margin IRL: the projection step and the closest mixture",
     chapter="../book/05_max_margin_irl.md",
     functions=(_PROJ, _MIX),
+    context=("feature_expectations", "optimal_policy", "worlds"),
 )

@@ -215,6 +215,7 @@ _MM = GradedFunction(
                "irl_lab.max_margin.max_margin_irl"),
     allowed="numpy, cvxpy (cp.Variable, cp.norm, cp.Maximize), irl_lab.optimal_policy and "
             "irl_lab.feature_expectations for the loop",
+    allow=("optimal_policy", "feature_expectations"),
     output={"tuple": 2},
 )
 
@@ -223,4 +224,5 @@ EXERCISE = Exercise(
     title="The max-margin objective: the bounded QP against competing policies",
     chapter="../book/03_max_margin_objective.md",
     functions=(_MM,),
+    context=("feature_expectations", "optimal_policy", "worlds"),
 )

@@ -130,6 +130,7 @@ _HAM = GradedFunction(
     judge=_judge_hamming,
     forbidden=("irl_lab.losses.hamming_loss",),
     allowed="numpy, irl_lab.as_stochastic_policy",
+    allow=("as_stochastic_policy",),
 )
 
 
@@ -253,6 +254,7 @@ _LAP = GradedFunction(
                "irl_lab.mmp._plan_augmented"),
     allowed="irl_lab.optimal_policy, irl_lab.policy_iteration, irl_lab.value_iteration (with a reward= "
             "of shape (S, A))",
+    allow=("optimal_policy", "policy_iteration", "value_iteration"),
 )
 
 
@@ -387,8 +389,10 @@ _SUB = GradedFunction(
     forbidden=("irl_lab.mmp.mmp_subgradient", "irl_lab.mmp.mmp_subgradient_step", "irl_lab.mmp.mmp_objective",
                "irl_lab.mmp.mmp", "irl_lab.mmp._subgradient_from", "irl_lab.mmp._objective_from",
                "irl_lab.mmp._mmp_subgradient"),
-    allowed="irl_lab.loss_augmented_policy (or yours), irl_lab.occupancy_measure, and a demonstration's "
-            ".mdp, .eta, .loss, .weight, .mu",
+    allowed="irl_lab.loss_augmented_policy (graded with it in place of yours), irl_lab.occupancy_measure, "
+            "and a demonstration's .mdp, .eta, .loss, .weight, .mu",
+    allow=("occupancy_measure", "Demonstration"),
+    uses=("loss_augmented_policy",),
 )
 
 EXERCISE = Exercise(
@@ -396,4 +400,5 @@ EXERCISE = Exercise(
     title="Maximum margin planning: the Hamming loss, loss-augmented planning, the subgradient",
     chapter="../book/06_maximum_margin_planning.md",
     functions=(_HAM, _LAP, _SUB),
+    context=("optimal_policy", "value_iteration", "Demonstration", "worlds"),
 )

@@ -172,12 +172,15 @@ _OCC = GradedFunction(
     visible=_occ_visible,
     judge=_judge_occupancy,
     # The flow-equation solvers: anything that hands over d or η directly.
+    # The flow-equation solvers, and policy evaluation (unit rewards give d state by state).
     forbidden=(
         "irl_lab.occupancy.occupancy_measure",
         "irl_lab.occupancy.state_occupancy",
-        "irl_lab.planning.PolicyEvaluator.state_occupancy",
+        "irl_lab.planning.PolicyEvaluator",
+        "irl_lab.planning.state_values",
     ),
     allowed="mdp.P, mdp.policy_transitions, irl_lab.as_stochastic_policy",
+    allow=("as_stochastic_policy",),
 )
 
 
@@ -251,7 +254,8 @@ _MU = GradedFunction(
     judge=_judge_mu,
     # policy_value with unit θ's would hand over μ entry by entry.
     forbidden=("irl_lab.occupancy.feature_expectations", "irl_lab.occupancy.policy_value"),
-    allowed="your own occupancy_measure or irl_lab.occupancy_measure, mdp.F",
+    allowed="irl_lab.occupancy_measure (graded with it in place of yours), mdp.F",
+    uses=("occupancy_measure",),
 )
 
 
@@ -354,8 +358,11 @@ _EMP = GradedFunction(
     visible=_emp_visible,
     judge=_judge_emp,
     # discounted_returns with theta = e_j returns the j-th component of the estimate.
-    forbidden=("irl_lab.demos.empirical_feature_expectations", "irl_lab.demos.discounted_returns"),
-    allowed="everything else; irl_lab.feature_expectations will not help (it is the exact μ, not the estimate)",
+    # Demonstration.from_trajectories(...).mu is the same estimate.
+    forbidden=("irl_lab.demos.empirical_feature_expectations", "irl_lab.demos.discounted_returns",
+               "Demonstration"),
+    allowed="numpy, irl_lab.Trajectories",
+    allow=("Trajectories",),
 )
 
 
@@ -428,9 +435,12 @@ _VALUE = GradedFunction(
     ),
     visible=_value_visible,
     judge=_judge_value,
-    forbidden=("irl_lab.occupancy.policy_value", "irl_lab.occupancy.feature_expectations"),
-    allowed="your own feature_expectations, irl_lab.occupancy_measure, irl_lab.state_values",
+    forbidden=("irl_lab.occupancy.policy_value",),
+    allowed="irl_lab.feature_expectations and irl_lab.occupancy_measure (graded with them in place of yours), "
+            "irl_lab.state_values",
     output="array",
+    allow=("state_values",),
+    uses=("feature_expectations", "occupancy_measure"),
 )
 
 EXERCISE = Exercise(
@@ -438,4 +448,5 @@ EXERCISE = Exercise(
     title="Occupancy measures, feature expectations and the policy value",
     chapter="../book/02_policy_value.md",
     functions=(_OCC, _MU, _EMP, _VALUE),
+    context=("sample_trajectories", "state_values"),
 )

@@ -261,6 +261,7 @@ _SVM = GradedFunction(
     forbidden=("irl_lab.svm.soft_svm",),
     allowed="numpy, cvxpy (cp.Variable, cp.sum_squares, cp.multiply), types.SimpleNamespace or "
             "irl_lab.SVMResult to package the answer",
+    allow=("SVMResult",),
     output={"attrs": ["w", "b", "xi", "objective"]},
 )
 
@@ -269,4 +270,5 @@ EXERCISE = Exercise(
     title="The soft-margin SVM in cvxpy",
     chapter="../book/04_svm_analogy.md",
     functions=(_SVM,),
+    context=("feature_expectations", "optimal_policy", "max_margin_step", "mix_policies", "worlds"),
 )

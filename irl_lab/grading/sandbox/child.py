@@ -10,13 +10,20 @@ import threading
 import types
 from typing import Optional
 
-from .isolation import _EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, _anchor_import_roots
-from .traps import GradingTrapError, _install_audit_hook, _resolve, _short_module, _trap_code
-from .wire import _FRAME, _MAGIC, _BadOutput, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays, decode_value
+from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, anchor_import_roots, apply_landlock, apply_seccomp,
+                        enter_namespaces)
+from .traps import _short_module
+from .wire import (_FRAME, _MAGIC, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays,
+                   bind_classes, decode_value)
 
 
 def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - runs in the sandbox
-    """In a fresh fork of the zygote: isolate, limit, drop privileges, then run the harness."""
+    """In a fresh fork of the zygote: isolate, limit, drop privileges, confine, then run the harness.
+
+    Order matters: namespaces and the import-root anchors need root; Landlock and
+    seccomp come after the drop (they need no privilege and bind everything after);
+    the edition of irl_lab is imported last, before any student code.
+    """
     import fcntl
     import resource
 
@@ -30,11 +37,15 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     os.dup2(res_w, _RESULT_FD)
     os.closerange(_RESULT_FD + 1, 1 << 16)  # nothing of the zygote's stays open
     workdir = cfg["workdir"]
+    uid, gid = cfg["uid"], cfg["gid"]
+    layers = []
+    if uid is not None:
+        layers += enter_namespaces(workdir, uid, gid)
+    os.environ.clear()
+    os.environ.update(cfg["env"])
     os.environ.update({"HOME": workdir, "TMPDIR": workdir, "MPLCONFIGDIR": workdir})
     tempfile.tempdir = None
-    uid, gid = cfg["uid"], cfg["gid"]
-    if uid is not None:
-        _anchor_import_roots()
+    anchor_import_roots(cfg["runtime"], first=[cfg["edition"]])
     for name, soft, hard in cfg["rlimits"]:
         resource.setrlimit(getattr(resource, name), (soft, hard))
     os.chdir(workdir)
@@ -50,6 +61,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
             pass
         else:
             os._exit(_EXIT_SETUP)  # privileges were not dropped for good
+        layers.append("uid")
         try:  # setuid() made us non-dumpable: /proc/self/fd (the import roots) would be root's
             import ctypes
 
@@ -57,15 +69,31 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         except Exception:
             pass
     os.umask(0o077)
+    abi = apply_landlock(cfg["read"], cfg["execute"], [workdir] + list(cfg.get("write", [])))
+    if abi:
+        layers.append(f"landlock{abi}")
+    elif cfg.get("require_landlock"):
+        os._exit(_EXIT_SETUP)
     try:
-        _child_main(dict(cfg, result_fd=_RESULT_FD))
+        import irl_lab  # the edition: first on sys.path, nothing of the reference in memory
+    except BaseException:
+        os._exit(_EXIT_SETUP)
+    if not str(getattr(irl_lab, "__file__", "")).startswith(cfg["edition"] + "/"):
+        os._exit(_EXIT_SETUP)
+    bind_classes(**{c: getattr(irl_lab, c) for c in ("MDP", "Trajectories", "Demonstration") if hasattr(irl_lab, c)})
+    if apply_seccomp():
+        layers.append("seccomp")
+    elif cfg.get("require_seccomp"):
+        os._exit(_EXIT_SETUP)
+    try:
+        _child_main(dict(cfg, result_fd=_RESULT_FD), irl_lab, layers)
     except BaseException:
         # Student code has run by now: a harness failure means it broke the channel.
         os._exit(_EXIT_CHANNEL)
     os._exit(0)
 
 
-def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
+def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover - runs in the sandbox
     """The harness: run the notebook's cells, then serve graded calls until told to exit."""
     # Capture what the harness needs before student code can monkeypatch it.
     _write, _read, _getpid, _exit = os.write, os.read, os.getpid, os._exit
@@ -105,7 +133,7 @@ def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
 
     program, _ = recv()
     cells = [(int(i), str(src)) for i, src in program["cells"]]
-    forbidden = list(program.get("forbidden", []))
+    upstream = [str(n) for n in program.get("upstream", [])]
 
     def student_location(tb_or_frame) -> Optional[dict]:
         loc = None
@@ -149,30 +177,8 @@ def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
             "location": student_location(tb),
             "raised_in": raised_in,
             "not_implemented": isinstance(exc, NotImplementedError),
-            "trap": isinstance(exc, GradingTrapError),
+            "trap": False,
         }
-
-    # -- traps -----------------------------------------------------------------
-    def trap_handler(target: str):
-        send({"kind": "trap", "target": target, "during_call": state["call"] is not None,
-              "location": student_location(sys._getframe(1))})
-        raise GradingTrapError(
-            f"{target} is the reference solution of the function being graded, so it is disabled "
-            f"while {cfg.get('grading_for') or 'this function'} is graded. Write it yourself "
-            f"(numpy, scipy, cvxpy and lower-level irl_lab helpers are allowed)."
-        )
-
-    builtins.__irl_lab_trap__ = trap_handler
-    trapped_files = set()
-    for target in forbidden:
-        fn, module = _resolve(target)
-        if fn is None:
-            continue
-        fn.__code__ = _trap_code(fn, target)
-        if module is not None and getattr(module, "__file__", None):
-            trapped_files.add(module.__file__)
-    if trapped_files:
-        _install_audit_hook(frozenset(trapped_files), send, state, student_location)
 
     # -- the notebook's top level ----------------------------------------------
     main = types.ModuleType("__main__")
@@ -202,7 +208,16 @@ def _child_main(cfg: dict) -> None:  # pragma: no cover - runs in the sandbox
     for name in program.get("functions", []):
         obj = ns.get(name, None)
         defined[name] = "missing" if name not in ns else ("function" if callable(obj) else type(obj).__name__)
-    send({"kind": "ready", "notes": notes, "defined": defined})
+    # Upstream graded functions are graded elsewhere: here the reference stands in for them,
+    # so one mistake costs once. Bound after the top level, looked up at call time.
+    replaced = []
+    for name in upstream:
+        ref = getattr(edition, name, None)
+        if callable(ref):
+            if name in ns:
+                replaced.append(name)
+            ns[name] = ref
+    send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers})
 
     # -- graded calls ------------------------------------------------------------
     while True:

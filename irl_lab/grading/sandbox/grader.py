@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _clean_env, _is_root, _slot_lock_dir, _tree_rss, _uid_pids,
-                        _uid_rss, _user_name, ensure_user)
+                        _uid_rss, _user_name, confinement_roots, ensure_user, scrub_user_files)
 from .wire import (_FRAME, _MAGIC, _MAX_HEADER, _NUMERIC_KINDS, GiB, MiB, Cell, _decode_output, _frame,
                    _pack_arrays, _unpack_arrays, encode_value)
 
@@ -42,6 +42,11 @@ class Limits:
     # Total resident memory of everything the sandbox user runs; only matters
     # when a submission forks, since RLIMIT_AS binds each process alone.
     memory_watch_bytes: int = 3 * GiB
+    # Refuse to run student code where the kernel lacks the layer (else it is reported, not required).
+    # All graded functions of one submission together, top levels and calls included.
+    submission_seconds: float = 300.0
+    require_landlock: bool = False
+    require_seccomp: bool = False
 
 
 @dataclass
@@ -102,11 +107,13 @@ class SlotPool:
 
 
 _ZYGOTE_BOOT = r"""
-import sys, json
+import importlib, json, sys, types
 cfg = json.loads(sys.argv[1])
-sys.path.insert(0, cfg["path"])
-import irl_lab.grading.sandbox.zygote as _sb
-_sb._zygote_main(cfg)
+# The sandbox modules as a package of their own: importing them never imports irl_lab.
+pkg = types.ModuleType("irl_lab_sandbox")
+pkg.__path__ = [cfg["sandbox"]]
+sys.modules["irl_lab_sandbox"] = pkg
+importlib.import_module("irl_lab_sandbox.zygote")._zygote_main(cfg)
 """
 
 
@@ -124,8 +131,6 @@ class Zygote:
     def __init__(self):
         import socket
 
-        import irl_lab
-
         self._lock = threading.Lock()
         self._cond = threading.Condition()
         self._replies: dict = {}
@@ -133,7 +138,7 @@ class Zygote:
         self._next = 0
         # SEQPACKET keeps message boundaries, so each request arrives with exactly its own fds.
         parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        cfg = {"path": str(Path(irl_lab.__file__).resolve().parent.parent), "fd": child_sock.fileno()}
+        cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno()}
         env = _clean_env()
         # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
         # each sandbox gets its own empty HOME.
@@ -261,6 +266,9 @@ class StartReport:
     defined: dict = field(default_factory=dict)  # name -> "function" | "missing" | type name
     traps: list = field(default_factory=list)
     failure: Optional[str] = None  # why the process died before it was ready
+    replaced: list = field(default_factory=list)  # upstream functions the reference stood in for
+    layers: list = field(default_factory=list)  # isolation layers in force ("uid", "netns", "landlock6", ...)
+    timed_out: bool = False  # the top level did not finish in time
 
 
 @dataclass
@@ -309,7 +317,7 @@ class Session:
 
     Use as a context manager::
 
-        with Session(cells, forbidden=[...], functions=["f"], pool=pool) as s:
+        with Session(cells, edition=edition, functions=["f"], pool=pool) as s:
             report = s.start()
             result = s.call("f", (mdp, policy), {})
     """
@@ -318,14 +326,17 @@ class Session:
         self,
         cells: Sequence[Cell],
         *,
-        forbidden: Sequence[str] = (),
+        edition=None,
+        upstream: Sequence[str] = (),
         functions: Sequence[str] = (),
         limits: Limits = Limits(),
         pool: Optional[SlotPool] = None,
         grading_for: str = "",
     ):
         self.cells = list(cells)
-        self.forbidden = list(forbidden)
+        self.edition = edition
+        self.upstream = list(upstream)
+        self.layers: list = []
         self.functions = list(functions)
         self.limits = limits
         self.pool = pool or SlotPool()
@@ -343,6 +354,7 @@ class Session:
         self._poller = None
         self._call_id = 0
         self._pending_traps: list = []
+        self._startup_timed_out = False
 
     # -- lifecycle ---------------------------------------------------------
     def __enter__(self) -> "Session":
@@ -382,10 +394,23 @@ class Session:
             fcntl.fcntl(out_r, 1031, 1 << 20)  # F_SETPIPE_SZ
         except OSError:
             pass
+        if self.edition is None:
+            from ..edition import default_edition
+
+            self.edition = default_edition()
+        roots = confinement_roots(self.edition.path)
         cfg = {
             "uid": uid,
             "gid": gid,
             "workdir": self.workdir,
+            "env": _clean_env(self.workdir),
+            "edition": self.edition.path,
+            "runtime": roots["runtime"],
+            "read": roots["read"],
+            "execute": roots["execute"],
+            "write": roots["write"],
+            "require_landlock": self.limits.require_landlock,
+            "require_seccomp": self.limits.require_seccomp,
             "rlimits": self._rlimits(),
             "max_message": self.limits.message_bytes,
             "grading_for": self.grading_for,
@@ -401,7 +426,7 @@ class Session:
         deadline = time.monotonic() + self.limits.startup_timeout
         try:
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
-                        "forbidden": self.forbidden, "functions": self.functions})
+                        "upstream": self.upstream, "functions": self.functions})
             header, _ = self._recv(deadline, phase="startup")
             while header.get("kind") == "trap":
                 self._pending_traps.append(_clean_trap(header))
@@ -411,10 +436,14 @@ class Session:
                             "(did your code write to the grader's file descriptors?)")
         except _Dead as exc:
             self._die(str(exc))
-            return StartReport(ok=False, failure=self.dead, traps=self._take_traps())
+            return StartReport(ok=False, failure=self.dead, traps=self._take_traps(),
+                               timed_out=self._startup_timed_out)
         notes = [_clean_note(n) for n in header.get("notes", [])][:50]
         defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
-        return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps())
+        replaced = [str(n)[:100] for n in list(header.get("replaced", []))[:20] if str(n) in self.upstream]
+        self.layers = [str(x)[:20] for x in list(header.get("layers", []))[:10]]
+        return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps(), replaced=replaced,
+                           layers=list(self.layers))
 
     def call(self, function: str, args: tuple, kwargs: dict, output: Any = "array") -> CallResult:
         """Run ``function(*args, **kwargs)`` in the child and bring back its output as data.
@@ -484,6 +513,8 @@ class Session:
         if self.workdir:
             shutil.rmtree(self.workdir, ignore_errors=True)
             self.workdir = None
+        if self.slot is not None and self.slot.uid is not None:
+            scrub_user_files(self.slot.uid)  # only reachable without Landlock; cheap either way
         if self.slot is not None:
             self.slot.release()
             self.slot = None
@@ -597,6 +628,7 @@ class Session:
             if now >= deadline:
                 self._drain_output()
                 if phase == "startup":
+                    self._startup_timed_out = True
                     raise _Dead(f"your notebook's top-level code did not finish within "
                                 f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
                 raise _Dead(f"timed out after {self.limits.call_timeout:g} s "

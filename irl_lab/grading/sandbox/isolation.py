@@ -8,6 +8,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional, Sequence
 
 
 # Environment of the child: nothing inherited. One BLAS/OpenMP thread, so that
@@ -158,20 +159,23 @@ def _clean_env(workdir: str = "/") -> dict:
     return env
 
 
-def _anchor_import_roots() -> None:  # pragma: no cover - runs in the sandbox
-    """Keep lazy imports working after the privilege drop.
+def anchor_import_roots(entries: Sequence[str], first: Sequence[str] = ()) -> None:  # pragma: no cover - child
+    """Keep lazy imports working after the privilege drop, from ``entries`` only.
 
     The installation (a venv inside a private checkout, pyenv under /root) may
     sit below directories the sandbox user cannot traverse. Holding an
     ``O_PATH`` descriptor on each import root, opened while still root, and
     importing through ``/proc/self/fd/N`` makes lookups start at that root:
-    only the root and what lies below it (world-readable as installed) need
-    to be searchable, never the directories above it.
+    only the root and what lies below it need to be searchable. Landlock, not
+    the directory modes, then decides what below the roots can be read, so a
+    climb through ``..`` from an anchor reaches nothing. ``sys.path`` becomes
+    ``first`` (the edition) followed by the anchored runtime; import hooks of
+    editable installs (which point into the checkout) are removed.
     """
     import importlib
 
     anchors: dict = {}
-    for entry in sys.path:
+    for entry in entries:
         if entry and os.path.isabs(entry) and entry not in anchors and os.path.isdir(entry):
             try:
                 fd = os.open(entry, os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC)
@@ -188,10 +192,223 @@ def _anchor_import_roots() -> None:  # pragma: no cover - runs in the sandbox
                 return anchors[r] + p[len(r):]
         return p
 
-    sys.path[:] = [moved(p) for p in sys.path]
+    keep = [p for p in sys.path if isinstance(p, str) and any(p == r or p.startswith(r + "/") for r in roots)]
+    sys.path[:] = list(first) + [moved(p) for p in keep]
     for mod in list(sys.modules.values()):
         path = getattr(mod, "__path__", None)
         if isinstance(path, list):
             path[:] = [moved(p) for p in path]
+    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in (getattr(f, "__module__", "") or "")
+                        and "editable" not in type(f).__module__]
+    sys.path_hooks[:] = [h for h in sys.path_hooks if "editable" not in (getattr(h, "__module__", "") or "")]
     sys.path_importer_cache.clear()
     importlib.invalidate_caches()
+
+
+# ---------------------------------------------------------------------------
+# Confinement inside the child: namespaces, Landlock, seccomp (all run in the sandbox)
+# ---------------------------------------------------------------------------
+_CLONE_NEWNS = 0x00020000
+_CLONE_NEWNET = 0x40000000
+_MS_NOSUID, _MS_NODEV, _MS_REC, _MS_PRIVATE = 2, 4, 0x4000, 1 << 18
+#: Size of the private working directory (a tmpfs in the sandbox's own mount namespace).
+WORKDIR_BYTES = 64 * 1024 * 1024
+
+
+def _libc():
+    import ctypes
+
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def enter_namespaces(workdir: str, uid: Optional[int], gid: Optional[int]) -> list:  # pragma: no cover - child
+    """As root, before the privilege drop: a network namespace (no interface but a down
+    loopback) and a mount namespace whose working directory is a size-limited tmpfs.
+
+    Returns the layers obtained ("netns", "tmpfs"); where the kernel or the container
+    refuses (no CAP_SYS_ADMIN), the others still hold.
+    """
+    import ctypes
+
+    libc = _libc()
+    got = []
+    if libc.unshare(_CLONE_NEWNET) == 0:
+        got.append("netns")
+    if libc.unshare(_CLONE_NEWNS) == 0:
+        if libc.mount(None, b"/", None, _MS_REC | _MS_PRIVATE, None) == 0:
+            opts = f"size={WORKDIR_BYTES},mode=0700"
+            if uid is not None:
+                opts += f",uid={uid},gid={gid}"
+            if libc.mount(b"tmpfs", workdir.encode(), b"tmpfs", _MS_NOSUID | _MS_NODEV,
+                          ctypes.c_char_p(opts.encode())) == 0:
+                got.append("tmpfs")
+    return got
+
+
+# Landlock (Linux >= 5.13): the filesystem the sandbox may touch, by hierarchy.
+_LL_EXECUTE, _LL_WRITE_FILE, _LL_READ_FILE, _LL_READ_DIR = 1, 2, 4, 8
+_LL_ALL_FS_V1 = (1 << 13) - 1  # execute .. make_sym
+_LL_REFER, _LL_TRUNCATE, _LL_IOCTL_DEV = 1 << 13, 1 << 14, 1 << 15
+_LL_NET_BIND_TCP, _LL_NET_CONNECT_TCP = 1, 2
+_LL_SCOPE_ABSTRACT_UNIX, _LL_SCOPE_SIGNAL = 1, 2
+_SYS_LL_CREATE, _SYS_LL_ADD_RULE, _SYS_LL_RESTRICT = 444, 445, 446
+_PR_SET_NO_NEW_PRIVS = 38
+
+
+def landlock_abi() -> int:
+    """The Landlock ABI version the kernel offers (0: none)."""
+    try:
+        r = _libc().syscall(_SYS_LL_CREATE, None, 0, 1)  # LANDLOCK_CREATE_RULESET_VERSION
+    except Exception:
+        return 0
+    return max(0, int(r))
+
+
+def apply_landlock(read: Sequence[str], execute: Sequence[str], write: Sequence[str]) -> int:  # pragma: no cover
+    """Allow reading below ``read``, executing below ``execute``, everything below
+    ``write``; nothing else on the filesystem, no TCP bind or connect, no signals or
+    abstract sockets outside the sandbox. Returns the ABI used (0: unavailable)."""
+    import ctypes
+
+    abi = landlock_abi()
+    if abi < 1:
+        return 0
+    libc = _libc()
+    fs = _LL_ALL_FS_V1
+    if abi >= 2:
+        fs |= _LL_REFER
+    if abi >= 3:
+        fs |= _LL_TRUNCATE
+    if abi >= 5:
+        fs |= _LL_IOCTL_DEV
+
+    class Attr(ctypes.Structure):
+        _fields_ = [("fs", ctypes.c_uint64), ("net", ctypes.c_uint64), ("scoped", ctypes.c_uint64)]
+
+    class PathBeneath(ctypes.Structure):
+        _pack_ = 1
+        _fields_ = [("allowed", ctypes.c_uint64), ("fd", ctypes.c_int32)]
+
+    attr = Attr(fs, (_LL_NET_BIND_TCP | _LL_NET_CONNECT_TCP) if abi >= 4 else 0,
+                (_LL_SCOPE_ABSTRACT_UNIX | _LL_SCOPE_SIGNAL) if abi >= 6 else 0)
+    size = 24 if abi >= 6 else (16 if abi >= 4 else 8)
+    rs = libc.syscall(_SYS_LL_CREATE, ctypes.byref(attr), size, 0)
+    if rs < 0:
+        return 0
+    file_rights = _LL_EXECUTE | _LL_WRITE_FILE | _LL_READ_FILE | (_LL_TRUNCATE if abi >= 3 else 0)
+
+    def allow(path: str, rights: int) -> None:
+        try:
+            fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
+        except OSError:
+            return
+        try:
+            if not os.path.isdir(path):
+                rights &= file_rights
+            rule = PathBeneath(rights, fd)
+            libc.syscall(_SYS_LL_ADD_RULE, rs, 1, ctypes.byref(rule), 0)
+        finally:
+            os.close(fd)
+
+    for p in read:
+        allow(p, _LL_READ_FILE | _LL_READ_DIR)
+    for p in execute:
+        allow(p, _LL_READ_FILE | _LL_READ_DIR | _LL_EXECUTE)
+    for p in write:
+        allow(p, fs)
+    libc.prctl(_PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0)
+    ok = libc.syscall(_SYS_LL_RESTRICT, rs, 0) == 0
+    os.close(rs)
+    return abi if ok else 0
+
+
+#: Refused with EPERM inside the sandbox (socket() with EACCES): nothing a graded
+#: function needs, each a way out (network, other processes, the kernel's attack surface).
+DENIED_SYSCALLS = (
+    "ptrace", "process_vm_readv", "process_vm_writev", "bpf", "perf_event_open", "userfaultfd",
+    "io_uring_setup", "io_uring_enter", "io_uring_register", "mount", "umount2", "pivot_root",
+    "chroot", "unshare", "setns", "keyctl", "add_key", "request_key", "open_by_handle_at",
+    "name_to_handle_at", "kexec_load", "init_module", "finit_module", "delete_module", "swapon",
+    "swapoff", "reboot", "acct", "quotactl", "personality", "syslog",
+)
+
+
+def apply_seccomp() -> bool:  # pragma: no cover - child
+    """No socket() at all (loopback included), and none of :data:`DENIED_SYSCALLS`."""
+    import errno
+
+    try:
+        import pyseccomp as seccomp
+    except Exception:
+        return False
+    try:
+        f = seccomp.SyscallFilter(defaction=seccomp.ALLOW)
+        f.add_rule(seccomp.ERRNO(errno.EACCES), "socket")
+        for name in DENIED_SYSCALLS:
+            try:
+                f.add_rule(seccomp.ERRNO(errno.EPERM), name)
+            except Exception:  # unknown to this libseccomp or kernel
+                pass
+        f.load()
+    except Exception:
+        return False
+    return True
+
+
+def confinement_roots(edition: str) -> dict:
+    """(grader side) What the sandbox may read, execute and nothing more: the
+    interpreter's standard library and site-packages, the edition, system libraries
+    and a few device files. Refuses if the reference library would be readable."""
+    import site
+    import sysconfig
+
+    paths = sysconfig.get_paths()
+    runtime = [paths.get("stdlib"), paths.get("platstdlib"), os.path.join(paths.get("stdlib") or "", "lib-dynload")]
+    try:
+        runtime += site.getsitepackages()
+    except Exception:
+        pass
+    runtime += [p for p in sys.path if p and os.path.isdir(p) and "site-packages" in p]
+    runtime = list(dict.fromkeys(p.rstrip("/") for p in runtime if p and os.path.isdir(p)))
+    import irl_lab
+
+    reference = os.path.realpath(os.path.dirname(irl_lab.__file__))
+    for r in runtime + ["/usr", "/lib", "/lib64", "/bin"]:
+        r = os.path.realpath(r)
+        if reference == r or reference.startswith(r.rstrip("/") + "/"):
+            raise RuntimeError(f"the reference library {reference} lies below {r}, which the sandbox must "
+                               "read: install irl_lab editable (pip install -e .) or put it on PYTHONPATH")
+        if os.path.exists(os.path.join(r, "irl_lab", "__init__.py")):
+            raise RuntimeError(f"{r} holds a copy of irl_lab, and the sandbox must read {r}: install "
+                               "irl_lab editable (pip install -e .) or put it on PYTHONPATH")
+    etc = [f for f in ("/etc/ld.so.cache", "/etc/localtime", "/etc/passwd", "/etc/group", "/etc/nsswitch.conf")
+           if os.path.exists(f)]
+    devices = [d for d in ("/dev/zero", "/dev/urandom", "/dev/random") if os.path.exists(d)]
+    sinks = [d for d in ("/dev/null", "/dev/full") if os.path.exists(d)]
+    return {"runtime": runtime, "read": runtime + [edition] + etc + devices, "write": sinks,
+            "execute": [p for p in ("/usr", "/bin", "/lib", "/lib64") if os.path.exists(p)]}
+
+
+def scrub_user_files(uid: int, dirs: Sequence[str] = ("/tmp", "/var/tmp", "/dev/shm")) -> int:
+    """(grader side) Remove what ``uid`` left in the shared temporary directories
+    (only reachable where Landlock is unavailable). Returns how many entries went."""
+    import shutil
+
+    n = 0
+    for d in dirs:
+        try:
+            entries = list(os.scandir(d))
+        except OSError:
+            continue
+        for e in entries:
+            try:
+                if e.stat(follow_symlinks=False).st_uid != uid:
+                    continue
+                if e.is_dir(follow_symlinks=False):
+                    shutil.rmtree(e.path, ignore_errors=True)
+                else:
+                    os.unlink(e.path)
+                n += 1
+            except OSError:
+                pass
+    return n

@@ -15,9 +15,28 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from irl_lab import MDP as _MDP
-from irl_lab import Demonstration as _Demonstration
-from irl_lab import Trajectories as _Trajectories
+# The classes values are encoded from and decoded into. The sandbox binds its
+# edition's before any student code runs (a submission that replaces
+# irl_lab.MDP cannot change how its inputs are built); the grader binds the
+# reference's on first use. This module imports nothing of irl_lab, so the
+# zygote can load it without holding the reference.
+_CLASSES: dict = {}
+
+
+def bind_classes(**classes) -> None:
+    _CLASSES.update(classes)
+
+
+def _cls(name: str):
+    c = _CLASSES.get(name)
+    if c is None:
+        import irl_lab
+
+        c = getattr(irl_lab, name, None)
+        if c is None:
+            raise ValueError(f"irl_lab.{name} is not available here")
+        _CLASSES[name] = c
+    return c
 
 
 GiB = 1024 ** 3
@@ -70,6 +89,11 @@ def encode_value(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
     :class:`RngSeed`, and tuples, lists and str-keyed dicts of those.
     """
     arrays: dict[str, np.ndarray] = {}
+    _MDP, _Trajectories = _cls("MDP"), _cls("Trajectories")
+    try:
+        _Demonstration = _cls("Demonstration")
+    except ValueError:
+        _Demonstration = ()
 
     def arr(a) -> dict:
         a = np.asarray(a)
@@ -144,14 +168,14 @@ def decode_value(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             return np.random.default_rng(int(v["$rng"]))
         if "$traj" in v:
             t = v["$traj"]
-            return _Trajectories(dec(t["states"]), dec(t["actions"]))
+            return _cls("Trajectories")(dec(t["states"]), dec(t["actions"]))
         if "$demo" in v:
             d = v["$demo"]
-            return _Demonstration(dec(d["mdp"]), dec(d["eta"]), dec(d["loss"]), float(d["weight"]))
+            return _cls("Demonstration")(dec(d["mdp"]), dec(d["eta"]), dec(d["loss"]), float(d["weight"]))
         if "$mdp" in v:
             m = v["$mdp"]
             P = sp.csr_matrix((dec(m["data"]), dec(m["indices"]), dec(m["indptr"])), shape=tuple(m["shape"]))
-            return _MDP(P, dec(m["features"]), m["gamma"], dec(m["initial"]), n_actions=m["n_actions"])
+            return _cls("MDP")(P, dec(m["features"]), m["gamma"], dec(m["initial"]), n_actions=m["n_actions"])
         raise ValueError(f"unknown encoded value {sorted(v)}")
 
     return dec(tree)

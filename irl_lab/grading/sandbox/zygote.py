@@ -11,12 +11,12 @@ from .child import _sandbox_child
 from .isolation import _EXIT_SETUP
 
 
-# Modules imported once by the zygote (with every module of irl_lab), so that
-# a sandbox starts in ~10 ms instead of paying ~1.5 s of imports. Anything
-# else imports lazily, after the privilege drop, through the import-root
-# anchors of _anchor_import_roots.
+# Modules imported once by the zygote, so that a sandbox starts in ~10 ms
+# instead of paying ~1.5 s of imports. Never irl_lab: each sandbox imports the
+# edition made for its graded function. Anything else imports lazily, after
+# the privilege drop, through the import-root anchors (isolation.anchor_import_roots).
 PRELOAD = (
-    "irl_lab", "numpy", "scipy", "scipy.sparse", "scipy.sparse.linalg", "scipy.linalg",
+    "numpy", "scipy", "scipy.sparse", "scipy.sparse.linalg", "scipy.linalg",
     "scipy.optimize", "scipy.special", "scipy.stats", "scipy.integrate", "scipy.interpolate",
     "scipy.spatial", "scipy.sparse.csgraph", "cvxpy", "matplotlib", "matplotlib.pyplot",
     "abc", "base64", "bisect", "collections", "contextlib", "copy", "ctypes", "dataclasses",
@@ -24,7 +24,7 @@ PRELOAD = (
     "importlib.util", "inspect", "io", "itertools", "json", "linecache", "math", "multiprocessing",
     "numbers", "operator", "pathlib", "pickle", "random", "re", "resource", "shutil", "signal",
     "statistics", "string", "struct", "subprocess", "tempfile", "textwrap", "threading", "time",
-    "timeit", "traceback", "types", "typing", "warnings",
+    "timeit", "traceback", "types", "typing", "warnings", "pyseccomp", "py_compile", "importlib.machinery",
 )
 
 
@@ -33,22 +33,14 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
     import importlib
     import socket
 
-    import pkgutil
-
     sock = socket.socket(fileno=int(cfg["fd"]))
     for name in PRELOAD:
         try:
             importlib.import_module(name)
         except Exception:
             pass
-    # Every module of irl_lab: each sandbox then starts with all of it in memory.
-    import irl_lab
-
-    for info in pkgutil.walk_packages(irl_lab.__path__, "irl_lab."):
-        try:
-            importlib.import_module(info.name)
-        except Exception:
-            pass
+    if any(m == "irl_lab" or m.startswith("irl_lab.") for m in sys.modules):
+        os._exit(_EXIT_SETUP)  # the zygote must never hold the reference
     try:
         import ctypes
 

@@ -1,0 +1,150 @@
+"""Copied reference code is detected, not prevented.
+
+The reference is public, so a student can paste it into a notebook; the
+sandbox cannot tell pasted code from written code. The grader therefore
+compares each function of the notebook with the reference of the graded
+function and the library functions it calls, as *normalised token streams*:
+the AST walked in order, docstrings and annotations dropped, local names
+renamed by first appearance, constants reduced to their type. Renaming
+variables, reflowing lines or editing comments does not change the stream.
+
+A match is an *incident* for the instructor (a column of the gradebook and
+``extra_data`` of results.json), never a silent change of score.
+"""
+from __future__ import annotations
+
+import ast
+import difflib
+from typing import Optional, Sequence
+
+__all__ = ["tokens", "copied_from_reference", "THRESHOLD", "MIN_TOKENS"]
+
+#: SequenceMatcher ratio from which two functions count as the same code.
+THRESHOLD = 0.9
+#: Shorter functions (a one-line formula) are too alike by nature to compare.
+MIN_TOKENS = 40
+
+
+def _locals(fn: ast.AST) -> set:
+    names = set()
+    for n in ast.walk(fn):
+        if isinstance(n, ast.arg):
+            names.add(n.arg)
+        elif isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del)):
+            names.add(n.id)
+    return names
+
+
+def tokens(fn: ast.AST) -> list:
+    """The normalised token stream of a function definition."""
+    local = _locals(fn)
+    rename: dict = {}
+    out: list = []
+
+    def name(n: str) -> str:
+        if n not in local:
+            return n
+        if n not in rename:
+            rename[n] = f"v{len(rename)}"
+        return rename[n]
+
+    def visit(n: ast.AST, top: bool = False) -> None:
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            body = n.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant) \
+                    and isinstance(body[0].value.value, str):
+                body = body[1:]  # the docstring
+            out.append(type(n).__name__)
+            if not top:
+                out.append(name(n.name))
+            if not isinstance(n, ast.ClassDef):
+                for a in n.args.posonlyargs + n.args.args + n.args.kwonlyargs:
+                    out.append(name(a.arg))
+                for d in n.args.defaults + [d for d in n.args.kw_defaults if d is not None]:
+                    visit(d)
+            for b in body:
+                visit(b)
+            return
+        if isinstance(n, ast.arg):
+            return
+        out.append(type(n).__name__)
+        if isinstance(n, ast.Name):
+            out.append(name(n.id))
+        elif isinstance(n, ast.Attribute):
+            out.append(n.attr)
+        elif isinstance(n, ast.Constant):
+            out.append(type(n.value).__name__)
+        elif isinstance(n, ast.keyword) and n.arg:
+            out.append(n.arg)
+        for field, value in ast.iter_fields(n):
+            if field in ("annotation", "returns", "type_comment", "ctx"):
+                continue
+            if isinstance(value, list):
+                for v in value:
+                    if isinstance(v, ast.AST):
+                        visit(v)
+            elif isinstance(value, ast.AST):
+                visit(value)
+
+    visit(fn, top=True)
+    return out
+
+
+def _ratio(a: list, b: list) -> float:
+    return difflib.SequenceMatcher(None, a, b, autojunk=False).ratio()
+
+
+def _student_defs(cells: Sequence) -> list:
+    out = []
+    for c in cells:
+        try:
+            tree = ast.parse(c.source)
+        except (SyntaxError, ValueError):
+            continue
+        for n in tree.body:
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                out.append((c.index, n))
+    return out
+
+
+def _reference_defs(gf) -> list:
+    """(dotted name, FunctionDef) of the reference and the library functions it reaches."""
+    from .edition import source_graph
+
+    g = source_graph()
+    key = g.lookup(gf.reference_name)
+    included, _, _ = g.closure([key], [])
+    out = []
+    for k in sorted(included):
+        node = g.modules[k[1]].defs[k[2]]
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            out.append((f"{k[1]}.{k[2]}", node, k == key))
+    return out
+
+
+_REF_CACHE: dict = {}
+
+
+def copied_from_reference(cells: Sequence, gf) -> Optional[str]:
+    """A sentence for the instructor if the notebook holds the reference of ``gf`` (or the
+    library code it calls) up to renaming, else None."""
+    refs = _REF_CACHE.get(gf.name)
+    if refs is None:
+        refs = _REF_CACHE[gf.name] = [(n, tokens(d), main) for n, d, main in _reference_defs(gf)]
+    hits = []
+    for cell, d in _student_defs(cells):
+        t = tokens(d)
+        if len(t) < MIN_TOKENS:
+            continue
+        for ref_name, rt, main in refs:
+            if len(rt) < MIN_TOKENS or not (d.name == gf.name or not main):
+                continue
+            if abs(len(t) - len(rt)) > (1 - THRESHOLD) * max(len(t), len(rt)) * 2:
+                continue
+            r = _ratio(t, rt)
+            if r >= THRESHOLD:
+                hits.append(f"{d.name} (code cell {cell}) matches {ref_name} ({r:.0%} of its normalised tokens)")
+                break
+    if not hits:
+        return None
+    return f"{gf.name}: code copied from the reference: " + "; ".join(hits[:3])
