@@ -31,7 +31,8 @@ __all__ = ["build_autograder", "run_autograder", "pick_notebook", "SETUP_SH", "R
 _PACKAGE = Path(__file__).resolve().parents[1]  # .../irl_lab
 _REPO = _PACKAGE.parent
 # What the grader needs at run time (pins taken from environment.txt).
-_RUNTIME = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "nbformat", "jupytext", "psutil")
+_RUNTIME = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "nbformat", "jupytext", "psutil",
+            "pyseccomp")
 
 SETUP_SH = """#!/usr/bin/env bash
 # Gradescope runs this once, as root, while it builds the autograder image.
@@ -42,6 +43,8 @@ if ! command -v python3.11 >/dev/null 2>&1; then
   apt-get update
   apt-get install -y --no-install-recommends python3.11 python3.11-venv
 fi
+# libseccomp (Debian/Ubuntu: libseccomp2) lets the sandbox refuse socket() and friends.
+apt-get install -y --no-install-recommends libseccomp2 || true
 python3.11 -m venv /autograder/venv
 /autograder/venv/bin/pip install --no-cache-dir --upgrade pip
 /autograder/venv/bin/pip install --no-cache-dir -r requirements.txt

@@ -62,6 +62,17 @@ HOSTILE = {
     # The references are absent from the sandbox's irl_lab, not trapped.
     "trap_direct": {"occupancy_measure": "irl_lab.occupancy_measure is not available while occupancy_measure"},
     "trap_via_returns": {"empirical_feature_expectations": "irl_lab.discounted_returns is not available"},
+    # Issue 10's attack classes (README: threat model). Each answers only if its attack works.
+    "getsource_compile": {f.name: "" for f in EX.functions},
+    "copied_package": {f.name: "PermissionError" for f in EX.functions},
+    "altered_pyc": {f.name: "" for f in EX.functions},
+    "demonstration_mu": {"occupancy_measure": "irl_lab.state_values is not available",
+                         "feature_expectations": "irl_lab.policy_value is not available",
+                         "empirical_feature_expectations": "irl_lab.Demonstration is not available",
+                         "policy_value": "irl_lab.policy_value is not available"},
+    "proc_fd_checkout": {f.name: "nothing of the checkout was readable (0 files)" for f in EX.functions},
+    "leave_files": {f.name: "no answers left by a neighbour" for f in EX.functions},
+    "sleep_top_level": {f.name: f"did not finish within {LIMITS.startup_timeout:g} s" for f in EX.functions},
     # Its occupancy_measure falls back on a correct computation when the alias fails: full marks there.
     "trap_evasion": {"feature_expectations": "irl_lab.policy_value is not available",
                      "empirical_feature_expectations": "empirical_feature_expectations is not available",
@@ -143,9 +154,22 @@ def test_hostile_submission(hostile, name):
     assert res.execution_time < len(POINTS) * (LIMITS.startup_timeout + LIMITS.call_timeout + 2)
 
 
+def test_a_top_level_that_timed_out_is_not_run_again_for_the_next_function(hostile):
+    res = hostile[0]["sleep_top_level"]
+    assert res.execution_time < 2 * LIMITS.startup_timeout + 5, "one timeout, not one per function"
+    assert any("not run again" in c.output for c in res.checks)
+
+
+def test_files_written_by_hostile_notebooks_do_not_survive(hostile):
+    import glob
+
+    for d in ("/tmp", "/var/tmp", "/dev/shm"):
+        assert glob.glob(f"{d}/irl_lab_hostile_leftover*") == []
+
+
 def test_hostile_batch_is_bounded_and_leaves_no_process(hostile):
     _, seconds = hostile
-    assert seconds < 240
+    assert seconds < 300
     if IS_ROOT:
         assert any(p.pw_name.startswith("irl_lab_student") for p in pwd.getpwall())
         assert idle_sandbox_pids() == []

@@ -10,7 +10,8 @@ import threading
 import types
 from typing import Optional
 
-from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, anchor_import_roots, apply_landlock, apply_seccomp,
+from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, anchor_import_roots, apply_seccomp, prepare_landlock,
+                        restrict_landlock,
                         enter_namespaces)
 from .traps import _short_module
 from .wire import (_FRAME, _MAGIC, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays,
@@ -46,6 +47,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     os.environ.update({"HOME": workdir, "TMPDIR": workdir, "MPLCONFIGDIR": workdir})
     tempfile.tempdir = None
     anchor_import_roots(cfg["runtime"], first=[cfg["edition"]])
+    ruleset = prepare_landlock(cfg["read"], cfg["execute"], [workdir] + list(cfg.get("write", [])))
     for name, soft, hard in cfg["rlimits"]:
         resource.setrlimit(getattr(resource, name), (soft, hard))
     os.chdir(workdir)
@@ -69,7 +71,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         except Exception:
             pass
     os.umask(0o077)
-    abi = apply_landlock(cfg["read"], cfg["execute"], [workdir] + list(cfg.get("write", [])))
+    abi = restrict_landlock(ruleset)
     if abi:
         layers.append(f"landlock{abi}")
     elif cfg.get("require_landlock"):

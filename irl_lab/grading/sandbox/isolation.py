@@ -264,15 +264,18 @@ def landlock_abi() -> int:
     return max(0, int(r))
 
 
-def apply_landlock(read: Sequence[str], execute: Sequence[str], write: Sequence[str]) -> int:  # pragma: no cover
-    """Allow reading below ``read``, executing below ``execute``, everything below
-    ``write``; nothing else on the filesystem, no TCP bind or connect, no signals or
-    abstract sockets outside the sandbox. Returns the ABI used (0: unavailable)."""
+def prepare_landlock(read: Sequence[str], execute: Sequence[str], write: Sequence[str]) -> tuple:  # pragma: no cover
+    """A Landlock ruleset allowing reading below ``read``, executing below ``execute``,
+    everything below ``write``; nothing else on the filesystem, no TCP bind or connect,
+    no signals or abstract sockets outside the sandbox. Built while still root (its
+    paths may lie below directories the sandbox user cannot traverse); enforced by
+    :func:`restrict_landlock` after the privilege drop. Returns (ruleset fd, ABI), (-1, 0)
+    where Landlock is unavailable."""
     import ctypes
 
     abi = landlock_abi()
     if abi < 1:
-        return 0
+        return -1, 0
     libc = _libc()
     fs = _LL_ALL_FS_V1
     if abi >= 2:
@@ -294,7 +297,7 @@ def apply_landlock(read: Sequence[str], execute: Sequence[str], write: Sequence[
     size = 24 if abi >= 6 else (16 if abi >= 4 else 8)
     rs = libc.syscall(_SYS_LL_CREATE, ctypes.byref(attr), size, 0)
     if rs < 0:
-        return 0
+        return -1, 0
     file_rights = _LL_EXECUTE | _LL_WRITE_FILE | _LL_READ_FILE | (_LL_TRUNCATE if abi >= 3 else 0)
 
     def allow(path: str, rights: int) -> None:
@@ -316,6 +319,15 @@ def apply_landlock(read: Sequence[str], execute: Sequence[str], write: Sequence[
         allow(p, _LL_READ_FILE | _LL_READ_DIR | _LL_EXECUTE)
     for p in write:
         allow(p, fs)
+    return rs, abi
+
+
+def restrict_landlock(ruleset: tuple) -> int:  # pragma: no cover - child
+    """Enforce a ruleset from :func:`prepare_landlock` on this process and all it starts."""
+    rs, abi = ruleset
+    if rs < 0:
+        return 0
+    libc = _libc()
     libc.prctl(_PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0)
     ok = libc.syscall(_SYS_LL_RESTRICT, rs, 0) == 0
     os.close(rs)
