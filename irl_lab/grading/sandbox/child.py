@@ -10,7 +10,7 @@ import threading
 import types
 from typing import Optional
 
-from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, anchor_import_roots, apply_seccomp, prepare_landlock,
+from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, ANCHOR_FD_BASE, apply_seccomp, prepare_landlock,
                         restrict_landlock,
                         enter_namespaces)
 from .traps import _short_module
@@ -28,6 +28,9 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     import fcntl
     import resource
 
+    import time as _time
+
+    marks = [("fork", _time.perf_counter())]
     os.setsid()  # own session and process group: killpg() reaches all of it
     high = [fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in fds]  # out of the way of 0..3
     sock.close()
@@ -36,17 +39,24 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     os.dup2(out_w, 1)
     os.dup2(out_w, 2)
     os.dup2(res_w, _RESULT_FD)
-    os.closerange(_RESULT_FD + 1, 1 << 16)  # nothing of the zygote's stays open
+    # Nothing of the zygote's stays open but its O_PATH anchors on the runtime's import roots.
+    n_anchors = int(cfg.get("n_anchors", 0))
+    os.closerange(_RESULT_FD + 1, ANCHOR_FD_BASE)
+    os.closerange(ANCHOR_FD_BASE + n_anchors, 1 << 16)
+    for fd in range(ANCHOR_FD_BASE, ANCHOR_FD_BASE + n_anchors):
+        os.set_inheritable(fd, True)  # a student's exec keeps its imports working too
     workdir = cfg["workdir"]
     uid, gid = cfg["uid"], cfg["gid"]
     layers = []
     if uid is not None:
         layers += enter_namespaces(workdir, uid, gid)
+    marks.append(("namespaces", _time.perf_counter()))
     os.environ.clear()
     os.environ.update(cfg["env"])
     os.environ.update({"HOME": workdir, "TMPDIR": workdir, "MPLCONFIGDIR": workdir})
     tempfile.tempdir = None
-    anchor_import_roots(cfg["runtime"], first=[cfg["edition"]])
+    sys.path.insert(0, cfg["edition"])
+    marks.append(("anchors", _time.perf_counter()))
     ruleset = prepare_landlock(cfg["read"], cfg["execute"], [workdir] + list(cfg.get("write", [])))
     for name, soft, hard in cfg["rlimits"]:
         resource.setrlimit(getattr(resource, name), (soft, hard))
@@ -71,6 +81,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         except Exception:
             pass
     os.umask(0o077)
+    marks.append(("drop", _time.perf_counter()))
     abi = restrict_landlock(ruleset)
     if abi:
         layers.append(f"landlock{abi}")
@@ -80,6 +91,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         import irl_lab  # the edition: first on sys.path, nothing of the reference in memory
     except BaseException:
         os._exit(_EXIT_SETUP)
+    marks.append(("edition", _time.perf_counter()))
     if not str(getattr(irl_lab, "__file__", "")).startswith(cfg["edition"] + "/"):
         os._exit(_EXIT_SETUP)
     bind_classes(**{c: getattr(irl_lab, c) for c in ("MDP", "Trajectories", "Demonstration") if hasattr(irl_lab, c)})
@@ -87,6 +99,8 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         layers.append("seccomp")
     elif cfg.get("require_seccomp"):
         os._exit(_EXIT_SETUP)
+    marks.append(("seccomp", _time.perf_counter()))
+    cfg["marks"] = [(n, round(1000 * (t - marks[0][1]), 1)) for n, t in marks[1:]]
     try:
         _child_main(dict(cfg, result_fd=_RESULT_FD), irl_lab, layers)
     except BaseException:
@@ -219,7 +233,8 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
             if name in ns:
                 replaced.append(name)
             ns[name] = ref
-    send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers})
+    send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers,
+          "marks": cfg.get("marks", [])})
 
     # -- graded calls ------------------------------------------------------------
     while True:

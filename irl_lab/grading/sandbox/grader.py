@@ -117,6 +117,16 @@ importlib.import_module("irl_lab_sandbox.zygote")._zygote_main(cfg)
 """
 
 
+_ROOTS: dict = {}
+
+
+def _roots(edition: str) -> dict:
+    r = _ROOTS.get(edition)
+    if r is None:
+        r = _ROOTS[edition] = confinement_roots(edition)
+    return r
+
+
 class Zygote:
     """Parent-side handle on the zygote process.
 
@@ -138,7 +148,10 @@ class Zygote:
         self._next = 0
         # SEQPACKET keeps message boundaries, so each request arrives with exactly its own fds.
         parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno()}
+        from .isolation import runtime_roots
+
+        cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno(),
+               "runtime": runtime_roots()}
         env = _clean_env()
         # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
         # each sandbox gets its own empty HOME.
@@ -398,7 +411,7 @@ class Session:
             from ..edition import default_edition
 
             self.edition = default_edition()
-        roots = confinement_roots(self.edition.path)
+        roots = _roots(self.edition.path)
         cfg = {
             "uid": uid,
             "gid": gid,
@@ -442,6 +455,7 @@ class Session:
         defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
         replaced = [str(n)[:100] for n in list(header.get("replaced", []))[:20] if str(n) in self.upstream]
         self.layers = [str(x)[:20] for x in list(header.get("layers", []))[:10]]
+        self.marks = header.get("marks", [])
         return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps(), replaced=replaced,
                            layers=list(self.layers))
 

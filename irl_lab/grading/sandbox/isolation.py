@@ -159,7 +159,11 @@ def _clean_env(workdir: str = "/") -> dict:
     return env
 
 
-def anchor_import_roots(entries: Sequence[str], first: Sequence[str] = ()) -> None:  # pragma: no cover - child
+#: Where the zygote keeps its import-root anchors (inherited by every sandbox).
+ANCHOR_FD_BASE = 100
+
+
+def anchor_import_roots(entries: Sequence[str]) -> int:  # pragma: no cover - runs in the zygote
     """Keep lazy imports working after the privilege drop, from ``entries`` only.
 
     The installation (a venv inside a private checkout, pyenv under /root) may
@@ -168,20 +172,28 @@ def anchor_import_roots(entries: Sequence[str], first: Sequence[str] = ()) -> No
     importing through ``/proc/self/fd/N`` makes lookups start at that root:
     only the root and what lies below it need to be searchable. Landlock, not
     the directory modes, then decides what below the roots can be read, so a
-    climb through ``..`` from an anchor reaches nothing. ``sys.path`` becomes
-    ``first`` (the edition) followed by the anchored runtime; import hooks of
-    editable installs (which point into the checkout) are removed.
+    climb through ``..`` from an anchor reaches nothing.
+
+    Done once, in the zygote: the descriptors sit at ``ANCHOR_FD_BASE`` and up,
+    every sandbox inherits them, and ``sys.path`` and the packages' ``__path__``
+    are rewritten once instead of in every fork. Import hooks of editable
+    installs (which point into the checkout) are removed. Returns the number of
+    anchors.
     """
     import importlib
 
     anchors: dict = {}
     for entry in entries:
+        entry = entry.rstrip("/")
         if entry and os.path.isabs(entry) and entry not in anchors and os.path.isdir(entry):
             try:
                 fd = os.open(entry, os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC)
             except OSError:
                 continue
-            anchors[entry.rstrip("/")] = f"/proc/self/fd/{fd}"
+            target = ANCHOR_FD_BASE + len(anchors)
+            os.dup2(fd, target, inheritable=False)
+            os.close(fd)
+            anchors[entry] = f"/proc/self/fd/{target}"
     roots = sorted(anchors, key=len, reverse=True)
 
     def moved(p):
@@ -193,7 +205,7 @@ def anchor_import_roots(entries: Sequence[str], first: Sequence[str] = ()) -> No
         return p
 
     keep = [p for p in sys.path if isinstance(p, str) and any(p == r or p.startswith(r + "/") for r in roots)]
-    sys.path[:] = list(first) + [moved(p) for p in keep]
+    sys.path[:] = [moved(p) for p in keep]
     for mod in list(sys.modules.values()):
         path = getattr(mod, "__path__", None)
         if isinstance(path, list):
@@ -203,6 +215,7 @@ def anchor_import_roots(entries: Sequence[str], first: Sequence[str] = ()) -> No
     sys.path_hooks[:] = [h for h in sys.path_hooks if "editable" not in (getattr(h, "__module__", "") or "")]
     sys.path_importer_cache.clear()
     importlib.invalidate_caches()
+    return len(anchors)
 
 
 # ---------------------------------------------------------------------------
@@ -367,10 +380,8 @@ def apply_seccomp() -> bool:  # pragma: no cover - child
     return True
 
 
-def confinement_roots(edition: str) -> dict:
-    """(grader side) What the sandbox may read, execute and nothing more: the
-    interpreter's standard library and site-packages, the edition, system libraries
-    and a few device files. Refuses if the reference library would be readable."""
+def runtime_roots() -> list:
+    """(grader side) The interpreter's import roots: standard library and site-packages."""
     import site
     import sysconfig
 
@@ -381,7 +392,14 @@ def confinement_roots(edition: str) -> dict:
     except Exception:
         pass
     runtime += [p for p in sys.path if p and os.path.isdir(p) and "site-packages" in p]
-    runtime = list(dict.fromkeys(p.rstrip("/") for p in runtime if p and os.path.isdir(p)))
+    return list(dict.fromkeys(p.rstrip("/") for p in runtime if p and os.path.isdir(p)))
+
+
+def confinement_roots(edition: str) -> dict:
+    """(grader side) What the sandbox may read, execute and nothing more: the
+    interpreter's standard library and site-packages, the edition, system libraries
+    and a few device files. Refuses if the reference library would be readable."""
+    runtime = runtime_roots()
     import irl_lab
 
     reference = os.path.realpath(os.path.dirname(irl_lab.__file__))

@@ -8,7 +8,7 @@ import signal
 import sys
 
 from .child import _sandbox_child
-from .isolation import _EXIT_SETUP
+from .isolation import _EXIT_SETUP, ANCHOR_FD_BASE, anchor_import_roots
 
 
 # Modules imported once by the zygote, so that a sandbox starts in ~10 ms
@@ -34,6 +34,9 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
     import socket
 
     sock = socket.socket(fileno=int(cfg["fd"]))
+    if sock.fileno() >= ANCHOR_FD_BASE:  # pragma: no cover - keep the anchors' numbers free
+        sock = socket.socket(fileno=os.dup(sock.detach()))
+    n_anchors = anchor_import_roots(cfg.get("runtime", []))
     for name in PRELOAD:
         try:
             importlib.import_module(name)
@@ -95,7 +98,7 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
                 continue
             if pid == 0:
                 try:
-                    _sandbox_child(msg["cfg"], sock, fds)
+                    _sandbox_child(dict(msg["cfg"], n_anchors=n_anchors), sock, fds)
                 finally:
                     os._exit(_EXIT_SETUP)
             for fd in fds:
