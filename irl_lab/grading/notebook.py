@@ -33,12 +33,58 @@ class CheckReport:
         p.text(str(self))
 
 
+def _function_of(entry: str):
+    """The library function a registry entry names (None for a class or a missing name),
+    found through the source graph so renamed modules still resolve."""
+    import importlib
+    import types
+
+    from .edition import EditionError, source_graph
+
+    try:
+        key = source_graph().lookup(entry)
+    except EditionError:
+        return None
+    if key[0] == "def":
+        obj = getattr(importlib.import_module(key[1]), key[2], None)
+    elif key[0] == "method":
+        obj = getattr(getattr(importlib.import_module(key[1]), key[2], None), key[3], None)
+    else:
+        return None
+    return obj if isinstance(obj, types.FunctionType) else None
+
+
+def _upstream_references(f, gf):
+    """Context manager: while ``f`` runs, the graded functions ``gf`` uses are the reference
+    ones in ``f``'s globals, as in grading (one mistake costs once)."""
+    import contextlib
+
+    import irl_lab
+
+    @contextlib.contextmanager
+    def cm():
+        g = getattr(f, "__globals__", None)
+        saved = {}
+        if isinstance(g, dict):
+            for name in gf.uses:
+                if name in g and hasattr(irl_lab, name):
+                    saved[name] = g[name]
+                    g[name] = getattr(irl_lab, name)
+        try:
+            yield sorted(saved)
+        finally:
+            for name, v in saved.items():
+                g[name] = v
+
+    return cm()
+
+
 def _trap_forbidden(targets: Sequence[str]):
     """Context manager: swap the code of ``targets`` for a trap in this process, then restore it."""
     import builtins
     import contextlib
 
-    from .sandbox.traps import _resolve, _trap_code
+    from .sandbox.traps import _trap_code
 
     @contextlib.contextmanager
     def cm():
@@ -52,9 +98,11 @@ def _trap_forbidden(targets: Sequence[str]):
         old = getattr(builtins, "__irl_lab_trap__", None)
         builtins.__irl_lab_trap__ = handler
         try:
+            done = set()
             for t in targets:
-                fn, _ = _resolve(t)
-                if fn is not None:
+                fn = _function_of(t)
+                if fn is not None and id(fn) not in done:
+                    done.add(id(fn))
                     saved.append((fn, fn.__code__))
                     fn.__code__ = _trap_code(fn, t)
             yield hits
@@ -96,7 +144,8 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
         gf.expected(case)  # computed (and cached) before the reference is trapped
         args, kwargs = case.materialised()
         problem = None
-        with _trap_forbidden(gf.forbidden) as hits:
+        targets = tuple(dict.fromkeys((gf.reference_name,) + tuple(gf.forbidden)))
+        with _trap_forbidden(targets) as hits, _upstream_references(f, gf):
             try:
                 ret = f(*args, **kwargs)
             except NotImplementedError:
