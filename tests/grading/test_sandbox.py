@@ -92,7 +92,7 @@ def alias(mdp, pi):
     from irl_lab import occupancy_measure
     return occupancy_measure(mdp, pi)
 def internal(mdp, pi):
-    return irl_lab.policy_value(mdp, pi, np.ones(2))
+    return irl_lab.policy_value(mdp, pi, theta=np.ones(2))
 def reload(mdp, pi):
     import irl_lab.occupancy
     return importlib.reload(irl_lab.occupancy).occupancy_measure(mdp, pi)

@@ -17,5 +17,5 @@ def projection_step(mu_expert, mu_bar, mu_new):
     res = irl_lab.max_margin_irl(mdp, mu_expert, method="projection", max_iter=1)
     return res.mu_bar, res.theta
 
-def mix_policies(mus, mu_expert):
+def mix_policies(mu_expert, mus):
     return irl_lab.max_margin.mix_policies(np.asarray(mus), np.asarray(mu_expert))
