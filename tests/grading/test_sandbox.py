@@ -99,8 +99,9 @@ def reload(mdp, pi):
 def allowed(mdp, pi):
     return irl_lab.as_stochastic_policy(mdp, pi)
 def loaded(mdp, pi):
-    return np.array([name.startswith("irl_lab.") and name not in ("irl_lab.mdp", "irl_lab.demos",
-                     "irl_lab.grading") for name in sys.modules]).sum()
+    held = ("occupancy_measure", "state_occupancy", "PolicyEvaluator", "policy_value")
+    return np.array([hasattr(m, h) for name, m in list(sys.modules.items())
+                     if name == "irl_lab" or name.startswith("irl_lab.") for h in held]).sum()
 '''
     with Session([Cell(1, src)], edition=ed, functions=["alias"], limits=LIMITS,
                  grading_for="occupancy_measure") as s:
