@@ -391,3 +391,21 @@ def test_pasted_reference_code_is_flagged_for_the_instructor_not_scored(tmp_path
     assert "copied_code" in csv_path.read_text().splitlines()[0]
     (sol,) = grade([SOLUTION])
     assert sol.score == sol.max_score
+
+
+# -- issue 12's two grading complaints ------------------------------------------------------------
+def test_an_allowed_call_never_produces_a_note_and_one_mistake_costs_once():
+    # The solution's top level calls irl_lab.state_values, which occupancy_measure's edition lacks
+    # (unit rewards would hand over the occupancy); the cell fails only there: no note.
+    ex = X.exercise(EXERCISE)
+    assert "state_values" not in edition_for(ex, ex.function("occupancy_measure")).public
+    assert "state_values" in edition_for(ex, ex.function("policy_value")).public
+    assert "irl_lab.state_values" in SOLUTION.read_text()
+    sol, cascade = grade([SOLUTION, SUBMISSIONS / "wrong" / "cascade_transposed.py"])
+    assert sol.notes == [] and sol.score == sol.max_score
+    # cascade_transposed transposes P in occupancy_measure and builds the others on it.
+    checks = by_check(cascade)
+    assert cascade.score == cascade.max_score - ex.function("occupancy_measure").points
+    for name, c in checks.items():
+        if name.startswith(("feature_expectations", "policy_value")):
+            assert c.passed and "occupancy_measure in place of yours" in c.output, c.output
