@@ -413,6 +413,19 @@ class CheckReport:
 def check(function, fn=None, *, quiet=False):
     name = function if isinstance(function, str) else getattr(function, "__name__", "")
     return CheckReport(name)
+
+
+class keep_going:
+    """Swallows nothing while grading: the grader reports failed cells itself."""
+
+    def __init__(self, file=None):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
 '''
 
 _GETATTR = '''

@@ -1,7 +1,26 @@
-"""In the notebook: instant feedback on the visible cases (:func:`check`)."""
+"""Helpers for the student notebooks: :func:`check` and :func:`keep_going`.
+
+``check(occupancy_measure)`` runs a graded function on its visible cases, in the
+notebook's own process, against the grader's judge (a convenience, not the grade).
+
+``keep_going()`` wraps a notebook's example call, so that a function that
+crashes there (a stub that still raises, a bug) does not stop *Run All* before
+the ``check(...)`` cell that explains what is wrong::
+
+    with keep_going():
+        eta = occupancy_measure(example, go_right)
+        print(np.round(eta, 3))
+    check(occupancy_measure)
+
+Inside the grader's sandbox neither is this module: the sandbox's ``irl_lab.grading``
+is a stub (see :mod:`irl_lab.grading.edition`) whose ``check`` does nothing and whose
+``keep_going`` swallows nothing.
+"""
 from __future__ import annotations
 
 import os
+import sys
+import traceback
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -10,7 +29,7 @@ from .framework import _public_name
 from .sandbox.isolation import SANDBOX_ENV_FLAG
 from .sandbox.traps import GradingTrapError
 
-__all__ = ["check", "CheckReport"]
+__all__ = ["check", "CheckReport", "keep_going"]
 
 
 @dataclass
@@ -174,3 +193,39 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
     if not quiet:
         print(report)
     return report
+
+
+# The variable the sandbox sets for student code (= sandbox.SANDBOX_ENV_FLAG,
+# spelt out so this module imports nothing that runs student code).
+_SANDBOX_ENV = "IRL_LAB_GRADING_SANDBOX"
+
+
+class keep_going:
+    """Context manager: report an exception of the example inside it briefly, and carry on.
+
+    ``NotImplementedError`` (a function not written yet) prints one line; any
+    other ``Exception`` prints its traceback, as Jupyter would, then a line
+    saying the notebook goes on. ``KeyboardInterrupt`` and ``SystemExit`` are
+    never swallowed, and nothing is swallowed while grading.
+    """
+
+    def __init__(self, file=None):
+        self.file = file
+
+    def __enter__(self) -> "keep_going":
+        return self
+
+    def __exit__(self, etype, exc, tb) -> bool:
+        if exc is None or not isinstance(exc, Exception) or os.environ.get(_SANDBOX_ENV):
+            return False
+        out = self.file or sys.stdout
+        if isinstance(exc, NotImplementedError):
+            print("⚠ not implemented yet (it raises NotImplementedError): this example is skipped; "
+                  "the notebook goes on to check().", file=out)
+            return True
+        err = self.file or sys.stderr
+        err.write("".join(traceback.format_exception(etype, exc, tb)))
+        err.flush()
+        print(f"⚠ this example stopped with {etype.__name__} (traceback above); the notebook goes on, "
+              "and check() below runs your function on the visible cases.", file=out)
+        return True

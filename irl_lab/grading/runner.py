@@ -25,6 +25,7 @@ from typing import Callable, Optional, Sequence
 from . import exercises as X
 from . import framework as F
 from .edition import edition_for
+from .intake import WrongExerciseError, wrong_exercise_message
 from .sandbox import Cell, Limits, Session, SlotPool
 from .similarity import copied_from_reference
 
@@ -400,7 +401,11 @@ def _load(path: Path, exercise: Optional[str]):
     if name is None:
         raise NotebookError("cannot tell which exercise it is: name the exercise "
                             f"(one of {', '.join(sorted(X.exercises()))})")
-    return cells, X.exercise(name)
+    ex = X.exercise(name)
+    wrong = wrong_exercise_message([c.source for c in cells], meta_name, ex)
+    if wrong:
+        raise WrongExerciseError(wrong)
+    return cells, ex
 
 
 def _failed_result(display: str, ex: Optional[F.Exercise], message: str) -> SubmissionResult:
@@ -447,9 +452,9 @@ def grade_paths(
     for i, (p, display) in enumerate(zip(paths, names)):
         try:
             cells, ex = _load(p, exercise)
-        except (NotebookError, KeyError) as exc:
+        except (NotebookError, KeyError, WrongExerciseError) as exc:
             ex = X.exercises().get(exercise) if exercise else None
-            msg = f"could not read the submission {p.name}: {exc}"
+            msg = str(exc) if isinstance(exc, WrongExerciseError) else f"could not read the submission {p.name}: {exc}"
             results[i] = _failed_result(display, ex, msg)
             results[i].practice = is_practice
             continue

@@ -212,6 +212,7 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
                 err["location"] = {"cell": index, "line": int(exc.lineno), "function": "<module>"}
             notes.append({"cell": index, "error": err})
             continue
+        send({"kind": "cell", "index": index})  # so a timeout can name the cell that was running
         try:
             exec(code, ns)
         except BaseException as exc:  # SystemExit, KeyboardInterrupt: keep going
