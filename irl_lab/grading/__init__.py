@@ -9,7 +9,6 @@
 Nothing outside this package imports it, and it imports nothing that runs
 student code except :mod:`irl_lab.grading.sandbox`.
 """
-from .checks import check
-from .notebook import keep_going
+from .notebook import check, keep_going
 
 __all__ = ["check", "keep_going"]

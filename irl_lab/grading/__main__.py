@@ -10,6 +10,9 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     {"submissions": {name: results}} for several. ``--csv`` writes one row per
     student (a column per exercise, optionally per function, and the total);
     ``--feedback`` one HTML feedback page per student (see gradebook.py).
+    Needs a secret ($IRL_LAB_GRADING_SECRET or $IRL_LAB_GRADING_SECRET_FILE);
+    ``--practice`` grades without one and marks the results as practice.
+    ``--budget`` bounds each submission's total time (default 300 s).
 gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/course.toml]
     Build a Gradescope autograder (setup.sh, run_autograder, the library, the
     lock, a secret, each check's visibility from the instructor's settings).
@@ -43,9 +46,31 @@ def _progress_mode(quiet: bool) -> str:
     return "line" if sys.stderr.isatty() and not os.environ.get("CI") else "log"
 
 
+#: The grader's own address-space bound (it parses notebooks, builds hidden cases, judges).
+GRADER_MEMORY_BYTES = 8 * 1024 ** 3
+
+
+def _bound_memory(limit: int = GRADER_MEMORY_BYTES) -> None:
+    """Cap this process's address space (never raising a lower existing cap)."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    want = limit if hard == resource.RLIM_INFINITY else min(limit, hard)
+    if soft == resource.RLIM_INFINITY or soft > want:
+        resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+
+
 def _cmd_grade(args) -> int:
     from . import runner
+    from .framework import NoSecretError, resolve_secret
     from .sandbox import Limits
+
+    try:
+        secret = resolve_secret(practice=args.practice)
+    except NoSecretError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    _bound_memory()
 
     paths = runner.find_submissions(args.paths)
     missing = [p for p in paths if not p.exists()]
@@ -55,7 +80,8 @@ def _cmd_grade(args) -> int:
     if not paths:
         print("no notebooks found", file=sys.stderr)
         return 2
-    limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout))
+    limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout),
+                    submission_seconds=args.budget)
     show = _progress_mode(args.quiet)
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
@@ -85,7 +111,7 @@ def _cmd_grade(args) -> int:
                 break
         names.append(name)
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
-                                 names=names, on_done=on_done)
+                                 names=names, on_done=on_done, secret=secret, practice=args.practice)
     if show == "line":
         sys.stderr.write("\n")
     for res in results:
@@ -96,17 +122,25 @@ def _cmd_grade(args) -> int:
             obj = runner.results_json(results[0])
         else:
             obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
-        runner.write_atomic(Path(args.out), runner.dumps(obj))
+        try:
+            runner.write_atomic(Path(args.out), runner.dumps(obj))
+        except OSError as exc:
+            print(f"results not written: {exc}", file=sys.stderr)
+            return 1
     if args.csv or args.feedback:
         from . import gradebook
 
-        from . import checks as C
+        from .exercises import exercises
         from .intake import student_for
 
-        students = [student_for(p, base, list(C.exercises())) for p in paths]
+        students = [student_for(p, base, list(exercises())) for p in paths]
         book = gradebook.Gradebook(results, students)
         if args.csv:
-            gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
+            try:
+                gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
+            except OSError as exc:
+                print(f"gradebook not written: {exc}", file=sys.stderr)
+                return 1
         if args.feedback:
             pages = gradebook.write_feedback(results, Path(args.feedback), book)
             print(f"wrote {len(pages)} feedback page(s) to {args.feedback}")
@@ -147,12 +181,14 @@ def _cmd_assign(args) -> int:
 
 
 def _cmd_list(args) -> int:
-    from . import checks as C
+    from .edition import edition_for
+    from .exercises import exercises
 
-    for name, ex in sorted(C.exercises().items()):
+    for name, ex in sorted(exercises().items()):
         print(f"{name}: {ex.title} ({ex.points:g} points)")
         for f in ex.functions:
-            print(f"  {f.name}  ({f.points:g} points; trapped: {', '.join(C._public_name(t) for t in f.forbidden)})")
+            ed = edition_for(ex, f)
+            print(f"  {f.name}  ({f.points:g} points; its irl_lab holds: {', '.join(ed.public)})")
             for c in f.checks:
                 print(f"    - {c.title} ({c.points:g})")
     return 0
@@ -167,9 +203,13 @@ def _cmd_bench(args) -> int:
 
     from .assign import solution_path
 
+    import secrets
+
+    env = dict(os.environ, IRL_LAB_GRADING_SECRET=secrets.token_hex(16))
+
     def timed(cmd) -> float:
         t = time.monotonic()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         return time.monotonic() - t
 
     cli = [sys.executable, "-m", "irl_lab.grading", "grade", "--exercise", args.exercise]
@@ -224,6 +264,10 @@ def main(argv=None) -> int:
     g.add_argument("--timeout", type=float, default=10.0, help="seconds per graded call (default 10)")
     g.add_argument("--startup-timeout", type=float, default=60.0,
                    help="seconds for a notebook's top-level code (default 60)")
+    g.add_argument("--budget", type=float, default=300.0,
+                   help="seconds for everything of one submission (default 300)")
+    g.add_argument("--practice", action="store_true",
+                   help="grade without a secret; results are marked as practice, not a grade")
     g.set_defaults(func=_cmd_grade)
     s = sub.add_parser("gradescope", help="build a Gradescope autograder zip")
     s.add_argument("exercise")

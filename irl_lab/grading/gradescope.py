@@ -31,7 +31,8 @@ __all__ = ["build_autograder", "run_autograder", "pick_notebook", "SETUP_SH", "R
 _PACKAGE = Path(__file__).resolve().parents[1]  # .../irl_lab
 _REPO = _PACKAGE.parent
 # What the grader needs at run time (pins taken from environment.txt).
-_RUNTIME = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "nbformat", "jupytext", "psutil")
+_RUNTIME = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "nbformat", "jupytext", "psutil",
+            "pyseccomp")
 
 SETUP_SH = """#!/usr/bin/env bash
 # Gradescope runs this once, as root, while it builds the autograder image: on its
@@ -74,9 +75,13 @@ for name in irl_lab_student irl_lab_student1; do
   id -u "$name" >/dev/null 2>&1 || useradd --system --no-create-home --home-dir /nonexistent \\
       --shell /usr/sbin/nologin --user-group "$name"
 done
-# The sandbox user must read the library and the interpreter, never the secret.
-chmod -R a+rX "$ROOT/source" "$ROOT/venv"
+# libseccomp (Debian/Ubuntu: libseccomp2) lets the sandbox refuse socket() and friends.
+apt-get install -y --no-install-recommends libseccomp2 || true
+# The sandbox user reads the interpreter, never the source (it imports an edition of irl_lab
+# the grader writes for each graded function) nor the secret.
+chmod -R a+rX "$ROOT/venv"
 if [ -d "$ROOT/python" ]; then chmod -R a+rX "$ROOT/python"; fi
+chmod 700 "$ROOT/source"
 chmod 600 "$ROOT/source/grading_secret"
 """
 
@@ -145,7 +150,7 @@ def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None,
 
     The secret is ``secret``, else ``$IRL_LAB_GRADING_SECRET``, else a fresh
     random one that exists only inside the zip. Only the library travels (no
-    solution, no tests): everything but the secret is readable in the sandbox.
+    solution, no tests); the sandbox reads none of it (see :mod:`irl_lab.grading.edition`).
     Each check's Gradescope visibility comes from ``config`` (default
     ``exercises/course.toml``; see :mod:`irl_lab.grading.visibility`).
     """
@@ -197,7 +202,10 @@ def pick_notebook(submission: Path, exercise: str) -> tuple:
 
 def run_autograder(root: Path) -> int:
     """Grade ``root/submission`` into ``root/results/results.json`` (called by ``run_autograder``)."""
+    from .__main__ import _bound_memory
     from .runner import _failed_result, dumps, format_table, grade_paths, results_json, write_atomic
+
+    _bound_memory()
 
     root = Path(root)
     source = root / "source"

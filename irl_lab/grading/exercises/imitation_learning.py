@@ -29,24 +29,8 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from .checks import (
-    Case,
-    Check,
-    Exercise,
-    GradedFunction,
-    RTOL,
-    _enough,
-    _label,
-    _scale,
-    _state_mutants,
-    _visible_rng,
-    close,
-    diagnose,
-    numeric,
-    random_mdp,
-    random_policy,
-    register,
-)
+from ..framework import (Case, Check, Exercise, GradedFunction, RTOL, _enough, _label, _scale, _visible_rng, close, diagnose, numeric, random_mdp, random_policy)
+from .policy_value import _state_mutants
 
 __all__ = ["int_vector", "example_road"]
 
@@ -347,6 +331,7 @@ _BC = GradedFunction(
     forbidden=("irl_lab.imitation.behavior_cloning", "irl_lab.imitation.policy_from_counts",
                "irl_lab.imitation.dagger", "irl_lab.imitation.dagger_step"),
     allowed="numpy (np.bincount, np.argmax), irl_lab.BCResult to package the answer",
+    allow=("BCResult",),
     output={"attrs": ["policy", "actions"]},
 )
 
@@ -496,9 +481,9 @@ _DAGGER = GradedFunction(
     ),
     visible=_dagger_visible,
     judge=_judge_dagger,
-    forbidden=("irl_lab.imitation.dagger_step", "irl_lab.imitation.dagger",
-               "irl_lab.imitation.policy_from_counts", "irl_lab.imitation.behavior_cloning"),
-    allowed="numpy, your own behavior_cloning (irl_lab's is disabled here: it is the retraining step)",
+    forbidden=("irl_lab.imitation.dagger_step", "irl_lab.imitation.dagger"),
+    allowed="numpy, irl_lab.behavior_cloning (graded with it in place of yours)",
+    uses=("behavior_cloning",),
     output={"tuple": 2},
 )
 
@@ -617,13 +602,16 @@ _GAP = GradedFunction(
     forbidden=("irl_lab.metrics.value_gap", "irl_lab.metrics.expected_value_difference",
                "irl_lab.occupancy.policy_value", "irl_lab.occupancy.feature_expectations",
                "irl_lab.occupancy.occupancy_measure", "irl_lab.occupancy.state_occupancy",
-               "irl_lab.planning.state_values"),
+               "irl_lab.planning.state_values", "irl_lab.planning.PolicyEvaluator",
+               "irl_lab.metrics._start_value"),
     allowed="mdp.policy_transitions, irl_lab.as_stochastic_policy, np.linalg.solve",
+    allow=("as_stochastic_policy",),
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="01_imitation_learning",
     title="Behaviour cloning, DAgger and the value gap",
     chapter="../book/01_imitation_learning.md",
     functions=(_BC, _DAGGER, _GAP),
-))
+    context=("optimal_policy", "sample_trajectories", "worlds"),
+)

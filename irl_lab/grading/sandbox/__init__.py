@@ -1,0 +1,30 @@
+"""The only code in the grader that executes student code, split by process role.
+
+* :mod:`.wire`: the frame format and values as data (both sides);
+* :mod:`.grader`: slots, the zygote handle, :class:`Session` (the grader's side);
+* :mod:`.zygote`: the clean process that forks sandboxes (never holds irl_lab);
+* :mod:`.child`: confinement and the harness inside a sandbox;
+* :mod:`.isolation`: users, limits, namespaces, Landlock, seccomp, clean-up;
+* :mod:`.traps`: traps for the in-notebook ``check()`` only.
+
+A sandbox imports the edition of irl_lab made for the graded function
+(:mod:`irl_lab.grading.edition`). The threat model and the attack classes with
+their tests are in ``irl_lab/grading/README.md``.
+"""
+from .grader import CallResult, Limits, Session, SlotPool, StartReport, zygote  # noqa: F401
+from .isolation import SANDBOX_ENV_FLAG, _slot_lock_dir, _uid_pids, _user_name  # noqa: F401
+from .traps import GradingTrapError  # noqa: F401
+from .wire import Cell, RngSeed, _pack_arrays, _unpack_arrays, decode_value, encode_value  # noqa: F401
+
+__all__ = [
+    "Limits",
+    "Cell",
+    "RngSeed",
+    "Session",
+    "StartReport",
+    "CallResult",
+    "GradingTrapError",
+    "SlotPool",
+    "encode_value",
+    "decode_value",
+]
