@@ -39,6 +39,8 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
 #: Seconds to wait for MathJax and the images of the single page.
 TIMEOUT = 120
+#: Seconds the print command may take.
+PRINT_TIMEOUT = 900
 
 
 def _for_print(notebook: str) -> str:
@@ -149,6 +151,9 @@ def _print(root: Path, out: Path) -> None:
                  "--proxy-server=http://127.0.0.1:9", "--proxy-bypass-list=127.0.0.1"):
         opts.add_argument(flag)
     drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
+    # Printing ~180 pages can take minutes on a loaded machine; the WebDriver
+    # client's own read timeout (120 s by default) must not cut it short.
+    drv.command_executor._client_config.timeout = PRINT_TIMEOUT
     try:
         drv.set_page_load_timeout(TIMEOUT)
         drv.set_script_timeout(TIMEOUT)
