@@ -1,20 +1,28 @@
-"""Planning plus exact feature expectations on Abbeel-Ng worlds of growing size.
+"""Planning plus exact feature expectations on Abbeel-Ng worlds of growing size, over many seeds.
 
-Prints one row per grid size: states, world build time, optimal policy
-(policy iteration with its modified-PI warm start), exact mu reusing the final
-factorisation, exact PI steps, and peak resident memory. Each size runs in a
-fresh subprocess so that peak memory is its own.
+For every grid size and seed: build ``abbeel_ng(size, macro, rng=default_rng(seed))``, then
+time ``policy_iteration(mdp, theta=theta)`` followed by the exact
+``feature_expectations(..., evaluator=result.evaluator)``. Each (size, seed) runs in a fresh
+subprocess, so that its peak resident memory is its own. Prints, per size, the median and the
+worst over the seeds of the wall-clock and the process CPU time (CPU time is less sensitive to
+other jobs on a shared machine), the exact policy-evaluation count, the certificates
+(Bellman residual of the returned policy, the bound on ``||mu - mu_exact||_1``) and the
+peak RSS, with the ``uptime`` load average before and after; then the growth exponent of the
+worst time from the smallest to the largest size.
 
-    python benchmarks/bench_planning.py [--sizes 32 64 128 256 512] [--repeat 3]
+    python benchmarks/bench_planning.py [--sizes 64 128 256 512] [--seeds 10] [--seeds-large 3]
+    python benchmarks/bench_planning.py --sizes 512 --seed-list 1 2     # the issue's bad seeds
+    python benchmarks/bench_planning.py --sizes 1024 --seeds-large 3    # a million states
 
-The worlds keep the paper's 64 macrocells at every size (macro = size / 8),
-so the feature matrix stays (S, 64); gamma = 0.99, slip = 0.3.
+The worlds keep the paper's 64 macrocells at every size (``macro = size / 8``) unless
+``--macro`` is given (e.g. ``--macro 16``: 1,024 sparse macrocell features at 512^2);
+gamma = 0.99, slip = 0.3. ``--json FILE`` appends every per-seed record to FILE.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
+import os
 import platform
 import resource
 import subprocess
@@ -22,62 +30,115 @@ import sys
 import time
 
 
-def run_one(size: int, repeat: int) -> dict:
+def run_one(size: int, seed: int, macro: int, tol_rel: float) -> dict:
     import numpy as np
 
     import irl_lab
     from irl_lab.worlds import abbeel_ng
 
-    rng = np.random.default_rng(size)
     t0 = time.perf_counter()
-    world = abbeel_ng(size, macro=max(size // 8, 1), rng=rng)
+    world = abbeel_ng(size, macro=macro, rng=np.random.default_rng(seed))
     build = time.perf_counter() - t0
     mdp, theta = world.mdp, world.theta
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        res = irl_lab.policy_iteration(mdp, theta=theta)
-        t_plan = time.perf_counter() - t0
-        mu = irl_lab.feature_expectations(mdp, res.policy, evaluator=res.evaluator, normalize=True)
-        total = time.perf_counter() - t0
-        best = min(best, total)
-        plan = t_plan
-    # Sanity: theta . mu equals (1 - gamma) p0 . V* (the Bellman identity).
-    gap = abs(float(theta @ mu) - (1 - mdp.gamma) * float(mdp.initial @ res.values))
+    t0, c0 = time.perf_counter(), time.process_time()
+    # tol_rel > 0: the stated tolerance tol = tol_rel max|r| / (1 - gamma) (else the default 1e-9 max|Q|).
+    tol = tol_rel * float(np.max(np.abs(mdp.features @ theta))) / (1 - mdp.gamma) if tol_rel > 0 else None
+    res = irl_lab.policy_iteration(mdp, theta=theta, tol=tol)
+    t_plan, c_plan = time.perf_counter() - t0, time.process_time() - c0
+    lu_before = res.evaluator.n_factorizations
+    mu = irl_lab.feature_expectations(mdp, res.policy, evaluator=res.evaluator)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # Independent checks, outside the timed region: the Bellman residual of the returned values
+    # (one backup) and the Bellman identity theta . mu = p0 . V*.
+    R = np.broadcast_to((mdp.features @ theta)[:, None], (mdp.n_states, mdp.n_actions))
+    Q = R + mdp.gamma * (mdp.P @ res.values).reshape(mdp.n_states, mdp.n_actions)
+    bellman = float(np.max(np.abs(Q.max(axis=1) - res.values)))
+    identity = abs(float(theta @ mu) - float(mdp.initial @ res.values))
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    ev = res.evaluator
     return {
-        "size": size, "states": mdp.n_states, "build_s": build, "plan_s": plan,
-        "plan_mu_s": best, "exact_steps": res.n_iter, "peak_mib": peak_mib, "identity_gap": gap,
+        "size": size, "seed": seed, "macro": macro, "states": mdp.n_states, "features": mdp.n_features,
+        "build_s": build, "plan_s": t_plan, "plan_cpu_s": c_plan, "wall_s": wall, "cpu_s": cpu,
+        "exact_steps": res.n_iter, "evaluations": res.n_factorizations + ev.n_factorizations - lu_before,
+        "bellman_residual": bellman, "max_abs_V": float(np.max(np.abs(res.values))),
+        "mu_tol": float(ev.occupancy_error_bound) * float(abs(mdp.features).max()),
+        "value_error_bound": res.value_error_bound, "tol_rel": tol_rel, "identity_gap": identity, "peak_mib": peak_mib,
     }
+
+
+def _load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _fmt_stats(xs):
+    import numpy as np
+
+    return float(np.median(xs)), float(np.max(xs))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128, 256, 512])
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256, 512])
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per size below 1024 (default 10)")
+    ap.add_argument("--seeds-large", type=int, default=3, help="seeds per size >= 1024 (default 3)")
+    ap.add_argument("--seed-list", type=int, nargs="+", help="explicit seeds (overrides --seeds)")
+    ap.add_argument("--macro", type=int, default=None, help="macrocell side (default size / 8)")
+    ap.add_argument("--tol-rel", type=float, default=0.0,
+                    help="policy_iteration(tol=TOL_REL max|r|/(1-gamma)); default 0: its default 1e-9 max|Q|")
+    ap.add_argument("--json", help="append per-seed records (JSON lines) to this file")
+    ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(run_one(args.child, args.repeat)))
+        n, seed, macro, tol_rel = args.child
+        print(json.dumps(run_one(int(n), int(seed), int(macro), float(tol_rel))))
         return
-    rows = []
+    import numpy as np
+
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
+          f"{platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M')}", flush=True)
+    summary = []
     for n in args.sizes:
-        out = subprocess.run([sys.executable, __file__, "--child", str(n), "--repeat", str(args.repeat)],
-                             check=True, capture_output=True, text=True).stdout
-        rows.append(json.loads(out.strip().splitlines()[-1]))
-    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"{time.strftime('%Y-%m-%d')}")
-    print("| grid | states | build (s) | plan (s) | plan + exact mu (s) | exact PI steps | peak RSS (MiB) | |theta.mu - (1-g) p0.V| |")
-    print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['size']}x{r['size']} | {r['states']:,} | {r['build_s']:.3f} | {r['plan_s']:.3f} | "
-              f"{r['plan_mu_s']:.3f} | {r['exact_steps']} | {r['peak_mib']:.0f} | {r['identity_gap']:.1e} |")
-    if len(rows) >= 2:
-        import numpy as np
-        s = np.log([r["states"] for r in rows])
-        t = np.log([r["plan_mu_s"] for r in rows])
-        slope = np.polyfit(s[-3:], t[-3:], 1)[0]
-        print(f"\nempirical exponent over the three largest sizes: time ~ |S|^{slope:.2f}")
+        macro = args.macro or max(n // 8, 1)
+        seeds = args.seed_list or list(range(args.seeds_large if n >= 1024 else args.seeds))
+        load_before = _load()
+        recs = []
+        for seed in seeds:
+            out = subprocess.run([sys.executable, __file__, "--child", str(n), str(seed), str(macro), str(args.tol_rel)],
+                                 check=True, capture_output=True, text=True).stdout
+            rec = json.loads(out.strip().splitlines()[-1])
+            rec["load"] = _load()
+            recs.append(rec)
+            print(f"  {n}x{n} seed {seed}: wall {rec['wall_s']:.2f} s, cpu {rec['cpu_s']:.2f} s, "
+                  f"evaluations {rec['evaluations']}, peak {rec['peak_mib']:.0f} MiB, load {rec['load']}",
+                  flush=True)
+            if args.json:
+                with open(args.json, "a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+        summary.append((n, macro, seeds, recs, load_before, _load()))
+
+    print("\n| grid | states | k | seeds | plan + exact mu, wall s: median / worst (seed) | CPU s: median / worst "
+          "| LU factorisations: median / max | max Bellman residual / max abs V | max mu error bound | "
+          "peak RSS MiB (worst) | load before / after |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n, macro, seeds, recs, lb, la in summary:
+        wall = [r["wall_s"] for r in recs]
+        cpu = [r["cpu_s"] for r in recs]
+        worst = recs[int(np.argmax(wall))]["seed"]
+        ev = [r["evaluations"] or r["exact_steps"] for r in recs]
+        rel = max(r["bellman_residual"] / max(r["max_abs_V"], 1e-300) for r in recs)
+        mutol = [r["mu_tol"] for r in recs if r["mu_tol"] is not None]
+        print(f"| {n}x{n} | {recs[0]['states']:,} | {recs[0]['features']} | {len(seeds)} | "
+              f"{np.median(wall):.2f} / {max(wall):.2f} ({worst}) | {np.median(cpu):.2f} / {max(cpu):.2f} | "
+              f"{np.median(ev):.0f} / {max(ev)} | {rel:.1e} | "
+              f"{(max(mutol) if mutol else float('nan')):.1e} | {max(r['peak_mib'] for r in recs):.0f} | "
+              f"{lb.split(' / ')[0]} / {la.split(' / ')[0]} |")
+    if len(summary) >= 2:
+        s = np.log([recs[0]["states"] for _, _, _, recs, _, _ in summary])
+        worst_wall = np.log([max(r["wall_s"] for r in recs) for _, _, _, recs, _, _ in summary])
+        worst_cpu = np.log([max(r["cpu_s"] for r in recs) for _, _, _, recs, _, _ in summary])
+        print(f"\ngrowth of the worst time from {summary[0][0]}^2 to {summary[-1][0]}^2: wall ~ |S|^"
+              f"{(worst_wall[-1] - worst_wall[0]) / (s[-1] - s[0]):.2f}, CPU ~ |S|^"
+              f"{(worst_cpu[-1] - worst_cpu[0]) / (s[-1] - s[0]):.2f}")
 
 
 if __name__ == "__main__":

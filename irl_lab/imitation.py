@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .demos import Trajectories, sample_trajectories
-from .mdp import MDP, _check_int, state_action_reward, validate_policy
+from .mdp import MDP, _check_int, dense_features, state_action_reward, validate_policy
 from .planning import PolicyEvaluator
 
 __all__ = ["BCResult", "behavior_cloning", "DaggerResult", "dagger", "dagger_step", "policy_from_counts"]
@@ -219,7 +219,7 @@ def policy_from_counts(
         elif fallback == "default":
             policy[unseen, default_action] = 1.0
         else:
-            keys = mdp.features if nearest_by is None else np.asarray(nearest_by, dtype=float)
+            keys = dense_features(mdp) if nearest_by is None else np.asarray(nearest_by, dtype=float)
             if keys.ndim != 2 or keys.shape[0] != S or not np.all(np.isfinite(keys)):
                 raise ValueError(f"nearest_by must be a finite array of shape ({S}, d), got shape {keys.shape}")
             src = _nearest_visited(keys, visited)

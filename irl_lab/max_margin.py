@@ -34,7 +34,7 @@ import numpy as np
 
 from ._lazy import cvxpy as cp
 
-from .mdp import MDP, as_stochastic_policy, validate_policy
+from .mdp import MDP, as_stochastic_policy, feature_range, validate_policy
 from .occupancy import feature_expectations
 from .planning import PolicyEvaluator, greedy_policy, policy_iteration
 
@@ -206,10 +206,10 @@ def _check_units(mdp: MDP, mu: np.ndarray, normalize: bool) -> None:
     # Any (1-gamma)-normalised mu, exact or a truncated empirical estimate, is a
     # sub-convex combination of the rows phi(s): each entry lies in
     # [min(0, min_s phi_j), max(0, max_s phi_j)]. Outside that box the units are wrong.
-    phi = mdp.features
+    lo, hi = feature_range(mdp)
     scale = 1.0 if normalize else 1.0 / (1.0 - mdp.gamma)
-    lo = np.minimum(phi.min(axis=0), 0.0) * scale
-    hi = np.maximum(phi.max(axis=0), 0.0) * scale
+    lo = np.minimum(lo, 0.0) * scale
+    hi = np.maximum(hi, 0.0) * scale
     tol = 1e-6 * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
     bad = (mu < lo - tol) | (mu > hi + tol)
     if bad.any():

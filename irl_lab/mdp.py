@@ -80,10 +80,26 @@ class MDP:
     """
 
     def __init__(self, transitions, features, gamma: float, initial, n_actions: Optional[int] = None):
-        features = _as_float_array(features, "features")
-        if features.ndim != 2:
-            raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
-        _check_finite(features, "features")
+        if sp.issparse(features):
+            # Sparse features (e.g. indicators of a partition) stay sparse: a 512 x 512 world with
+            # 1,024 macrocell indicators is 2 GiB dense and 3 MiB as CSR.
+            if features.ndim != 2:
+                raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
+            features = sp.csr_array(features, dtype=float, copy=True)
+            features.sum_duplicates()
+            if features.data.size and not np.all(np.isfinite(features.data)):
+                k = int(np.flatnonzero(~np.isfinite(features.data))[0])
+                row = int(np.searchsorted(features.indptr, k, side="right") - 1)
+                raise ValueError(
+                    f"features has a non-finite entry {float(features.data[k])!r} at index ({row}, {int(features.indices[k])})"
+                )
+            features.eliminate_zeros()
+            features.sort_indices()
+        else:
+            features = _as_float_array(features, "features")
+            if features.ndim != 2:
+                raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
+            _check_finite(features, "features")
         n_states = features.shape[0]
         if n_states == 0:
             raise ValueError("features must describe at least one state, got shape (0, k)")
@@ -164,8 +180,14 @@ class MDP:
 
         self._P = P
         # Own copies: freezing them must not freeze, or be bypassed through, the caller's arrays.
-        self._features = features.copy()
-        self._features.setflags(write=False)
+        if sp.issparse(features):
+            for arr in (features.data, features.indices, features.indptr):
+                arr.setflags(write=False)
+            self._features = features
+        else:
+            self._features = features.copy()
+            self._features.setflags(write=False)
+        self._F = None
         self._initial = p0.copy()
         self._initial.setflags(write=False)
         self._gamma = gamma
@@ -195,9 +217,17 @@ class MDP:
         return self._gamma
 
     @property
-    def features(self) -> np.ndarray:
-        """State features ``phi``, read-only array of shape (S, k)."""
+    def features(self):
+        """State features ``phi`` of shape (S, k): a read-only ndarray, or a
+        ``scipy.sparse.csr_array`` when the MDP was built from sparse features
+        (then ``features @ theta`` and ``features.T @ d`` are still (S,) and (k,)
+        ndarrays; use :func:`dense_features` for a dense copy)."""
         return self._features
+
+    @property
+    def sparse_features(self) -> bool:
+        """Whether :attr:`features` (and :attr:`F`) are scipy sparse arrays."""
+        return sp.issparse(self._features)
 
     @property
     def initial(self) -> np.ndarray:
@@ -215,12 +245,28 @@ class MDP:
         return self._P
 
     @property
-    def F(self) -> np.ndarray:
+    def F(self):
         """The feature map ``F`` of shape (k, S*A) (lecture §3.3, eq. 38).
 
-        Column ``s*A + a`` is ``phi(s)``, so ``mu = F @ eta.ravel()``.
+        Column ``s*A + a`` is ``phi(s)``, so ``mu = F @ eta.ravel()``. Built on
+        first access and kept (read-only): a dense ndarray for dense features,
+        a ``scipy.sparse.csr_array`` for sparse ones (``F @ eta.ravel()`` is
+        then still a (k,) ndarray). Library code computes ``F eta`` as
+        ``features.T @ eta.sum(axis=1)``, which needs no F at all.
         """
-        return np.repeat(self._features.T, self._n_actions, axis=1)
+        if self._F is None:
+            A = self._n_actions
+            if sp.issparse(self._features):
+                # F = Phi^T E^T with E the (S*A, S) matrix repeating each state A times.
+                E = _repeat_matrix(self._n_states, A)
+                F = sp.csr_array((E @ self._features).T)
+                for arr in (F.data, F.indices, F.indptr):
+                    arr.setflags(write=False)
+            else:
+                F = np.repeat(self._features.T, A, axis=1)
+                F.setflags(write=False)
+            self._F = F
+        return self._F
 
     def dense_transitions(self) -> np.ndarray:
         """Transitions as a dense (S, A, S) array (small MDPs only)."""
@@ -236,6 +282,33 @@ class MDP:
             f"MDP(n_states={self.n_states}, n_actions={self.n_actions}, "
             f"n_features={self.n_features}, gamma={self.gamma})"
         )
+
+
+def _repeat_matrix(S: int, A: int) -> sp.csr_array:
+    """The (S*A, S) 0/1 matrix ``E`` with ``E[s*A + a, s] = 1`` (repeat each state A times)."""
+    return sp.csr_array((np.ones(S * A), np.repeat(np.arange(S), A), np.arange(S * A + 1)), shape=(S * A, S))
+
+
+def dense_features(mdp: "MDP") -> np.ndarray:
+    """``mdp.features`` as a dense (S, k) ndarray (a copy when they are sparse)."""
+    phi = mdp.features
+    return phi.toarray() if sp.issparse(phi) else phi
+
+
+def feature_range(mdp: "MDP") -> tuple[np.ndarray, np.ndarray]:
+    """Per-feature ``(min_s phi_j(s), max_s phi_j(s))``, two dense (k,) arrays (implicit zeros count)."""
+    phi = mdp.features
+    if sp.issparse(phi):
+        return np.asarray(phi.min(axis=0).toarray()).ravel(), np.asarray(phi.max(axis=0).toarray()).ravel()
+    return phi.min(axis=0), phi.max(axis=0)
+
+
+def repeat_features(mdp: "MDP"):
+    """``Phi_rep`` (S*A, k), row ``s*A + a`` = ``phi(s)``, i.e. ``F^T``; sparse iff the features are."""
+    phi = mdp.features
+    if sp.issparse(phi):
+        return sp.csr_array(_repeat_matrix(mdp.n_states, mdp.n_actions) @ phi)
+    return np.repeat(phi, mdp.n_actions, axis=0)
 
 
 # --------------------------------------------------------------------- policies

@@ -83,7 +83,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .losses import hamming_loss
-from .mdp import MDP, validate_theta
+from .mdp import MDP, repeat_features, validate_theta
 from .occupancy import occupancy_measure
 from .planning import PlanningResult, policy_iteration, value_iteration
 
@@ -808,7 +808,7 @@ def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
         # (E - gamma P) V >= Phi_rep theta + l, with E the (SA, S) state-repeat matrix.
         E = sp.csr_matrix((np.ones(S * A), (np.arange(S * A), np.repeat(np.arange(S), A))), shape=(S * A, S))
         M = (E - m.gamma * m.P).tocsr()
-        Phi_rep = np.repeat(m.features, A, axis=0)
+        Phi_rep = repeat_features(m)  # F^T (S*A, k), sparse when the features are
         cons.append(M @ V >= Phi_rep @ theta + d.loss.ravel())
         hinge_terms.append(d.weight * (m.initial @ V - d.mu @ theta))
     if projection == "nonpositive":
@@ -864,6 +864,8 @@ def mmp(
     eval_every: int = 1,
     planner: str = "policy_iteration",
     solver_options: Optional[dict] = None,
+    gap: float = 1e-4,
+    time_limit: Optional[float] = None,
 ) -> MMPResult:
     r"""Maximum Margin Planning (Ratliff, Bagnell & Zinkevich 2006; lecture eq. 34-41).
 
@@ -905,6 +907,13 @@ def mmp(
         iterate by exact objective (subgradient steps are not monotone).
         ``"qp"``: the exact convex QP of the Bellman-flow dual (module
         docstring), solved by cvxpy with ``solver``.
+        ``"cutting-plane"``: the 1-slack structural-SVM cutting-plane method
+        (Joachims, Finley & Yu 2009; :mod:`irl_lab._cutting_plane`): one
+        loss-augmented plan per map per iteration, a small QP over the cuts
+        (``solver``), stopped at a certified relative duality gap ``gap``. Needs
+        ``lam > 0``; the result carries ``upper_bound``, ``lower_bound`` (which
+        bracket the optimum ``c*``) and ``gap``; ``status`` is ``"optimal"``
+        when ``gap`` was reached. Scales to maps where the QP does not.
     n_iter : int
         Subgradient steps.
     step_size : None, float or callable
@@ -942,6 +951,12 @@ def mmp(
         previous iterate's policy.
     solver_options : dict, optional
         Extra keyword arguments for ``problem.solve``.
+    gap : float
+        ``"cutting-plane"`` only: stop when the certified relative duality gap
+        ``(upper - lower) / upper`` is at most this (default 1e-4).
+    time_limit : float, optional
+        ``"cutting-plane"`` only: stop after this many wall-clock seconds
+        (status ``"time_limit"``; the gap reached is still certified).
 
     Returns
     -------
@@ -960,10 +975,23 @@ def mmp(
         If the QP solver fails or ends with a status other than optimal (the
         message gives the status and the likely reason).
     """
-    if method not in ("subgradient", "qp"):
-        raise ValueError(f"method must be 'subgradient' or 'qp', got {method!r}")
+    if method not in ("subgradient", "qp", "cutting-plane"):
+        raise ValueError(f"method must be 'subgradient', 'qp' or 'cutting-plane', got {method!r}")
     lam = _validate_lam(lam)
     demos = _as_demonstrations(mdp, demonstrations, loss)
+    if method == "cutting-plane":
+        from ._cutting_plane import mmp_cutting_plane
+
+        if projection is not None:
+            raise ValueError(f"method='cutting-plane' supports projection=None only, got {projection!r}")
+        return mmp_cutting_plane(
+            demos, lam, gap=gap, n_iter=n_iter, solver=solver, time_limit=time_limit,
+            theta0=None if theta0 is None else validate_theta(demos[0].mdp, theta0, "theta0"),
+            evaluate=lambda th, warm: _evaluate(th, demos, lam, warm=warm, planner=planner),
+            objective_from=lambda th, plans: _objective_from(th, demos, lam, plans),
+            finish=lambda th, plans, hist, n, bi, last, st: _finish(th, demos, lam, plans, "cutting-plane", hist, n,
+                                                                    bi, last, None, st),
+        )
     if method == "qp":
         return _mmp_qp(demos, lam, projection=projection, solver=solver, planner=planner, solver_options=solver_options)
     return _mmp_subgradient(

@@ -54,6 +54,17 @@ class PlanningResult:
     history : list of float
         Per iteration: the Bellman residual (VI) or the number of states whose
         action changed (PI).
+    evaluator : PolicyEvaluator or None
+        Policy iteration: the evaluator of :attr:`policy`.
+    bellman_residual : float
+        Policy iteration: ``max_s (max_a Q(s, a) - V(s))`` for the returned
+        values, the certificate of optimality (ties make it at most ``1e-9 max|Q|``).
+    value_error_bound : float
+        Policy iteration: a bound on ``||V* - V||_inf``,
+        ``(bellman_residual + ||V - V^pi||_inf) / (1 - gamma)``.
+    n_factorizations, n_krylov : int
+        Policy iteration: sparse LU factorisations and preconditioned GMRES
+        iterations spent.
     """
 
     values: np.ndarray
@@ -62,6 +73,10 @@ class PlanningResult:
     n_iter: int
     history: list = field(default_factory=list)
     evaluator: Optional["PolicyEvaluator"] = field(default=None, repr=False)
+    bellman_residual: float = float("nan")
+    value_error_bound: float = float("nan")
+    n_factorizations: int = 0
+    n_krylov: int = 0
 
 
 def _tie_tol(q: np.ndarray) -> float:
@@ -86,14 +101,42 @@ def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
 
 
 class PolicyEvaluator:
-    """Exact linear algebra for one fixed policy ``pi``.
+    """Linear algebra for one fixed policy ``pi``, certified by residuals.
 
-    Factorises ``M = I - gamma P_pi`` once. :meth:`values` solves
-    ``M V = r_pi`` (policy evaluation); :meth:`state_occupancy` solves
-    ``M^T d = p0`` (discounted state visitation).
+    :meth:`values` solves ``M V = r_pi`` (policy evaluation, eq. 3) and
+    :meth:`state_occupancy` solves ``M^T d = p0`` (discounted state visitation),
+    ``M = I - gamma P_pi``. By default ``M`` is factorised once (sparse LU).
+    With ``base``, the evaluator of a policy that differs from ``policy`` in
+    few states, no new factorisation is made: GMRES preconditioned by the
+    base's LU solves the system (``M_base^{-1} M`` is the identity plus a
+    term of rank at most the number of changed states, so GMRES needs about
+    that many iterations; this is the Krylov form of a Woodbury update). If
+    GMRES misses the tolerance within its iteration cap, the evaluator
+    factorises ``M`` after all, so the answer never depends on the shortcut.
+
+    Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
+    (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
+    ``||V - V^pi||_inf <= ||r_pi - M V||_inf / (1 - gamma)`` and
+    ``||d - d^pi||_1 <= ||p0 - M^T d||_1 / (1 - gamma)``. The bounds of the
+    last solves are :attr:`value_error_bound` and
+    :attr:`occupancy_error_bound`; solves stop at residuals of ``1e-12``
+    relative to ``max|r_pi|`` and to ``||p0||_1 = 1``.
+
+    Parameters
+    ----------
+    mdp : MDP
+    policy : int ndarray (S,) or float ndarray (S, A)
+    base : PolicyEvaluator, optional
+        An evaluator of another policy of the same MDP whose factorisation
+        preconditions this one's solves.
     """
 
-    def __init__(self, mdp: MDP, policy):
+    #: Relative residual at which the iterative (preconditioned) solves stop.
+    RTOL = 1e-12
+    #: GMRES iterations before falling back to a factorisation.
+    MAX_KRYLOV = 20
+
+    def __init__(self, mdp: MDP, policy, *, base: Optional["PolicyEvaluator"] = None):
         self.mdp = mdp
         pol = validate_policy(mdp, policy)
         S, A = mdp.n_states, mdp.n_actions
@@ -106,17 +149,67 @@ class PolicyEvaluator:
             self.pi = pol
             self.actions = None
             P_pi = policy_matrix(pol) @ mdp.P
-        M = (sp.identity(S, format="csc") - mdp.gamma * P_pi).tocsc()
+        self._M = (sp.identity(S, format="csr") - mdp.gamma * P_pi).tocsr()
+        self.n_factorizations = 0
+        self.n_krylov = 0
+        self.value_error_bound = np.nan
+        self.occupancy_error_bound = np.nan
+        if base is not None:
+            if base.mdp is not mdp:
+                raise ValueError("base was built for a different MDP than mdp")
+            self._lu = None
+            self._pre = base._pre
+            self._root = base._root
+        else:
+            self._factorize()
+
+    def _factorize(self) -> None:
         # I - gamma P_pi is strictly row diagonally dominant (1 - gamma p_ss >
         # gamma sum_{s' != s} p_ss'), so elimination without pivoting is stable
         # (growth factor <= 2). Diagonal pivots keep the fill-reducing ordering of
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
         self._lu = spla.splu(
-            M,
+            self._M.tocsc(),
             permc_spec="MMD_AT_PLUS_A",
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
         )
+        self._pre = self._lu
+        self._root = self
+        self.n_factorizations += 1
+
+    def _solve(self, b: np.ndarray, trans: bool, guess: Optional[np.ndarray]) -> tuple[np.ndarray, float]:
+        """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm for trans)."""
+        M = self._M.T.tocsr() if trans else self._M
+        norm = (lambda r: float(np.sum(np.abs(r)))) if trans else (lambda r: float(np.max(np.abs(r), initial=0.0)))
+        target = self.RTOL * max(norm(b), 1e-300)
+        flag = "T" if trans else "N"
+        if self._lu is None:
+            pre = self._pre
+            op = spla.LinearOperator(M.shape, matvec=lambda v: pre.solve(np.asarray(v, dtype=float).ravel(), trans=flag),
+                                     dtype=float)
+            x0 = pre.solve(b, trans=flag) if guess is None else np.asarray(guess, dtype=float)
+            its = [0]
+
+            def count(_):
+                its[0] += 1
+
+            # gmres bounds the 2-norm; ||r||_1 <= sqrt(S) ||r||_2 and ||r||_inf <= ||r||_2.
+            atol = target / (np.sqrt(b.size) if trans else 1.0)
+            x, _ = spla.gmres(M, b, x0=x0, M=op, rtol=0.0, atol=atol, restart=self.MAX_KRYLOV, maxiter=1,
+                              callback=count, callback_type="pr_norm")
+            self.n_krylov += its[0]
+            res = norm(b - M @ x)
+            if res <= target:
+                return x, res
+            self._factorize()
+        x = self._lu.solve(b, trans=flag)
+        res = norm(b - M @ x)
+        if res > target:
+            # One step of iterative refinement recovers what round-off lost.
+            x = x + self._lu.solve(b - M @ x, trans=flag)
+            res = norm(b - M @ x)
+        return x, res
 
     def reward_vector(self, R: np.ndarray) -> np.ndarray:
         """``r_pi(s) = sum_a pi(a|s) R(s, a)``."""
@@ -124,14 +217,26 @@ class PolicyEvaluator:
             return R[np.arange(R.shape[0]), self.actions]
         return np.einsum("sa,sa->s", self.pi, R)
 
-    def values(self, R: np.ndarray) -> np.ndarray:
-        """``V^pi = (I - gamma P_pi)^{-1} r_pi`` for an (S, A) reward."""
-        return self._lu.solve(self.reward_vector(R))
+    def values(self, R: np.ndarray, *, guess: Optional[np.ndarray] = None) -> np.ndarray:
+        """``V^pi = (I - gamma P_pi)^{-1} r_pi`` for an (S, A) reward (eq. 3).
+
+        ``guess`` (S,) starts the iterative solve of an evaluator with a
+        ``base`` (e.g. the previous policy's values); it is ignored otherwise.
+        Sets :attr:`value_error_bound`, a bound on ``||V - V^pi||_inf``.
+        """
+        b = np.ascontiguousarray(self.reward_vector(R), dtype=float)
+        V, res = self._solve(b, False, guess)
+        self.value_error_bound = res / (1.0 - self.mdp.gamma)
+        return V
 
     def state_occupancy(self, p0: Optional[np.ndarray] = None) -> np.ndarray:
-        """``d = (I - gamma P_pi^T)^{-1} p0``, with ``d(s) = sum_t gamma^t P(s_t = s)``."""
+        """``d = (I - gamma P_pi^T)^{-1} p0``, with ``d(s) = sum_t gamma^t P(s_t = s)``.
+
+        Sets :attr:`occupancy_error_bound`, a bound on ``||d - d^pi||_1``.
+        """
         b = self.mdp.initial if p0 is None else p0
-        d = self._lu.solve(np.ascontiguousarray(b, dtype=float), trans="T")
+        d, res = self._solve(np.ascontiguousarray(b, dtype=float), True, None)
+        self.occupancy_error_bound = res / (1.0 - self.mdp.gamma)
         # Round-off can leave -1e-17 where the exact value is 0.
         np.maximum(d, 0.0, out=d)
         return d
@@ -282,6 +387,19 @@ def _modified_policy_iteration(
     return pi, V, rounds
 
 
+#: Reuse a factorisation for a policy that differs from the factorised one in at most this many
+#: states (GMRES then needs about that many preconditioned iterations; see PolicyEvaluator).
+_REUSE_MAX_CHANGED = 32
+
+
+def _next_evaluator(mdp: MDP, pi: np.ndarray, prev: Optional[PolicyEvaluator], reuse: bool) -> PolicyEvaluator:
+    if reuse and prev is not None:
+        root = prev._root
+        if int(np.count_nonzero(root.actions != pi)) <= _REUSE_MAX_CHANGED:
+            return PolicyEvaluator(mdp, pi, base=prev)
+    return PolicyEvaluator(mdp, pi)
+
+
 def policy_iteration(
     mdp: MDP,
     reward=None,
@@ -291,6 +409,7 @@ def policy_iteration(
     init_values=None,
     warm_start="auto",
     max_iter: int = 1000,
+    tol: Optional[float] = None,
 ) -> PlanningResult:
     """Howard's policy iteration with exact evaluation by sparse LU.
 
@@ -323,6 +442,16 @@ def policy_iteration(
         factorisation is cheap; ``0`` or ``None`` gives textbook Howard PI.
     max_iter : int
         Cap on exact improvement steps.
+    tol : float, optional
+        A state switches action only when another action is better by more
+        than ``tol`` (absolute); the iteration stops when none is, i.e. when
+        the exact Bellman residual of the evaluated policy is at most ``tol``,
+        which certifies ``||V* - V^pi||_inf <= tol / (1 - gamma)``. Default
+        ``1e-9 max|Q|``, the tie resolution of :func:`greedy_policy`. On large
+        grid worlds near-tied staircase routes form chains that Howard's
+        iteration flips a few states per exact step (52 steps on
+        ``abbeel_ng(512, 64, rng=default_rng(2))``); a looser ``tol`` such as
+        ``1e-8 max|r| / (1 - gamma)`` ends them (see benchmarks/README.md).
 
     Returns
     -------
@@ -335,6 +464,13 @@ def policy_iteration(
     S = mdp.n_states
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
         raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    if tol is not None:
+        try:
+            tol = float(tol)
+        except (TypeError, ValueError):
+            raise ValueError(f"tol must be a non-negative number, got {tol!r}") from None
+        if not (np.isfinite(tol) and tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
     if init_policy is None:
         pi = greedy_policy(R)
     else:
@@ -357,15 +493,26 @@ def policy_iteration(
             if V0.shape != (S,) or not np.all(np.isfinite(V0)):
                 raise ValueError(f"init_values must be a finite array of shape ({S},)")
         pi, _, _ = _modified_policy_iteration(mdp, R, pi, V0, sweeps=30, max_rounds=rounds, rtol=1e-5)
+    # Reusing the last LU as a GMRES preconditioner (PolicyEvaluator(base=...)) was measured
+    # and lost: at 512^2 a step that changes 9 states needs 14 preconditioned iterations, 1.7 s
+    # CPU against 2.0 s for a fresh LU, and a miss costs both (benchmarks/README.md).
+    reuse = False
     history = []
     rows = np.arange(S)
+    ev: Optional[PolicyEvaluator] = None
+    V = None
+    n_fact = n_kry = 0
     for it in range(1, max_iter + 1):
-        ev = PolicyEvaluator(mdp, pi)
-        V = ev.values(R)
+        # After the first factorisation, a policy that changed in few states is evaluated by
+        # GMRES preconditioned with the last LU (falling back to a new LU if that does not converge).
+        ev = _next_evaluator(mdp, pi, ev, reuse)
+        V = ev.values(R, guess=V)
+        n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
         best = Q.max(axis=1)
-        improve = best > current + _tie_tol(Q)
+        tie = _tie_tol(Q) if tol is None else tol
+        improve = best > current + tie
         n_changed = int(improve.sum())
         history.append(float(n_changed))
         if n_changed == 0:
@@ -373,10 +520,15 @@ def policy_iteration(
             if not np.array_equal(final, pi):
                 # The tie-broken policy is optimal too (to round-off); evaluate it
                 # so that values, Q and the evaluator all describe the returned policy.
-                ev = PolicyEvaluator(mdp, final)
-                V = ev.values(R)
+                ev = _next_evaluator(mdp, final, ev, reuse)
+                V = ev.values(R, guess=V)
+                n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
                 Q = _backup(mdp, R, V)
-            return PlanningResult(V, Q, final, it, history, evaluator=ev)
+            res = PlanningResult(V, Q, final, it, history, evaluator=ev)
+            res.n_factorizations, res.n_krylov = n_fact, n_kry
+            res.bellman_residual = float(np.max(Q.max(axis=1) - V))
+            res.value_error_bound = (max(res.bellman_residual, 0.0) + ev.value_error_bound) / (1.0 - mdp.gamma)
+            return res
         pi = np.where(improve, np.argmax(Q, axis=1), pi)
     raise ConvergenceError(f"policy_iteration did not converge in max_iter={max_iter} steps")
 

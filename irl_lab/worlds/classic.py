@@ -9,7 +9,10 @@
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
+import scipy.sparse as sp
 
 from ..mdp import _check_int
 from .grid import GridWorld, gridworld
@@ -69,6 +72,7 @@ def abbeel_ng(
     rng: np.random.Generator = None,
     n_actions: int = 4,
     density: float = 0.1,
+    sparse_features: Optional[bool] = None,
 ) -> GridWorld:
     """The Abbeel & Ng (2004) gridworld (Sec. 5.1).
 
@@ -93,13 +97,17 @@ def abbeel_ng(
     n_actions : 4 or 5
     density : float
         Probability that a macrocell has non-zero weight (0.1 in the paper).
+    sparse_features : bool, optional
+        Store the macrocell indicators as a ``scipy.sparse.csr_array`` (one
+        non-zero per state) rather than a dense (S, k) array. Default: sparse
+        when the dense array would exceed 2^22 entries (32 MiB; e.g. 512 x 512,
+        or 256 x 256 with more than 64 macrocells), dense below, where chapter
+        code indexes ``mdp.features[s]``. 512 x 512 with 16 x 16 macrocells is
+        262,144 x 1,024 floats = 2 GiB dense and 3 MiB sparse.
 
     Returns
     -------
     GridWorld
-        ``mdp.features`` is dense (S, k): mind memory at large sizes
-        (512 x 512 with 16 x 16 macrocells is 262,144 x 1,024 floats = 2 GiB;
-        ``macro=64`` keeps 64 features).
     """
     rng = _check_rng(rng)
     size = _check_int(size, "size", 1)
@@ -111,8 +119,13 @@ def abbeel_ng(
     S = size * size
     rc = np.arange(size) // macro
     block = (rc[:, None] * m + rc[None, :]).ravel()  # macrocell of each state (row-major)
-    phi = np.zeros((S, k))
-    phi[np.arange(S), block] = 1.0
+    if sparse_features is None:
+        sparse_features = S * k > 2**22
+    if sparse_features:
+        phi = sp.csr_array((np.ones(S), block, np.arange(S + 1)), shape=(S, k))
+    else:
+        phi = np.zeros((S, k))
+        phi[np.arange(S), block] = 1.0
     theta = abbeel_ng_theta(k, rng, density=density)
     names = tuple(f"macro({i},{j})" for i in range(m) for j in range(m))
     return gridworld(

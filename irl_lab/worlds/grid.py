@@ -393,6 +393,16 @@ def gridworld(
             )
         phi = np.eye(S)
         default_names = tuple(f"s{i}" for i in range(S))
+    elif sp.issparse(features):
+        # Sparse per-state (S, k) or per-cell (rows*cols, k) features stay sparse.
+        f = sp.csr_array(features, dtype=float)
+        if f.shape[0] == S:
+            phi = f
+        elif f.shape[0] == rows * cols:
+            phi = f[np.flatnonzero(open_mask.ravel())]
+        else:
+            raise ValueError(f"sparse features must have shape ({S}, k) or ({rows * cols}, k), got shape {f.shape}")
+        default_names = tuple(f"f{j}" for j in range(phi.shape[1]))
     else:
         f = np.asarray(features, dtype=float)
         if f.ndim == 2 and f.shape[0] == S:
