@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from irl_lab import Demonstration, loss_augmented_planning, mmp, optimal_policy, policy_value
+from irl_lab import Demonstration, loss_augmented_planning, mmp, mmp_objective, optimal_policy, policy_value
 from irl_lab.worlds import terrain
 
 
@@ -71,6 +71,20 @@ def run(n: int, lam: float, rng: np.random.Generator, qp: bool, iters=(100, 300,
         out["qp_obj"] = res_qp.objective
         out["qp_gen"] = max(route_gap(w, res_qp.theta) for w in test)
         c_ref = res_qp.objective
+    # The 1-slack cutting-plane method: certified gap 1e-4 (1% at 128x128, where the QP fails).
+    cp_gap = 1e-2 if n >= 128 else 1e-4
+    t0, c0 = time.perf_counter(), time.process_time()
+    res_cp = mmp(None, demos, None, lam, method="cutting-plane", gap=cp_gap, n_iter=2000, time_limit=600)
+    out["cp_s"], out["cp_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+    out["cp_iter"], out["cp_gap"], out["cp_status"] = res_cp.n_iter, res_cp.gap, res_cp.status
+    out["cp_obj"], out["cp_lb"] = res_cp.objective, res_cp.lower_bound
+    out["cp_gen"] = max(route_gap(w, res_cp.theta) for w in test)
+    if c_ref is not None:
+        out["cp_vs_qp"] = (res_cp.objective - c_ref) / c_ref
+    else:
+        # No QP: measure the other methods against the certified lower bound (so their gaps are upper bounds).
+        c_ref = res_cp.lower_bound
+        out["gap_ref"] = "cutting-plane lower bound"
     t0, c0 = time.perf_counter(), time.process_time()
     res = mmp(None, demos, None, lam, n_iter=max(iters))
     out["sg_s"] = time.perf_counter() - t0
@@ -82,6 +96,15 @@ def run(n: int, lam: float, rng: np.random.Generator, qp: bool, iters=(100, 300,
         out[f"sg_obj_{T}"] = best
         if c_ref is not None:
             out[f"sg_gap_{T}"] = (best - c_ref) / c_ref
+        # Averaged iterates (Lacoste-Julien, Schmidt & Bach 2012): theta_bar_T = sum t theta_t / sum t,
+        # O(1/T) for strongly convex objectives where the last/best iterate of 1/(lam t) has O(log T / T).
+        ths = h.theta[1: T + 1]
+        wts = np.arange(1, ths.shape[0] + 1, dtype=float)
+        th_bar = (wts[:, None] * ths).sum(axis=0) / wts.sum()
+        c_bar = mmp_objective(th_bar, demos, lam)
+        out[f"avg_obj_{T}"] = c_bar
+        if c_ref is not None:
+            out[f"avg_gap_{T}"] = (c_bar - c_ref) / c_ref
     out["sg_gen"] = max(route_gap(w, res.theta) for w in test)
     uniform = np.zeros(train[0].mdp.n_features)
     uniform[-1] = -1.0
@@ -93,11 +116,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="sizes 16 and 32 only")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sizes", type=int, nargs="+", help="only these of 16 32 64 128")
     args = ap.parse_args(argv)
     # (size, run the QP, subgradient steps): fewer steps on the big maps to bound the run time.
     sizes = [(16, True, 1000), (32, True, 1000)]
     if not args.quick:
         sizes += [(64, True, 1000), (128, False, 300)]
+    if args.sizes:
+        sizes = [s for s in sizes if s[0] in args.sizes]
     rows = []
     for n, qp, n_iter in sizes:
         for lam in (0.1, 0.01):
@@ -108,16 +134,23 @@ def main(argv=None) -> int:
     def f(x, fmt):
         return "n/a" if x is None else format(x, fmt)
 
-    print("| map | S | lam | one plan cold / warm (CPU ms) | QP (wall / CPU s) | subgrad ms/iter (wall / CPU) | gap@100 | gap@300 | gap@1000 "
-          "| held-out route gap QP / subgrad / shortest |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| map | S | lam | one plan cold / warm (CPU ms) | QP (wall / CPU s) | cutting plane: wall / CPU s, iterations, certified gap "
+          "| subgrad ms/iter (wall / CPU) | gap@100 | gap@300 | gap@1000 | averaged iterates gap@100 / @300 / @1000 "
+          "| held-out route gap QP (or cutting plane) / subgrad / shortest |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        star = "*" if r.get("gap_ref") else ""
         print(
             f"| {r['n']}x{r['n']} | {r['S']} | {r['lam']:g} | {1e3 * r['plan_cold']:.1f} / {1e3 * r['plan_warm']:.1f} "
-            f"| {f(r.get('qp_s'), '.2f')} / {f(r.get('qp_cpu'), '.2f')} | {r['sg_per_iter_ms']:.1f} / {r['sg_cpu_per_iter_ms']:.1f} "
-            f"| {f(r.get('sg_gap_100'), '.2%')} | {f(r.get('sg_gap_300'), '.2%')} | {f(r.get('sg_gap_1000'), '.2%')} "
-            f"| {f(r.get('qp_gen'), '.1%')} / {r['sg_gen']:.1%} / {r['short_gen']:.1%} |"
+            f"| {f(r.get('qp_s'), '.2f')} / {f(r.get('qp_cpu'), '.2f')} "
+            f"| {r['cp_s']:.1f} / {r['cp_cpu']:.1f}, {r['cp_iter']}, {r['cp_gap']:.1e} ({r['cp_status']}) "
+            f"| {r['sg_per_iter_ms']:.1f} / {r['sg_cpu_per_iter_ms']:.1f} "
+            f"| {f(r.get('sg_gap_100'), '.2%')}{star} | {f(r.get('sg_gap_300'), '.2%')}{star} | {f(r.get('sg_gap_1000'), '.2%')}{star} "
+            f"| {f(r.get('avg_gap_100'), '.2%')} / {f(r.get('avg_gap_300'), '.2%')} / {f(r.get('avg_gap_1000'), '.2%')}{star} "
+            f"| {(r.get('qp_gen') if r.get('qp_gen') is not None else r['cp_gen']):.1%}{'' if r.get('qp_gen') is not None else ' (cp)'} "
+            f"/ {r['sg_gen']:.1%} / {r['short_gen']:.1%} |"
         )
+    print("\n* measured against the cutting plane's certified lower bound (no QP at this size): upper bounds of the true gap.")
     return 0
 
 
