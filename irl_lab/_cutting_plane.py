@@ -40,6 +40,8 @@ from typing import Optional
 
 import numpy as np
 
+from ._cvx import SolverError
+
 __all__: list = []
 
 
@@ -67,9 +69,9 @@ def _solve_dual(A: np.ndarray, b: np.ndarray, lam: float, solver: str, alpha0: O
     try:
         prob.solve(solver=solver)
     except cp.error.SolverError as exc:
-        raise RuntimeError(f"mmp(method='cutting-plane'): solver {solver} failed on the working-set QP: {exc}") from exc
+        raise SolverError(f"mmp(method='cutting-plane'): solver {solver} failed on the working-set QP: {exc}") from exc
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or alpha.value is None:
-        raise RuntimeError(
+        raise SolverError(
             f"mmp(method='cutting-plane'): solver {solver} returned status {prob.status!r} on the working-set QP"
         )
     # Feasible by projection, so the lower bound L(alpha) is valid whatever the solver's accuracy.
@@ -84,7 +86,7 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
     ``finish(theta, plans, history, n_iter, best_iter, theta_last, status)`` are the mmp
     module's own helpers, passed in so this module does not import it.
     """
-    from .mmp import MMPHistory
+    from .max_margin_planning import MMPHistory
 
     if not lam > 0:
         raise ValueError(f"method='cutting-plane' needs lam > 0 (the dual bound divides by lam), got {lam!r}")

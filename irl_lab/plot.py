@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
+from ._validation import check_int
+from .demos import _parse_trajectories
 from .mdp import validate_policy
 from .worlds import GridWorld
 
@@ -188,9 +190,9 @@ def _heatmap(ax, world, per_state, *, cmap, norm=None, colorbar, label, vmin=Non
 # ------------------------------------------------------------------ heat maps
 def plot_reward(
     world: GridWorld,
-    reward=None,
     *,
     theta=None,
+    reward=None,
     ax: Optional["Axes"] = None,
     cmap=REWARD_CMAP,
     colorbar: bool = True,
@@ -204,11 +206,11 @@ def plot_reward(
     Parameters
     ----------
     world : GridWorld
-    reward : array (S,) or (S, A), optional
-        Explicit reward; an (S, A) reward is shown averaged over actions.
     theta : array (k,), optional
         Reward weights, ``r(s) = theta . phi(s)`` (eq. 7). With neither
         ``reward`` nor ``theta``, the world's true theta is used.
+    reward : array (S,) or (S, A), optional
+        Explicit reward; an (S, A) reward is shown averaged over actions.
     ax : Axes, optional
     cmap : str or Colormap
     colorbar : bool
@@ -379,9 +381,8 @@ def plot_policy(
         raise ValueError(f"stochastic must be 'argmax' or 'weighted', got {stochastic!r}")
     if stride is None:
         stride = max(1, int(np.ceil(max(world.shape) / _MAX_ARROWS_PER_SIDE)))
-    elif isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-        raise ValueError(f"stride must be a positive integer, got {stride!r}")
-    stride = int(stride)
+    else:
+        stride = check_int(stride, "stride", 1)
     ax = _prepare(world, ax, title, colorbar=False, background=True)
 
     S, A = world.n_states, world.n_actions
@@ -443,43 +444,8 @@ def plot_policy(
 
 # --------------------------------------------------------------- trajectories
 def _trajectory_states(world: GridWorld, trajectories) -> list:
-    """Accept Trajectories (``.states`` (n, H)), an int array (n, H) or (H,), or a list of them."""
-    S = world.n_states
-    if hasattr(trajectories, "states"):
-        items = list(np.asarray(trajectories.states))
-    elif isinstance(trajectories, np.ndarray):
-        if trajectories.ndim == 1:
-            items = [trajectories]
-        elif trajectories.ndim == 2:
-            items = list(trajectories)
-        else:
-            raise ValueError(f"trajectories as an array must be (n, horizon) or (horizon,), got shape {trajectories.shape}")
-    else:
-        try:
-            items = list(trajectories)
-        except TypeError:
-            raise ValueError("trajectories must be a Trajectories, an int array or a list of state sequences") from None
-        # A (states, actions) pair per trajectory, as Trajectories iterates.
-        items = [
-            it[0] if isinstance(it, tuple) and len(it) == 2 and np.ndim(it[0]) == 1 else it for it in items
-        ]
-    out = []
-    for i, tr in enumerate(items):
-        st = np.asarray(tr)
-        if st.ndim != 1 or st.size == 0:
-            raise ValueError(f"trajectory {i} must be a non-empty 1-D sequence of states, got shape {st.shape}")
-        if st.dtype.kind not in "iu":
-            if not (np.all(np.isfinite(st)) and np.all(st == np.round(st))):
-                raise ValueError(f"trajectory {i} holds non-integer states")
-            st = st.astype(np.int64)
-        bad = (st < 0) | (st >= S)
-        if bad.any():
-            t = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"trajectory {i} has state {st[t]} at step {t}, outside 0..{S - 1}")
-        out.append(st.astype(np.int64))
-    if not out:
-        raise ValueError("trajectories is empty")
-    return out
+    """Trajectories, an int array (n, H) or (H,), or a list of state arrays or pairs: 1-D state arrays."""
+    return [row for st, _ in _parse_trajectories(trajectories, world.n_states) for row in st]
 
 
 def plot_trajectories(
@@ -520,9 +486,8 @@ def plot_trajectories(
         y = row of its states.
     """
     world = _check_world(world)
-    if isinstance(max_trajectories, bool) or not isinstance(max_trajectories, (int, np.integer)) or max_trajectories < 1:
-        raise ValueError(f"max_trajectories must be a positive integer, got {max_trajectories!r}")
-    paths = _trajectory_states(world, trajectories)[: int(max_trajectories)]
+    max_trajectories = check_int(max_trajectories, "max_trajectories", 1)
+    paths = _trajectory_states(world, trajectories)[:max_trajectories]
     ax = _prepare(world, ax, title, colorbar=False, background=True)
     style = dict(TRAJECTORY_STYLE)
     for key, val in (("color", color), ("alpha", alpha), ("linewidth", linewidth)):

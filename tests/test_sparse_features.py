@@ -57,7 +57,7 @@ def test_planning_and_feature_expectations_agree_dense_and_sparse():
     for normalize in (False, True):
         np.testing.assert_allclose(feature_expectations(sparse.mdp, b.policy, normalize=normalize),
                                    feature_expectations(dense.mdp, a.policy, normalize=normalize), rtol=1e-13, atol=1e-14)
-    assert policy_value(sparse.mdp, b.policy, sparse.theta) == pytest.approx(policy_value(dense.mdp, a.policy, dense.theta))
+    assert policy_value(sparse.mdp, b.policy, theta=sparse.theta) == pytest.approx(policy_value(dense.mdp, a.policy, theta=dense.theta))
     np.testing.assert_allclose(sparse.reward(), dense.reward())
 
 
@@ -65,8 +65,8 @@ def test_max_margin_irl_agrees_dense_and_sparse():
     dense, sparse = _pair(seed=1)
     mu_E = feature_expectations(dense.mdp, optimal_policy(dense.mdp, theta=dense.theta), normalize=True)
     for method in ("projection", "max-margin"):
-        ra = irl_lab.max_margin_irl(dense.mdp, mu_E, method=method, epsilon=0.05, max_iter=10, rng=np.random.default_rng(0))
-        rb = irl_lab.max_margin_irl(sparse.mdp, mu_E, method=method, epsilon=0.05, max_iter=10, rng=np.random.default_rng(0))
+        ra = irl_lab.max_margin_irl(dense.mdp, mu_E, method=method, epsilon=0.05, max_iter=10, normalize=True, rng=np.random.default_rng(0))
+        rb = irl_lab.max_margin_irl(sparse.mdp, mu_E, method=method, epsilon=0.05, max_iter=10, normalize=True, rng=np.random.default_rng(0))
         np.testing.assert_allclose(rb.theta, ra.theta, rtol=1e-7, atol=1e-9)
 
 
@@ -77,8 +77,8 @@ def test_mmp_agrees_dense_and_sparse():
     sparse = [Demonstration.from_policy(_sparse_copy(d.mdp), optimal_policy(d.mdp, theta=w.theta))
               for d, w in zip(dense, worlds)]
     for method, kw in (("qp", {}), ("cutting-plane", {"gap": 1e-7}), ("subgradient", {"n_iter": 30})):
-        a = mmp(None, dense, None, 0.1, method=method, **kw)
-        b = mmp(None, sparse, None, 0.1, method=method, **kw)
+        a = mmp(dense, lam=0.1, method=method, **kw)
+        b = mmp(sparse, lam=0.1, method=method, **kw)
         assert b.objective == pytest.approx(a.objective, rel=1e-6)
 
 

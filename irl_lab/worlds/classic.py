@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 import scipy.sparse as sp
 
-from ..mdp import _check_int
+from .._validation import check_int as _check_int
 from .grid import GridWorld, gridworld
 
 __all__ = ["abbeel_ng", "abbeel_ng_theta", "ng_russell"]
