@@ -120,8 +120,9 @@ class PolicyEvaluator:
     ``||V - V^pi||_inf <= ||r_pi - M V||_inf / (1 - gamma)`` and
     ``||d - d^pi||_1 <= ||p0 - M^T d||_1 / (1 - gamma)``. The bounds of the
     last solves are :attr:`value_error_bound` and
-    :attr:`occupancy_error_bound`; solves stop at residuals of ``1e-12``
-    relative to ``max|r_pi|`` and to ``||p0||_1 = 1``.
+    :attr:`occupancy_error_bound`; solves stop at residuals of
+    ``1e-12 / (1 - gamma)`` relative to ``max|r_pi|`` and to ``||p0||_1 = 1``
+    (so ``||V - V^pi||_inf <= 1e-12 max|r| / (1 - gamma)^2``).
 
     Parameters
     ----------
@@ -160,7 +161,6 @@ class PolicyEvaluator:
                 raise ValueError("base was built for a different MDP than mdp")
             self._lu = None
             self._pre = base._pre
-            self._root = base._root
         else:
             self._factorize()
 
@@ -176,14 +176,15 @@ class PolicyEvaluator:
             options={"SymmetricMode": True},
         )
         self._pre = self._lu
-        self._root = self
         self.n_factorizations += 1
 
     def _solve(self, b: np.ndarray, trans: bool, guess: Optional[np.ndarray]) -> tuple[np.ndarray, float]:
         """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm for trans)."""
         M = self._M.T.tocsr() if trans else self._M
         norm = (lambda r: float(np.sum(np.abs(r)))) if trans else (lambda r: float(np.max(np.abs(r), initial=0.0)))
-        target = self.RTOL * max(norm(b), 1e-300)
+        # Relative to the solution's scale max|b| / (1 - gamma): a backward-stable LU solve leaves a
+        # residual of about 1e-16 ||M|| ||x||, so a target relative to ||b|| alone could be unreachable.
+        target = self.RTOL * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
         flag = "T" if trans else "N"
         if self._lu is None:
             pre = self._pre
@@ -197,12 +198,21 @@ class PolicyEvaluator:
 
             # gmres bounds the 2-norm; ||r||_1 <= sqrt(S) ||r||_2 and ||r||_inf <= ||r||_2.
             atol = target / (np.sqrt(b.size) if trans else 1.0)
-            x, _ = spla.gmres(M, b, x0=x0, M=op, rtol=0.0, atol=atol, restart=self.MAX_KRYLOV, maxiter=1,
-                              callback=count, callback_type="pr_norm")
+            x = x0
+            # scipy's GMRES stops on the preconditioned residual; restart from x until the true
+            # residual meets the target or the iteration budget is spent.
+            while its[0] < self.MAX_KRYLOV:
+                before = its[0]
+                x, _ = spla.gmres(M, b, x0=x, M=op, rtol=0.0, atol=atol, restart=self.MAX_KRYLOV - its[0],
+                                  maxiter=1, callback=count, callback_type="pr_norm")
+                res = norm(b - M @ x)
+                if res <= target:
+                    self.n_krylov += its[0]
+                    return x, res
+                atol *= 0.1
+                if its[0] == before:
+                    break
             self.n_krylov += its[0]
-            res = norm(b - M @ x)
-            if res <= target:
-                return x, res
             self._factorize()
         x = self._lu.solve(b, trans=flag)
         res = norm(b - M @ x)
@@ -390,19 +400,6 @@ def _modified_policy_iteration(
     return pi, V, rounds
 
 
-#: Reuse a factorisation for a policy that differs from the factorised one in at most this many
-#: states (GMRES then needs about that many preconditioned iterations; see PolicyEvaluator).
-_REUSE_MAX_CHANGED = 32
-
-
-def _next_evaluator(mdp: MDP, pi: np.ndarray, prev: Optional[PolicyEvaluator], reuse: bool) -> PolicyEvaluator:
-    if reuse and prev is not None:
-        root = prev._root
-        if int(np.count_nonzero(root.actions != pi)) <= _REUSE_MAX_CHANGED:
-            return PolicyEvaluator(mdp, pi, base=prev)
-    return PolicyEvaluator(mdp, pi)
-
-
 def policy_iteration(
     mdp: MDP,
     *,
@@ -498,17 +495,15 @@ def policy_iteration(
     # Reusing the last LU as a GMRES preconditioner (PolicyEvaluator(base=...)) was measured
     # and lost: at 512^2 a step that changes 9 states needs 14 preconditioned iterations, 1.7 s
     # CPU against 2.0 s for a fresh LU, and a miss costs both (benchmarks/README.md).
-    reuse = False
     history = []
     rows = np.arange(S)
     ev: Optional[PolicyEvaluator] = None
     V = None
     n_fact = n_kry = 0
     for it in range(1, max_iter + 1):
-        # After the first factorisation, a policy that changed in few states is evaluated by
-        # GMRES preconditioned with the last LU (falling back to a new LU if that does not converge).
-        ev = _next_evaluator(mdp, pi, ev, reuse)
-        V = ev.values(R, guess=V)
+        ev = None  # release the previous factorisation before the next one (hundreds of MiB at 512^2)
+        ev = PolicyEvaluator(mdp, pi)
+        V = ev.values(R)
         n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
@@ -522,8 +517,9 @@ def policy_iteration(
             if not np.array_equal(final, pi):
                 # The tie-broken policy is optimal too (to round-off); evaluate it
                 # so that values, Q and the evaluator all describe the returned policy.
-                ev = _next_evaluator(mdp, final, ev, reuse)
-                V = ev.values(R, guess=V)
+                ev = None
+                ev = PolicyEvaluator(mdp, final)
+                V = ev.values(R)
                 n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
                 Q = _backup(mdp, R, V)
             res = PlanningResult(V, Q, final, it, history, evaluator=ev)
