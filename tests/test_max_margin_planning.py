@@ -492,7 +492,7 @@ def test_bad_arguments_raise_value_errors_naming_them():
     with pytest.raises(ValueError, match="loss"):
         loss_augmented_planning(case.mdp, np.zeros((A, S)), theta=np.zeros(2))
     with pytest.raises(ValueError, match="method"):
-        mmp(demo, lam=1.0, method="cutting-plane")
+        mmp(demo, lam=1.0, method="newton")
     with pytest.raises(ValueError, match="loss must be None"):
         mmp([demo], lam=1.0, loss=demo.loss)
     with pytest.raises(ValueError, match="mdp must be None"):
