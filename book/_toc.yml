@@ -1,4 +1,4 @@
-# Table of contents. Chapters 1-7 are numbered, so that equations, figures and
+# Table of contents. Chapters 1-9 are numbered, so that equations, figures and
 # tables number per chapter ("(3.2)" is the second equation of chapter 3).
 format: jb-book
 root: intro
@@ -17,7 +17,17 @@ parts:
       - file: 05_max_margin_irl
       - file: 06_structured_margins
       - file: 07_maximum_margin_planning
-      - file: 08_conclusion
+      - file: 08_after_max_margin
+      - file: 09_conclusion
+  - caption: Exercises
+    numbered: false
+    chapters:
+      - file: exercises/01_imitation_learning
+      - file: exercises/02_policy_value
+      - file: exercises/03_max_margin_objective
+      - file: exercises/04_svm_analogy
+      - file: exercises/05_max_margin_irl
+      - file: exercises/06_maximum_margin_planning
   - caption: Back matter
     numbered: false
     chapters:

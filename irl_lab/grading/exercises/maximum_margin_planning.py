@@ -33,27 +33,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Demonstration
 
-from .checks import (
-    RTOL,
-    Case,
-    Check,
-    Exercise,
-    GradedFunction,
-    _absorbing_mdp,
-    _enough,
-    _label,
-    _sa_labels,
-    _visible_rng,
-    close,
-    diagnose,
-    locate_mismatch,
-    numeric,
-    policy_cases,
-    random_mdp,
-    random_policy,
-    register,
-)
-from .checks_imitation import int_vector
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _label, _visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
+from .policy_value import _absorbing_mdp, _sa_labels
+from .imitation_learning import int_vector
 
 OPT_TOL = 1e-7   # Bellman optimality of a policy, relative to max(1, max|Q|)
 GAP_MIN = 1e-4   # hidden cases: best action ahead of the next by this much, same units
@@ -148,6 +130,7 @@ _HAM = GradedFunction(
     judge=_judge_hamming,
     forbidden=("irl_lab.losses.hamming_loss",),
     allowed="numpy, irl_lab.as_stochastic_policy",
+    allow=("as_stochastic_policy",),
 )
 
 
@@ -179,9 +162,15 @@ def _judge_lap(case: Case, out: Any) -> Optional[str]:
              "(value or policy iteration with γ)", np.argmax(_augmented(mdp, theta, loss), axis=1)),
         ]
 
-    for message, m in case.memo("lap_mutants", mutants):
-        if np.array_equal(pol, m) and not _optimal(Q, m).all():
-            return message
+    hits = [message for message, m in case.memo("lap_mutants", mutants)
+            if np.array_equal(pol, m) and not _optimal(Q, m).all()]
+    if len(hits) > 1 and hits[0].startswith("that is plain") and hits[1].startswith("you subtracted"):
+        # Where the expert is already optimal for θ alone, subtracting its loss changes nothing:
+        # the two mistakes give the same policy, so name both rather than guess.
+        return ("that is plain planning for θ·φ(s), or you subtracted the loss (on this case both give "
+                "this policy): loss-augmented planning adds the loss to the reward, R(s, a) = θ·φ(s) + l(s, a)")
+    if hits:
+        return hits[0]
     s = int(np.flatnonzero(~ok)[0])
     return (f"not optimal for the loss-augmented reward at state {s} ({int((~ok).sum())} of {S} states): "
             f"another action there has a higher Q-value")
@@ -248,8 +237,15 @@ def _lap_visible() -> list:
     ham[np.arange(6), expert] = 0.0
     ham[5] = 0.0
     rng = _visible_rng("loss_augmented_policy")
-    m1 = random_mdp(rng)
-    t1, l1 = _lap_case(rng, m1, "hamming")
+    for _ in range(200):  # a case on which forgetting and subtracting the loss are told apart
+        m1 = random_mdp(rng)
+        t1, l1 = _lap_case(rng, m1, "hamming")
+        Q = _q_star(m1, _augmented(m1, t1, l1))
+        plain = irl_lab.optimal_policy(m1, theta=t1)
+        minus = irl_lab.optimal_policy(m1, reward=_augmented(m1, t1, l1, -1.0))
+        if (_clear_gaps(Q) and not _optimal(Q, plain).all() and not _optimal(Q, minus).all()
+                and not np.array_equal(plain, minus)):
+            break
     return [
         Case((world, ham), {"theta": np.array([-0.1, 1.0])}, label="the example grid, the expert's Hamming loss"),
         Case((world, np.zeros((6, 4))), {"theta": np.array([-0.1, 1.0])}, label="the example grid, zero loss"),
@@ -272,6 +268,7 @@ _LAP = GradedFunction(
                "irl_lab.max_margin_planning._plan_augmented"),
     allowed="irl_lab.optimal_policy, irl_lab.policy_iteration, irl_lab.value_iteration (with a reward= "
             "of shape (S, A))",
+    allow=("optimal_policy", "policy_iteration", "value_iteration"),
 )
 
 
@@ -404,16 +401,20 @@ _SUB = GradedFunction(
     visible=_sub_visible,
     judge=_judge_subgradient,
     # The objective would give the subgradient by finite differences, mmp by one step.
-    forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step", "irl_lab.max_margin_planning.mmp_objective",
-               "irl_lab.max_margin_planning.mmp", "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
+    forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step",
+               "irl_lab.max_margin_planning.mmp_objective", "irl_lab.max_margin_planning.mmp",
+               "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
                "irl_lab.max_margin_planning._mmp_subgradient"),
-    allowed="irl_lab.loss_augmented_policy (or yours), irl_lab.occupancy_measure, and a demonstration's "
-            ".mdp, .eta, .loss, .weight, .mu",
+    allowed="irl_lab.loss_augmented_policy (graded with it in place of yours), irl_lab.occupancy_measure, "
+            "and a demonstration's .mdp, .eta, .loss, .weight, .mu",
+    allow=("occupancy_measure", "Demonstration"),
+    uses=("loss_augmented_policy",),
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="06_maximum_margin_planning",
     title="Maximum margin planning: the Hamming loss, loss-augmented planning, the subgradient",
     chapter="../book/06_structured_margins.md",
     functions=(_HAM, _LAP, _SUB),
-))
+    context=("optimal_policy", "value_iteration", "Demonstration", "worlds"),
+)
