@@ -75,8 +75,10 @@ for name in irl_lab_student irl_lab_student1; do
   id -u "$name" >/dev/null 2>&1 || useradd --system --no-create-home --home-dir /nonexistent \\
       --shell /usr/sbin/nologin --user-group "$name"
 done
-# libseccomp (Debian/Ubuntu: libseccomp2) lets the sandbox refuse socket() and friends.
-apt-get install -y --no-install-recommends libseccomp2 || true
+# libseccomp (Debian/Ubuntu: libseccomp2, in every base image) lets the sandbox refuse socket().
+if ! compgen -G "/usr/lib/*/libseccomp.so.2*" >/dev/null && ! compgen -G "/lib/*/libseccomp.so.2*" >/dev/null; then
+  apt-get install -y --no-install-recommends libseccomp2 || true
+fi
 # The sandbox user reads the interpreter, never the source (it imports an edition of irl_lab
 # the grader writes for each graded function) nor the secret.
 chmod -R a+rX "$ROOT/venv"
