@@ -72,6 +72,7 @@ class Gradebook:
             if per_function:
                 cols += [f"{e.name}.{f.name}" for f in e.functions]
         cols.append("total")
+        cols.append("copied_code")  # for the instructor: see irl_lab/grading/similarity.py
         bad = [c for c in cols if not c.isascii()]
         if bad:  # exercise and function names are Python identifiers: this is a registry bug
             raise ValueError(f"gradebook headers must be ASCII: {bad}")
@@ -88,6 +89,8 @@ class Gradebook:
                     for f in e.functions:
                         row.append(_fmt(sum(c.score for c in r.checks if c.function == f.name)) if r else "")
             row.append(_fmt(self.total(s)))
+            row.append(" | ".join(c for e in self.exercises for r in self.by_student.get(s, {}).get(e.name, [])
+                                  for c in getattr(r, "copied", [])))
             out.append(row)
         return out
 
