@@ -443,6 +443,11 @@ def grade_paths(
     """
     secret = F.resolve_secret(practice=practice) if secret is None else secret
     is_practice = secret == F.DEFAULT_SECRET.encode()
+    # The zygote's imports (seconds on a cold start) run in their own process: start it now,
+    # and build the editions and parse the reference here meanwhile.
+    from .sandbox.grader import zygote
+
+    threading.Thread(target=zygote, name="irl_lab-zygote-start", daemon=True).start()
     paths = [Path(p) for p in paths]
     names = list(names) if names is not None else [str(p) for p in paths]
     pool = SlotPool(max_slots=max(16, jobs))
@@ -462,6 +467,9 @@ def grade_paths(
                       "t0": None, "display": display, "sub": None, "cells": cells}
         for j, gf in enumerate(ex.functions):
             tasks.append((i, j, cells, ex, gf))
+    for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
+        for gf in ex.functions:
+            edition_for(ex, gf)
     total = len(paths)
     done_count = [sum(r is not None for r in results)]
     lock = threading.Lock()
