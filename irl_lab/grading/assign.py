@@ -31,7 +31,7 @@ __all__ = ["strip_solutions", "student_notebook", "book_notebook", "solution_pat
 EXERCISES_DIR = Path(__file__).resolve().parents[2] / "exercises"
 BOOK_DIR = EXERCISES_DIR.parent / "book"
 LOCAL_BOOK = "../book/_build/html"
-_CHAPTER_LINK = re.compile(r"\]\(\.\./book/(\d\d_[A-Za-z0-9_]+)\.md(#[^)\s]*)?\)")
+_CHAPTER_LINK = re.compile(r"\[([^\]]*)\]\(\.\./book/(\d\d_[A-Za-z0-9_]+)\.md(#[^)\s]*)?\)")
 
 
 def book_url(book_dir: Path = BOOK_DIR) -> str:
@@ -47,12 +47,16 @@ def book_url(book_dir: Path = BOOK_DIR) -> str:
 
 
 def _chapter_links(text: str, to: str) -> str:
-    """Rewrite ``](../book/NN.md#a)`` links: to the HTML page under ``to``, or (to="book") a book cross-reference."""
+    """Rewrite ``[text](../book/NN.md#a)`` links: to the HTML page under ``to``, or (to="book") a
+    book cross-reference (a ``{doc}`` role, which finds the chapter as .md or, in the PDF's
+    scratch book, as its executed .ipynb)."""
     def sub(m):
-        chapter, anchor = m.group(1), m.group(2) or ""
+        label, chapter, anchor = m.group(1), m.group(2), m.group(3) or ""
         if to == "book":
-            return f"](../{chapter}.md{anchor})"
-        return f"]({to}/{chapter}.html{anchor})"
+            if anchor:
+                return f"[{label}](../{chapter}.md{anchor})"
+            return f"{{doc}}`{label.replace('*', '')} <../{chapter}>`"
+        return f"[{label}]({to}/{chapter}.html{anchor})"
 
     return _CHAPTER_LINK.sub(sub, text)
 

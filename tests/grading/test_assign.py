@@ -94,7 +94,7 @@ def test_the_books_copy_is_the_student_notebook_unexecuted_with_cross_references
     assert [c.source for c in book.cells if c.cell_type == "code"] == code
     text = "\n".join(c.source for c in book.cells if c.cell_type == "markdown")
     chapter = Path(C.exercise(name).chapter).stem if name in C.exercises() else name
-    assert f"](../{chapter}.md)" in text and "download button" in text
+    assert f" <../{chapter}>`" in text and "download button" in text
     assert (BOOK_DIR / f"{chapter}.md").exists()
     toc = (BOOK_DIR / "_toc.yml").read_text()
     assert f"file: exercises/{name}\n" in toc, "the Exercises part of the book lists it"
