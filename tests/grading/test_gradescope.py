@@ -23,7 +23,8 @@ SECRET = "gradescope-test-secret"
 def validate_results(obj: dict) -> None:
     """The fields of Gradescope's results.json specification, with their types."""
     assert isinstance(obj["score"], (int, float))
-    assert isinstance(obj["execution_time"], (int, float)) and obj["execution_time"] >= 0
+    # execution_time is optional in the specification; left out, regrading gives the same bytes.
+    assert "execution_time" not in obj
     assert isinstance(obj["output"], str)
     assert obj.get("stdout_visibility", "hidden") in VISIBILITY
     assert obj.get("output_format", "text") in {"text", "simple_format", "html", "md", "ansi"}
@@ -57,7 +58,7 @@ def test_zip_layout_is_gradescopes_and_carries_no_solution(package, tmp_path):
         checks = [f"{f.name}: {c.title}" for f in C.exercise(EXERCISE).functions for c in f.checks]
         assert meta["visibility"] == {name: "after_due_date" for name in checks}, "the default"
         assert z.read("constraints.txt") == (REPO / "environment.lock").read_bytes()
-        assert "irl_lab/grading/sandbox.py" in infos and "irl_lab/__init__.py" in infos
+        assert "irl_lab/grading/sandbox/child.py" in infos and "irl_lab/__init__.py" in infos
         assert not any(n.startswith(("tests/", "exercises/")) or "solution" in n or "__pycache__" in n
                        for n in infos)
         reqs = z.read("requirements.txt").decode()

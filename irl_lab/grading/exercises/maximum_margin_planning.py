@@ -33,27 +33,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Demonstration
 
-from .checks import (
-    RTOL,
-    Case,
-    Check,
-    Exercise,
-    GradedFunction,
-    _absorbing_mdp,
-    _enough,
-    _label,
-    _sa_labels,
-    _visible_rng,
-    close,
-    diagnose,
-    locate_mismatch,
-    numeric,
-    policy_cases,
-    random_mdp,
-    random_policy,
-    register,
-)
-from .checks_imitation import int_vector
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _label, _visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
+from .policy_value import _absorbing_mdp, _sa_labels
+from .imitation_learning import int_vector
 
 OPT_TOL = 1e-7   # Bellman optimality of a policy, relative to max(1, max|Q|)
 GAP_MIN = 1e-4   # hidden cases: best action ahead of the next by this much, same units
@@ -148,6 +130,7 @@ _HAM = GradedFunction(
     judge=_judge_hamming,
     forbidden=("irl_lab.losses.hamming_loss",),
     allowed="numpy, irl_lab.as_stochastic_policy",
+    allow=("as_stochastic_policy",),
 )
 
 
@@ -285,6 +268,7 @@ _LAP = GradedFunction(
                "irl_lab.max_margin_planning._plan_augmented"),
     allowed="irl_lab.optimal_policy, irl_lab.policy_iteration, irl_lab.value_iteration (with a reward= "
             "of shape (S, A))",
+    allow=("optimal_policy", "policy_iteration", "value_iteration"),
 )
 
 
@@ -417,16 +401,20 @@ _SUB = GradedFunction(
     visible=_sub_visible,
     judge=_judge_subgradient,
     # The objective would give the subgradient by finite differences, mmp by one step.
-    forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step", "irl_lab.max_margin_planning.mmp_objective",
-               "irl_lab.max_margin_planning.mmp", "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
+    forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step",
+               "irl_lab.max_margin_planning.mmp_objective", "irl_lab.max_margin_planning.mmp",
+               "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
                "irl_lab.max_margin_planning._mmp_subgradient"),
-    allowed="irl_lab.loss_augmented_policy (or yours), irl_lab.occupancy_measure, and a demonstration's "
-            ".mdp, .eta, .loss, .weight, .mu",
+    allowed="irl_lab.loss_augmented_policy (graded with it in place of yours), irl_lab.occupancy_measure, "
+            "and a demonstration's .mdp, .eta, .loss, .weight, .mu",
+    allow=("occupancy_measure", "Demonstration"),
+    uses=("loss_augmented_policy",),
 )
 
-register(Exercise(
+EXERCISE = Exercise(
     name="06_maximum_margin_planning",
     title="Maximum margin planning: the Hamming loss, loss-augmented planning, the subgradient",
     chapter="../book/06_structured_margins.md",
     functions=(_HAM, _LAP, _SUB),
-))
+    context=("optimal_policy", "value_iteration", "Demonstration", "worlds"),
+)
