@@ -76,7 +76,9 @@ for name in irl_lab_student irl_lab_student1; do
       --shell /usr/sbin/nologin --user-group "$name"
 done
 # libseccomp (Debian/Ubuntu: libseccomp2) lets the sandbox refuse socket() and friends.
-apt-get install -y --no-install-recommends libseccomp2 || true
+# (After an installed python3.11, apt's lists may never have been fetched: update on a miss.)
+apt-get install -y --no-install-recommends libseccomp2 \\
+  || { apt-get update && apt-get install -y --no-install-recommends libseccomp2; } || true
 # The sandbox user reads the interpreter, never the source (it imports an edition of irl_lab
 # the grader writes for each graded function) nor the secret.
 chmod -R a+rX "$ROOT/venv"
