@@ -28,6 +28,7 @@ parts:
       - file: exercises/04_svm_analogy
       - file: exercises/05_max_margin_irl
       - file: exercises/06_maximum_margin_planning
+      - file: exercises/07_after_max_margin
   - caption: Back matter
     numbered: false
     chapters:

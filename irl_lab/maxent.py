@@ -297,7 +297,13 @@ def _newton(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, threshold: float
         history.append(res)
         floor = 16 * _EPS * max(1.0, float(np.max(np.abs(V)))) / (1 - g)
         if res <= max(threshold, floor):
-            return SoftPlanningResult(V, Q, pi, tau, it, history, evaluator=ev)
+            # Return the policy of the final Q, so that pi = exp((Q - V)/tau) holds to round-off
+            # (the evaluated pi came from the previous Q, one residual away), and solves for it
+            # through the factorisation just made: refinement converges at once.
+            base_ev = ev.base if isinstance(ev, _NearbyEvaluator) else ev
+            P_next = policy_matrix(pi_next) @ mdp.P
+            out_ev = _NearbyEvaluator(mdp, pi_next, base_ev, P_next)
+            return SoftPlanningResult(V, Q, pi_next, tau, it, history, evaluator=out_ev)
         pi, logpi = pi_next, logpi_next
     raise ConvergenceError(
         f"soft_value_iteration(method='newton') did not converge in max_iter={max_iter} steps "

@@ -30,13 +30,13 @@ from functools import lru_cache
 import numpy as np
 
 from ..framework import Exercise, GradedFunction, _seed
-from . import (imitation_learning, max_margin_irl, max_margin_objective, maximum_margin_planning, policy_value,
-               svm_analogy)
+from . import (after_max_margin, imitation_learning, max_margin_irl, max_margin_objective, maximum_margin_planning,
+               policy_value, svm_analogy)
 
 __all__ = ["exercise", "exercises", "graded_function", "hidden_cases"]
 
 _MODULES = (imitation_learning, policy_value, max_margin_objective, svm_analogy, max_margin_irl,
-            maximum_margin_planning)
+            maximum_margin_planning, after_max_margin)
 
 
 def _build(modules) -> dict:
