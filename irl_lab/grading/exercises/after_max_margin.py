@@ -50,7 +50,8 @@ def _dense_soft(mdp: MDP, R: np.ndarray, tau: float, *, gamma: Optional[float] =
         if hard:
             V_new = Q.max(axis=1)
         else:
-            V_new = (tau if scale_out else 1.0) * logsumexp(Q / tau, axis=1)
+            with np.errstate(over="ignore", invalid="ignore"):
+                V_new = (tau if scale_out else 1.0) * logsumexp(Q / tau, axis=1)
         if not np.all(np.isfinite(V_new)):
             break
         done = np.max(np.abs(V_new - V)) < 1e-13 * max(1.0, np.abs(V_new).max())
@@ -203,15 +204,16 @@ def _judge_gradient(case: Case, out: Any) -> Optional[str]:
         g = mdp.gamma
         soft = irl_lab.soft_value_iteration(mdp, theta=theta, temperature=tau).policy
         mu = irl_lab.feature_expectations(mdp, soft)
-        hard = irl_lab.optimal_policy(mdp, theta=theta)
-        mu_h = irl_lab.feature_expectations(mdp, hard)
+        sol = irl_lab.soft_value_iteration(mdp, theta=theta, temperature=tau)
+        greedy = np.argmax(sol.q_values, axis=1)
+        mu_h = irl_lab.feature_expectations(mdp, greedy)
         out = [
             ("wrong sign: the dual's gradient is μ_E − μ(π_θ) (ascend it to match the expert), "
              "you returned μ(π_θ) − μ_E", -ref),
             ("μ(π_θ) is normalised but μ_E is not: both are unnormalised here, "
              "feature_expectations(...) with its default normalize=False", (mu_E - (1 - g) * mu) / tau),
-            ("that is the hard optimal policy's μ: MaxEnt's gradient uses the *soft* policy "
-             "π(a|s) = exp((Q − V)/τ)", (mu_E - mu_h) / tau),
+            ("that is the greedy policy's μ: MaxEnt's gradient uses the *soft* policy "
+             "π(a|s) = exp((Q − V)/τ), not argmax_a Q", (mu_E - mu_h) / tau),
         ]
         if tau != 1.0:
             out.append((f"the gradient of (θ·μ_E − p0·V_θ)/τ carries the factor 1/τ = {1 / tau:.4g}",
@@ -334,11 +336,15 @@ def _round_case(rng, k: int, mixed: bool):
 
 def _round_edge_cases(rng) -> list:
     mu = rng.dirichlet(np.ones(3))
+    a, b = rng.uniform(0.0, 1.0, size=2)
+    extreme = rng.permutation(np.array([0.0, -50.0, 3.0]) + rng.normal(size=3))
+    e = np.eye(3)[rng.permutation(3)]
     return [
-        Case((np.zeros(1), np.array([0.3]), np.array([0.7])), {"beta": 0.5}, label="k=1: the weight stays 1"),
-        Case((np.zeros(3), mu, mu.copy()), {"beta": 0.8}, label="k=3, μ = μ_E: uniform loss, weights unchanged"),
-        Case((np.array([0.0, -50.0, 3.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])), {"beta": 0.05},
-             label="k=3, extreme weights and β"),
+        Case((rng.normal(size=1), np.array([a]), np.array([b])), {"beta": float(rng.uniform(0.3, 0.9))},
+             label="k=1: the weight stays 1"),
+        Case((rng.normal(size=3), mu, mu.copy()), {"beta": float(rng.uniform(0.3, 0.9))},
+             label="k=3, μ = μ_E: uniform loss, weights unchanged"),
+        Case((extreme, e[0], e[1]), {"beta": float(rng.uniform(0.01, 0.05))}, label="k=3, extreme weights and β"),
     ]
 
 
