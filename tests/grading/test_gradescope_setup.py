@@ -96,9 +96,10 @@ def _run_setup(package: Path, root: Path, *, python311: str, apt_has_python311: 
 def test_setup_uses_an_installed_python311_without_apt(package):
     with WorldReadableDir() as root:
         calls = _run_setup(package, root, python311="works", apt_has_python311=False)
-    # apt only for libseccomp (the sandbox's system-call filter), never for a Python
+    # apt at most for a missing libseccomp (the sandbox's system-call filter), never for a Python
     assert not any(c.startswith(("apt-cache", "uv ")) for c in calls)
-    assert [c for c in calls if c.startswith("apt-get")] == ["apt-get install -y --no-install-recommends libseccomp2"]
+    assert all(c.endswith("libseccomp2") or c == "apt-get update" for c in calls if c.startswith("apt-get"))
+    assert not any("python3" in c for c in calls if c.startswith("apt-get"))
     assert f"python3.11 -m venv {root}/venv" in calls
 
 
