@@ -59,7 +59,8 @@ class PlanningResult:
         Policy iteration: the evaluator of :attr:`policy`.
     bellman_residual : float
         Policy iteration: ``max_s (max_a Q(s, a) - V(s))`` for the returned
-        values, the certificate of optimality (ties make it at most ``1e-9 max|Q|``).
+        values, the certificate of optimality (about ``tol``; the lowest-index
+        tie-break of the final step can add a little).
     value_error_bound : float
         Policy iteration: a bound on ``||V* - V||_inf``,
         ``(bellman_residual + ||V - V^pi||_inf) / (1 - gamma)``.
