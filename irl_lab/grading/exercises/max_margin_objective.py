@@ -1,19 +1,14 @@
-"""Checks of exercises 3 (the max-margin objective) and 5 (max-margin IRL).
+"""Checks of exercise 3 (the max-margin objective).
 
-Graded functions (the student versions need only the arguments shown; the
-references' ``solver=`` keyword keeps its default):
+Graded function (the student version needs only the arguments shown; the
+reference's ``solver=`` keyword keeps its default):
 
-* exercise 3, ``max_margin_step(mu_expert, mus) -> (theta, t)``: the bounded
-  QP of eq. 20-22 (Algorithm 1's reward step). ``theta`` is compared with the
+* ``max_margin_step(mu_expert, mus) -> (theta, t)``: the bounded QP of
+  eq. 20-22 (Algorithm 1's reward step). ``theta`` is compared with the
   reference when the margin is positive (the optimum is then unique); when
   ``mu_E`` lies in the hull of the ``mu_j`` only ``t = 0`` with a feasible
-  ``theta`` is asked for.
-* exercise 5, ``projection_step(mu_expert, mu_bar, mu_new) -> (mu_bar, theta)``:
-  Abbeel & Ng's projection update with ``alpha`` clipped to ``[0, 1]``.
-* exercise 5, ``mix_policies(mus, mu_expert)``: the ``.weights``, ``.mu`` and
-  ``.distance`` of the result. The closest point ``mu`` of the hull and its
-  distance are unique, the weights need not be; so the weights are checked
-  for being a distribution that reproduces ``mu``, not against the reference's.
+  ``theta`` is asked for. Exercise 5 (``max_margin_irl.py``) reuses these
+  tolerances for ``mix_policies``.
 
 Tolerances. ``projection_step`` is arithmetic: ``RTOL`` of the scale. The two
 cone programs are solved by the student with cvxpy, whose default solvers stop
