@@ -133,10 +133,13 @@ browser:
 	fi
 
 # pytest's own exit code is returned unchanged (1 failures, 5 no tests collected, ...).
-# Extra pytest options: make test PYTEST_ARGS="-n 2 -x"
+# Two pytest-xdist workers (the CI machine has two cores), whole files per worker so
+# that each browser, JupyterLab and sandbox fixture starts once. Serial: PYTEST_JOBS=0.
+# Extra pytest options: make test PYTEST_ARGS="-x"
+PYTEST_JOBS ?= 2
 PYTEST_ARGS ?=
 test: venv book-if-stale browser pdf-if-stale
-	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q $(PYTEST_ARGS) tests/
+	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS) tests/
 
 # --------------------------------------------------------------------- bench
 # The timing scripts (benchmarks/bench_*.py); each prints a table. Others, e.g. the
