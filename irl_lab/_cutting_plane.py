@@ -103,7 +103,7 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
     alpha = None
     best = (np.inf, None, -1, None)  # upper bound, theta, iteration, plans
     lower = -np.inf
-    it_hist, ub_hist, lb_hist, th_hist = [], [], [], []
+    it_hist, c_hist, ub_hist, lb_hist, th_hist = [], [], [], [], []
     status = "max_iter"
     t = 0
     for t in range(n_iter):
@@ -129,7 +129,8 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
         w = A.T @ alpha
         lower = max(lower, float(bb @ alpha - w @ w / (2.0 * lam)))
         it_hist.append(t)
-        ub_hist.append(c_t)
+        c_hist.append(c_t)
+        ub_hist.append(best[0])
         lb_hist.append(lower)
         th_hist.append(theta.copy())
         rel = (best[0] - lower) / max(abs(best[0]), 1e-300)
@@ -143,7 +144,7 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
     upper, best_theta, best_t, best_plans = best
     history = MMPHistory(
         iteration=np.array(it_hist, dtype=np.int64),
-        objective=np.array(ub_hist),
+        objective=np.array(c_hist),
         theta=np.array(th_hist),
         step_size=np.zeros(0),
         subgradient_norm=np.zeros(0),
@@ -154,5 +155,6 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
     res.gap = float((upper - lower) / max(abs(upper), 1e-300))
     res.n_cuts = len(cuts_b)
     res.lower_bound_history = np.array(lb_hist)
-    res.upper_bound_history = np.minimum.accumulate(np.array(ub_hist))
+    # Per iteration, the certified bounds in force after it: U_t = min_{s<=t} (c(theta_s) + slack_s).
+    res.upper_bound_history = np.array(ub_hist)
     return res

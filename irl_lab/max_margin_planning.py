@@ -638,9 +638,22 @@ class MMPResult:
     qp_value : float or None
         The QP's optimal value reported by the solver (``method="qp"``).
     status : str
-        ``"optimal"`` for the QP; ``"max_iter"`` for the subgradient method.
+        ``"optimal"`` for the QP; ``"max_iter"`` for the subgradient method; for the
+        cutting plane, ``"optimal"`` (gap reached), ``"max_iter"`` or ``"time_limit"``.
     radius : float or None
         Radius of the ball the subgradient iterates were projected onto (None: no ball).
+    upper_bound, lower_bound : float or None
+        ``method="cutting-plane"`` only: certified bounds ``lower <= c* <= upper`` on the
+        optimal value ``c*`` of eq. 39 (weak duality; :mod:`irl_lab._cutting_plane`).
+    gap : float or None
+        ``method="cutting-plane"`` only: the certified relative gap ``(upper - lower) / upper``,
+        a bound on the relative suboptimality of ``theta``.
+    n_cuts : int or None
+        ``method="cutting-plane"`` only: cuts in the working set (one per iteration).
+    lower_bound_history, upper_bound_history : ndarray (n_iter,) or None
+        ``method="cutting-plane"`` only: the bounds in force after each iteration, the best
+        dual value and the best certified ``c(theta_s)`` so far (monotone; their last entries
+        are ``lower_bound`` and ``upper_bound``). ``history.objective`` holds ``c(theta_t)``.
     """
 
     theta: np.ndarray
@@ -656,6 +669,12 @@ class MMPResult:
     qp_value: Optional[float] = None
     status: str = ""
     radius: Optional[float] = None
+    upper_bound: Optional[float] = None
+    lower_bound: Optional[float] = None
+    gap: Optional[float] = None
+    n_cuts: Optional[int] = None
+    lower_bound_history: Optional[np.ndarray] = None
+    upper_bound_history: Optional[np.ndarray] = None
 
 
 # ------------------------------------------------------------------------- mmp
@@ -882,7 +901,7 @@ def mmp(
     lam : float >= 0, keyword only (required)
         Regularisation weight (eq. 40's placement). ``lam = 0`` needs an
         explicit ``step_size`` for the subgradient method.
-    method : {"subgradient", "qp"}
+    method : {"subgradient", "qp", "cutting-plane"}
         ``"subgradient"``: projected subgradient descent with eq. 41's
         (corrected) subgradient, ``theta_{t+1} = Proj(theta_t - alpha_t g_t)``,
         ``t = 1..n_iter``, starting from ``initial_theta``. Returns the *best*

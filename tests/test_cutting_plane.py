@@ -74,3 +74,26 @@ def test_cutting_plane_bad_arguments():
         mmp([demo], lam=0.1, method="cutting-plane", projection="nonpositive")
     with pytest.raises(ValueError, match="n_iter"):
         mmp([demo], lam=0.1, method="cutting-plane", n_iter=0)
+
+
+@pytest.mark.parametrize("lam, gap", [(0.3, 1e-6), (0.05, 1e-3)])
+def test_per_iteration_bounds_bracket_the_qp_optimum_at_every_iteration(lam, gap):
+    # The book's figure of the bounds (chapter 7) plots these histories against the QP's value.
+    w = terrain(8, 8, rng=np.random.default_rng(6), slip=0.1)
+    demo = Demonstration.from_policy(w.mdp, optimal_policy(w.mdp, theta=w.theta))
+    qp = mmp(demo, lam=lam, method="qp")
+    cp = mmp(demo, lam=lam, method="cutting-plane", gap=gap, n_iter=500)
+    assert cp.status == "optimal" and cp.gap <= gap
+    lo, up = cp.lower_bound_history, cp.upper_bound_history
+    assert lo.shape == up.shape == cp.history.objective.shape == (cp.n_iter,) and cp.n_cuts == cp.n_iter
+    assert np.all(np.diff(lo) >= 0) and np.all(np.diff(up) <= 0)
+    # The histories end at the returned certificate, and the gap is computed from it.
+    assert lo[-1] == cp.lower_bound and up[-1] == cp.upper_bound
+    assert cp.gap == pytest.approx((up[-1] - lo[-1]) / up[-1], rel=1e-12)
+    # Every iteration's bounds bracket the exact optimum (up to Clarabel's accuracy on the QP).
+    tol = 1e-7 * (1 + qp.objective)
+    assert np.all(lo <= qp.objective + tol) and np.all(up >= qp.objective - tol)
+    # U_t is the best c(theta_s) so far, enlarged by the planner's certified value error (>= 0, small).
+    c_best = np.minimum.accumulate(cp.history.objective)
+    assert np.all(up >= c_best) and np.allclose(up, c_best, rtol=1e-5, atol=0)
+    assert cp.objective == pytest.approx(qp.objective, rel=max(gap, 1e-6))
