@@ -47,6 +47,11 @@ class MDP:
     n_actions : int, optional
         Required only when ``transitions`` is sparse and ``S*A`` is ambiguous;
         by default it is ``n_rows // S`` where ``S = features.shape[0]``.
+    coordinates : int ndarray of shape (S, d), optional, keyword only
+        Grid cell of each state (e.g. ``(row, col)``; gridworlds pass theirs).
+        Used only to speed up planning: :func:`irl_lab.policy_iteration` warm
+        starts large MDPs from a coarse-to-fine solution on ``2 x 2`` blocks
+        of cells. Never changes an answer.
 
     Raises
     ------
@@ -57,7 +62,16 @@ class MDP:
         offending state, action or value.
     """
 
-    def __init__(self, transitions, features, gamma: float, initial, n_actions: Optional[int] = None):
+    def __init__(
+        self,
+        transitions,
+        features,
+        gamma: float,
+        initial,
+        n_actions: Optional[int] = None,
+        *,
+        coordinates=None,
+    ):
         if sp.issparse(features):
             # Sparse features (e.g. indicators of a partition) stay sparse: a 512 x 512 world with
             # 1,024 macrocell indicators is 2 GiB dense and 3 MiB as CSR.
@@ -172,6 +186,18 @@ class MDP:
         self._n_states = n_states
         self._n_actions = int(n_actions)
         self._P_T: Optional[sp.csr_matrix] = None
+        self._coordinates = None
+        if coordinates is not None:
+            xy = np.asarray(coordinates)
+            if xy.ndim != 2 or xy.shape[0] != n_states or xy.shape[1] < 1:
+                raise ValueError(f"coordinates must have shape ({n_states}, d), got shape {xy.shape}")
+            if xy.dtype.kind not in "iu":
+                raise ValueError(f"coordinates must be integers (grid cells), got dtype {xy.dtype}")
+            if xy.size and xy.min() < 0:
+                s = int(np.argwhere(xy < 0)[0][0])
+                raise ValueError(f"coordinates has a negative entry at state {s}: {xy[s].tolist()}")
+            self._coordinates = xy.astype(np.int64)
+            self._coordinates.setflags(write=False)
 
     # ------------------------------------------------------------------ shape
     @property
@@ -206,6 +232,16 @@ class MDP:
     def sparse_features(self) -> bool:
         """Whether :attr:`features` (and :attr:`F`) are scipy sparse arrays."""
         return sp.issparse(self._features)
+
+    @property
+    def coordinates(self) -> Optional[np.ndarray]:
+        """Integer grid coordinates of each state, (S, d) read-only, or None.
+
+        Optional geometry (a gridworld's ``(row, col)`` cells). Nothing about the
+        decision problem depends on it; :func:`irl_lab.policy_iteration` uses it
+        to start large problems from a coarse-to-fine solution.
+        """
+        return self._coordinates
 
     @property
     def initial(self) -> np.ndarray:

@@ -88,6 +88,17 @@ def _tie_tol(q: np.ndarray) -> float:
     return 1e-9 * float(np.max(np.abs(q))) if q.size else 0.0
 
 
+def _improve_tol(q: np.ndarray) -> float:
+    # Policy iteration switches a state only for a gain above this (10x the tie resolution). Near-
+    # tied staircase routes on large grids otherwise form chains that exact steps flip a few states
+    # at a time (52 LUs on abbeel_ng(512, 64, rng=default_rng(2)); benchmarks/README.md).
+    return 1e-8 * float(np.max(np.abs(q))) if q.size else 0.0
+
+
+#: Policies within this many states of a factorised one are evaluated by preconditioned GMRES.
+_KRYLOV_STATES = 64
+
+
 def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
     """Greedy deterministic policy for Q-values (S, A).
 
@@ -364,7 +375,8 @@ def value_iteration(
 
 
 def _modified_policy_iteration(
-    mdp: MDP,
+    P: sp.csr_matrix,
+    gamma: float,
     R: np.ndarray,
     pi: np.ndarray,
     V: np.ndarray,
@@ -374,18 +386,18 @@ def _modified_policy_iteration(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Puterman's modified policy iteration, used only to find a good start.
 
-    Each round is one Bellman backup (improvement) followed by ``sweeps``
-    cheap partial-evaluation sweeps ``V <- r_pi + gamma P_pi V``. It stops when
-    the Bellman residual falls below ``rtol * max|V|``. Exactness is not needed
-    here: :func:`policy_iteration` certifies the result with exact solves.
+    ``P`` is (S*A, S) and ``R`` (S, A). Each round is one Bellman backup
+    (improvement) followed by ``sweeps`` cheap partial-evaluation sweeps
+    ``V <- r_pi + gamma P_pi V``. It stops when the Bellman residual falls below
+    ``rtol * max|V|``. Exactness is not needed here: :func:`policy_iteration`
+    certifies the result with exact solves.
     """
-    S, A = mdp.n_states, mdp.n_actions
-    g = mdp.gamma
+    S, A = R.shape
     rows = np.arange(S)
     base = rows * A
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        Q = _backup(mdp, R, V)
+        Q = R + gamma * (P @ V).reshape(S, A)
         best = Q.max(axis=1)
         # Keep the current action on near-ties so the start policy survives flat Q.
         improve = best > Q[rows, pi] + _tie_tol(Q)
@@ -394,11 +406,104 @@ def _modified_policy_iteration(
         V = best
         if residual <= rtol * max(float(np.max(np.abs(V))), 1e-300):
             break
-        P_pi = mdp.P[base + pi]
+        P_pi = P[base + pi]
         r_pi = R[rows, pi]
         for _ in range(sweeps):
-            V = r_pi + g * (P_pi @ V)
+            V = r_pi + gamma * (P_pi @ V)
     return pi, V, rounds
+
+
+def _propagate_switches(P, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.ndarray, threshold: float,
+                        sweeps: int = 5, max_rounds: int = 200) -> np.ndarray:
+    """Follow a chain of improving switches with cheap sweeps between two exact evaluations.
+
+    On large grids an exact step often switches a handful of states whose gain,
+    once evaluated, lifts the next states upstream just over ``threshold``: a
+    chain that exact steps would advance a few states per factorisation. Here
+    modified policy iteration runs from the exact values ``V`` of the previous
+    policy: ``sweeps`` partial evaluations, then a switch wherever a gain
+    exceeds ``threshold``, until no state switches. Starting from exact values
+    (``T V >= V``), modified policy iteration only ever raises the values
+    (Puterman 1994, Thm. 6.5.5), so the proposal is no worse than ``pi``; the
+    caller's next exact step decides, so the result never depends on this.
+    """
+    S, A = R.shape
+    rows = np.arange(S)
+    base = rows * A
+    for _ in range(max_rounds):
+        P_pi = P[base + pi]
+        r_pi = R[rows, pi]
+        for _ in range(sweeps):
+            V = r_pi + gamma * (P_pi @ V)
+        Q = R + gamma * (P @ V).reshape(S, A)
+        improve = Q.max(axis=1) > Q[rows, pi] + threshold
+        if not improve.any():
+            break
+        pi = np.where(improve, greedy_policy(Q), pi)
+    return pi
+
+
+#: Below this many states the coarse-to-fine recursion solves exactly (an LU is then cheap).
+_COARSEST = 4096
+
+
+def _aggregate(P: sp.csr_matrix, R: np.ndarray, coords: np.ndarray):
+    """Lump the states of each ``2 x ... x 2`` block of grid cells into one.
+
+    The lumped MDP averages the members' transition rows and rewards
+    (uniform weights): ``P_c(b'|b, a) = mean_{s in b} P(b'|s, a)``. On a grid
+    its steps are as long as the fine ones, while its cells are twice as wide,
+    so it learns in half the sweeps where values must travel. Returns the
+    lumped ``P`` (n*A, n), ``R`` (n, A), the block coordinates (n, d) and
+    the block of each fine state (S,).
+    """
+    S, A = R.shape
+    half = coords // 2
+    span = half.max(axis=0) + 1
+    key = np.ravel_multi_index(tuple(half.T), tuple(span))
+    uniq, label = np.unique(key, return_inverse=True)
+    n = uniq.size
+    weight = 1.0 / np.bincount(label, minlength=n)[label]
+    # Columns s' -> block(s'); rows (s, a) -> (block(s), a), weighted by 1/|block|.
+    Pl = P.tocoo()
+    s_of_row, a_of_row = np.divmod(Pl.row, A)
+    Pc = sp.csr_matrix(
+        (Pl.data * weight[s_of_row], (label[s_of_row] * A + a_of_row, label[Pl.col])), shape=(n * A, n)
+    )
+    Pc.sum_duplicates()
+    Rc = np.zeros((n, A))
+    np.add.at(Rc, label, R * weight[:, None])
+    cc = np.stack(np.unravel_index(uniq, tuple(span)), axis=1).astype(np.int64)
+    return Pc, Rc, cc, label
+
+
+def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    """Approximate ``V*`` of a grid MDP by solving ever coarser lumped copies.
+
+    Lump ``2 x 2`` blocks (:func:`_aggregate`) until at most ``_COARSEST``
+    states remain, solve that exactly, then at each finer level start modified
+    policy iteration from the coarser values (copied to every member of a
+    block). Only the finest level's warm-up remains for the caller. Long-range
+    information (which region to head for) is found where sweeps are cheap;
+    the finest sweeps only refine it.
+    """
+    levels = []  # per lumping: (block of each finer state, lumped P, lumped R)
+    while R.shape[0] > _COARSEST:
+        Pc, Rc, cc, label = _aggregate(P, R, coords)
+        if Rc.shape[0] > 0.9 * R.shape[0]:
+            break  # the blocks hardly lump anything (e.g. a one-cell-wide corridor)
+        levels.append((label, Pc, Rc))
+        P, R, coords = Pc, Rc, cc
+    if not levels:
+        return None
+    S, A = R.shape
+    coarsest = MDP(P, np.zeros((S, 1)), gamma, np.full(S, 1.0 / S), n_actions=A)
+    V = policy_iteration(coarsest, reward=R).values
+    for i in range(len(levels) - 1, 0, -1):
+        _, P_i, R_i = levels[i - 1]
+        _, V, _ = _modified_policy_iteration(P_i, gamma, R_i, greedy_policy(R_i), V[levels[i][0]],
+                                             sweeps=30, max_rounds=200, rtol=1e-5)
+    return V[levels[0][0]]
 
 
 def policy_iteration(
@@ -411,6 +516,7 @@ def policy_iteration(
     warm_start="auto",
     max_iter: int = 1000,
     tol: Optional[float] = None,
+    coarse_to_fine: bool = True,
 ) -> PlanningResult:
     """Howard's policy iteration with exact evaluation by sparse LU.
 
@@ -486,49 +592,70 @@ def policy_iteration(
     else:
         raise ValueError(f"warm_start must be 'auto', None or a non-negative int, got {warm_start!r}")
     if rounds and mdp.gamma > 0:
+        V0 = None
         if initial_values is None:
-            V0 = np.zeros(S)
+            if coarse_to_fine and mdp.coordinates is not None and S > 4 * _COARSEST:
+                V0 = _coarse_to_fine_values(mdp.P, mdp.gamma, R, mdp.coordinates)
+            if V0 is None:
+                V0 = np.zeros(S)
         else:
             V0 = np.asarray(initial_values, dtype=float)
             if V0.shape != (S,) or not np.all(np.isfinite(V0)):
                 raise ValueError(f"initial_values must be a finite array of shape ({S},)")
-        pi, _, _ = _modified_policy_iteration(mdp, R, pi, V0, sweeps=30, max_rounds=rounds, rtol=1e-5)
-    # Reusing the last LU as a GMRES preconditioner (PolicyEvaluator(base=...)) was measured
-    # and lost: at 512^2 a step that changes 9 states needs 14 preconditioned iterations, 1.7 s
-    # CPU against 2.0 s for a fresh LU, and a miss costs both (benchmarks/README.md).
+        pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds, rtol=1e-5)
+        # Hand over the tie-broken greedy policy, so that the final tie-break changes few states.
+        pi = greedy_policy(_backup(mdp, R, V_w))
     history = []
     rows = np.arange(S)
     ev: Optional[PolicyEvaluator] = None
+    base: Optional[PolicyEvaluator] = None  # the last evaluator that holds a factorisation
     V = None
     n_fact = n_kry = 0
+
+    def evaluate(policy, V_prev):
+        # A policy within a few states of the factorised one is solved by GMRES preconditioned with
+        # that LU (rank-k change: about k iterations); anything else gets its own LU.
+        nonlocal base, n_fact, n_kry
+        if base is not None and np.count_nonzero(policy != base.actions) <= _KRYLOV_STATES:
+            e = PolicyEvaluator(mdp, policy, base=base)
+            v = e.values(R, guess=V_prev)
+        else:
+            base = None  # release the old factorisation first (hundreds of MiB at 512^2)
+            e = PolicyEvaluator(mdp, policy)
+            v = e.values(R)
+        if e._lu is not None:
+            base = e
+        n_fact, n_kry = n_fact + e.n_factorizations, n_kry + e.n_krylov
+        return e, v
+
     for it in range(1, max_iter + 1):
-        ev = None  # release the previous factorisation before the next one (hundreds of MiB at 512^2)
-        ev = PolicyEvaluator(mdp, pi)
-        V = ev.values(R)
-        n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
+        ev = None
+        ev, V = evaluate(pi, V)
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
         best = Q.max(axis=1)
-        tie = _tie_tol(Q) if tol is None else tol
-        improve = best > current + tie
+        threshold = _improve_tol(Q) if tol is None else tol
+        improve = best > current + threshold
         n_changed = int(improve.sum())
         history.append(float(n_changed))
+        greedy = greedy_policy(Q)
         if n_changed == 0:
-            final = greedy_policy(Q)
-            if not np.array_equal(final, pi):
-                # The tie-broken policy is optimal too (to round-off); evaluate it
+            if not np.array_equal(greedy, pi):
+                # The tie-broken policy is optimal too (to the tolerance); evaluate it
                 # so that values, Q and the evaluator all describe the returned policy.
                 ev = None
-                ev = PolicyEvaluator(mdp, final)
-                V = ev.values(R)
-                n_fact, n_kry = n_fact + ev.n_factorizations, n_kry + ev.n_krylov
+                ev, V = evaluate(greedy, V)
                 Q = _backup(mdp, R, V)
-            res = PlanningResult(V, Q, final, it, history, evaluator=ev)
+            res = PlanningResult(V, Q, greedy, it, history, evaluator=ev)
             res.n_factorizations, res.n_krylov = n_fact, n_kry
             res.bellman_residual = float(np.max(Q.max(axis=1) - V))
             res.value_error_bound = (max(res.bellman_residual, 0.0) + ev.value_error_bound) / (1.0 - mdp.gamma)
             return res
-        pi = np.where(improve, np.argmax(Q, axis=1), pi)
+        # Switch to the tie-broken greedy action, so that the final tie-break changes few states.
+        proposal = np.where(improve, greedy, pi)
+        if n_changed <= _KRYLOV_STATES and S >= 1024:
+            proposal = _propagate_switches(mdp.P, mdp.gamma, R, proposal, V, threshold)
+        pi = proposal
     raise ConvergenceError(f"policy_iteration did not converge in max_iter={max_iter} steps")
 
 

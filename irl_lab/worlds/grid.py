@@ -479,7 +479,7 @@ def gridworld(
     goal_s = _state_arg(goal, "goal")
 
     P = grid_transitions(cell_state, state_cell, absorbing_s, n_actions, slip)
-    mdp = MDP(P, phi, gamma, p0, n_actions=n_actions)
+    mdp = MDP(P, phi, gamma, p0, n_actions=n_actions, coordinates=state_cell)
     return GridWorld(
         mdp=mdp,
         shape=shape,
