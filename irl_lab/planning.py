@@ -49,7 +49,11 @@ class PlanningResult:
     q_values : ndarray (S, A)
         ``Q*``.
     policy : ndarray (S,) of int
-        A greedy policy for ``q_values``; ties go to the lowest action index.
+        A greedy policy for ``q_values``; ties (within ``1e-9 max|Q|``) go to
+        the lowest action index. Policy iteration takes it greedy in the ``Q`` of
+        the last policy it evaluated before this one, so each of its actions
+        is within ``tol`` (default ``1e-8 max|Q|``) of the best in
+        ``q_values``.
     n_iter : int
         Sweeps (value iteration) or improvement steps (policy iteration).
     history : list of float
@@ -518,22 +522,34 @@ def policy_iteration(
     tol: Optional[float] = None,
     coarse_to_fine: bool = True,
 ) -> PlanningResult:
-    """Howard's policy iteration with exact evaluation by sparse LU.
+    """Howard's policy iteration with exact, certified evaluation.
 
     Each step solves ``(I - gamma P_pi) V = r_pi`` and switches a state's
-    action only when another action is better by more than a round-off
-    tolerance, which guarantees termination. The returned policy is then the
-    greedy policy of the final ``Q`` with ties to the lowest action index,
-    identical to what :func:`value_iteration` returns on the same problem.
+    action only when another action is better by more than ``tol``, which
+    guarantees termination. The returned policy is then the greedy policy of
+    the final ``Q`` with ties (within ``1e-9 max|Q|``) to the lowest action
+    index, evaluated again if that changed it, as :func:`value_iteration`
+    breaks ties.
 
-    On large MDPs each LU factorisation costs far more than a sparse
-    matrix-vector product, and Howard's iteration count grows with the grid's
-    diameter (about 60 steps on a 256x256 Abbeel-Ng world). So the exact
-    iteration is started from the policy that a short run of *modified*
-    policy iteration (Puterman 1994, sec. 6.5) reaches with matrix-vector
-    products alone; the exact steps then only certify and polish it, usually
-    in one or two factorisations. The warm-up changes the cost, never the
-    answer: termination is always decided by exact evaluation.
+    Large MDPs (``warm_start="auto"`` and ``S >= 1024``) are solved with the
+    same exact steps but far fewer factorisations (benchmarks/README.md):
+
+    1. *Coarse to fine.* When the MDP has :attr:`~irl_lab.MDP.coordinates`
+       (every gridworld does) and more than 16,384 states, ``2 x 2`` blocks of
+       cells are lumped into one state (averaged transitions and rewards)
+       until at most 4,096 remain; that MDP is solved exactly and its values,
+       copied to the members of each block, start the next finer level.
+    2. *Warm-up.* Modified policy iteration (Puterman 1994, sec. 6.5),
+       matrix-vector products only, until its Bellman residual is below
+       ``1e-5 max|V|``; it hands over its tie-broken greedy policy.
+    3. *Exact steps.* A sparse LU of ``I - gamma P_pi``. A step that changes
+       few states (at most 64) is followed by cheap sweeps that follow the
+       chain of improvements it starts (from exact values modified policy
+       iteration only raises values), and a policy within 64 states of the
+       factorised one is solved by GMRES preconditioned with that LU.
+
+    None of this changes the answer: termination and the certificate are
+    always decided by exact evaluation.
 
     Parameters
     ----------
@@ -542,11 +558,13 @@ def policy_iteration(
         Warm start, e.g. the previous iteration's policy inside an IRL loop
         where successive rewards differ little. Default: greedy in ``r``.
     initial_values : ndarray (S,), optional
-        Starting values for the warm-up (e.g. the previous ``values``).
+        Starting values for the warm-up (e.g. the previous ``values``); they
+        replace the coarse-to-fine start.
     warm_start : "auto", int or None
         Cap on modified-policy-iteration rounds before the exact steps.
         ``"auto"`` uses 200 rounds when ``S >= 1024`` and none below, where a
-        factorisation is cheap; ``0`` or ``None`` gives textbook Howard PI.
+        factorisation is cheap; ``0`` or ``None`` gives textbook Howard PI
+        (no warm-up, no coarse-to-fine start, no chain sweeps).
     max_iter : int
         Cap on exact improvement steps.
     tol : float, optional
@@ -554,18 +572,21 @@ def policy_iteration(
         than ``tol`` (absolute); the iteration stops when none is, i.e. when
         the exact Bellman residual of the evaluated policy is at most ``tol``,
         which certifies ``||V* - V^pi||_inf <= tol / (1 - gamma)``. Default
-        ``1e-9 max|Q|``, the tie resolution of :func:`greedy_policy`. On large
-        grid worlds near-tied staircase routes form chains that Howard's
-        iteration flips a few states per exact step (52 steps on
-        ``abbeel_ng(512, 64, rng=default_rng(2))``); a looser ``tol`` such as
-        ``1e-8 max|r| / (1 - gamma)`` ends them (see benchmarks/README.md).
+        ``1e-8 max|Q|``, ten times the tie resolution of
+        :func:`greedy_policy`: at the tie resolution itself, near-tied
+        staircase routes on large grids form chains that exact steps advance
+        a few states at a time (52 factorisations on
+        ``abbeel_ng(512, 64, rng=default_rng(2))``).
+    coarse_to_fine : bool
+        Use step 1 when it applies (default True).
 
     Returns
     -------
     PlanningResult
         ``n_iter`` counts exact steps; ``history`` holds the number of states
-        changed at each; ``evaluator`` holds the factorisation of the final
-        policy, which :func:`irl_lab.occupancy.occupancy_measure` can reuse.
+        changed at each; ``evaluator`` holds the evaluation of the returned
+        policy, which :func:`irl_lab.occupancy.occupancy_measure` reuses;
+        ``bellman_residual`` and ``value_error_bound`` certify it.
     """
     R = state_action_reward(mdp, theta=theta, reward=reward)
     S = mdp.n_states
@@ -614,9 +635,10 @@ def policy_iteration(
 
     def evaluate(policy, V_prev):
         # A policy within a few states of the factorised one is solved by GMRES preconditioned with
-        # that LU (rank-k change: about k iterations); anything else gets its own LU.
+        # that LU (rank-k change: about k iterations); anything else, and every small MDP, where an
+        # LU costs less than GMRES's bookkeeping, gets its own LU.
         nonlocal base, n_fact, n_kry
-        if base is not None and np.count_nonzero(policy != base.actions) <= _KRYLOV_STATES:
+        if base is not None and S >= 1024 and np.count_nonzero(policy != base.actions) <= _KRYLOV_STATES:
             e = PolicyEvaluator(mdp, policy, base=base)
             v = e.values(R, guess=V_prev)
         else:
@@ -653,7 +675,7 @@ def policy_iteration(
             return res
         # Switch to the tie-broken greedy action, so that the final tie-break changes few states.
         proposal = np.where(improve, greedy, pi)
-        if n_changed <= _KRYLOV_STATES and S >= 1024:
+        if rounds and n_changed <= _KRYLOV_STATES:
             proposal = _propagate_switches(mdp.P, mdp.gamma, R, proposal, V, threshold)
         pi = proposal
     raise ConvergenceError(f"policy_iteration did not converge in max_iter={max_iter} steps")

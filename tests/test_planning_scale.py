@@ -1,0 +1,174 @@
+"""The large-MDP machinery of policy_iteration (issue 9), checked against the plain algorithm.
+
+Coarse-to-fine starts, chain sweeps between exact steps and Krylov reuse of an LU change the cost
+of policy iteration, never its answer: every test compares with textbook Howard PI
+(``warm_start=None``) or with a dense computation, on grids small enough to run in milliseconds
+(the recursion's size thresholds are lowered where needed).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from irl_lab import MDP, PolicyEvaluator, policy_iteration, state_action_reward
+from irl_lab import planning
+from irl_lab.worlds import abbeel_ng, gridworld
+
+from tests.reference import dense_policy_values
+
+
+def _random_grid(rng: np.random.Generator, rows: int, cols: int, slip: float, gamma: float, walls: int):
+    cells = [(int(r), int(c)) for r, c in zip(rng.integers(0, rows, walls), rng.integers(0, cols, walls))]
+    cells = sorted(set(cells))[: max(0, rows * cols - 2)]
+    k = 3
+    phi = rng.random((rows, cols, k))
+    world = gridworld(rows, cols, phi, slip=slip, walls=cells, gamma=gamma)
+    theta = rng.normal(size=k)
+    return world, theta
+
+
+def test_gridworlds_carry_their_cells_as_coordinates():
+    world = gridworld(3, 4, walls=[(1, 1)])
+    np.testing.assert_array_equal(world.mdp.coordinates, world.state_cell)
+    assert not world.mdp.coordinates.flags.writeable
+
+
+def test_mdp_coordinates_are_validated():
+    T = np.full((2, 1, 2), 0.5)
+    phi = np.eye(2)
+    with pytest.raises(ValueError, match=r"coordinates must have shape \(2, d\)"):
+        MDP(T, phi, 0.9, [0.5, 0.5], coordinates=np.zeros((3, 2), dtype=int))
+    with pytest.raises(ValueError, match="coordinates must be integers"):
+        MDP(T, phi, 0.9, [0.5, 0.5], coordinates=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"negative entry at state 1: \[0, -1\]"):
+        MDP(T, phi, 0.9, [0.5, 0.5], coordinates=np.array([[0, 0], [0, -1]]))
+    assert MDP(T, phi, 0.9, [0.5, 0.5]).coordinates is None
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 9), cols=st.integers(1, 9),
+       n_actions=st.sampled_from([4, 5]))
+def test_lumping_averages_the_member_rows(seed, rows, cols, n_actions):
+    """Dense reference: P_c(b'|b, a) = mean over s in b of sum over s' in b' of P(s'|s, a)."""
+    rng = np.random.default_rng(seed)
+    walls = [(int(r), int(c)) for r, c in zip(rng.integers(0, rows, 3), rng.integers(0, cols, 3))]
+    walls = sorted(set(walls))[: rows * cols - 1]
+    world = gridworld(rows, cols, rng.random((rows, cols, 2)), n_actions=n_actions, slip=0.3, walls=walls)
+    mdp = world.mdp
+    R = rng.normal(size=(mdp.n_states, n_actions))
+    Pc, Rc, cc, label = planning._aggregate(mdp.P, R, mdp.coordinates)
+    n = Rc.shape[0]
+    # Each block is the set of states whose cells share (row // 2, col // 2), and cc names it.
+    np.testing.assert_array_equal(cc[label], mdp.coordinates // 2)
+    assert len({tuple(x) for x in cc}) == n
+    T = mdp.dense_transitions()
+    ref_P = np.zeros((n, n_actions, n))
+    ref_R = np.zeros((n, n_actions))
+    for b in range(n):
+        members = np.flatnonzero(label == b)
+        ref_R[b] = R[members].mean(axis=0)
+        for b2 in range(n):
+            ref_P[b, :, b2] = T[np.ix_(members, np.arange(n_actions), np.flatnonzero(label == b2))].sum(axis=2).mean(axis=0)
+    np.testing.assert_allclose(Pc.toarray().reshape(n, n_actions, n), ref_P, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Rc, ref_R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(Pc.sum(axis=1)).ravel(), 1.0, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(6, 24), cols=st.integers(6, 24),
+       slip=st.sampled_from([0.0, 0.1, 0.3]), gamma=st.sampled_from([0.5, 0.9, 0.99]))
+def test_coarse_to_fine_start_never_changes_the_answer(seed, rows, cols, slip, gamma):
+    """With the coarsest level lowered to 8 states, small grids go through two or more lumpings;
+    the policy must be that of textbook Howard PI and the values that policy's values."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(planning, "_COARSEST", 8)
+        _check_coarse_to_fine(seed, rows, cols, slip, gamma)
+
+
+def _check_coarse_to_fine(seed, rows, cols, slip, gamma):
+    rng = np.random.default_rng(seed)
+    world, theta = _random_grid(rng, rows, cols, slip, gamma, walls=rng.integers(0, 6))
+    mdp = world.mdp
+    V_c2f = planning._coarse_to_fine_values(mdp.P, mdp.gamma, state_action_reward(mdp, theta=theta), mdp.coordinates)
+    assert V_c2f is not None and V_c2f.shape == (mdp.n_states,) and np.all(np.isfinite(V_c2f))
+    exact = policy_iteration(mdp, theta=theta, warm_start=None)
+    fast = policy_iteration(mdp, theta=theta, warm_start=200)
+    plain = policy_iteration(mdp, theta=theta, warm_start=200, coarse_to_fine=False)
+    R = state_action_reward(mdp, theta=theta)
+    eps = 1e-11 * float(np.abs(R).max()) / (1 - gamma)
+    for res in (fast, plain):
+        np.testing.assert_array_equal(res.policy, exact.policy)
+        np.testing.assert_allclose(res.values, exact.values, rtol=0, atol=eps)
+        V_pol = dense_policy_values(mdp.dense_transitions(), R, res.policy, gamma)
+        np.testing.assert_allclose(res.values, V_pol, rtol=0, atol=eps)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(2, 10), cols=st.integers(2, 10),
+       gamma=st.sampled_from([0.9, 0.99]), sweeps=st.sampled_from([1, 5]))
+def test_chain_sweeps_never_lower_the_values(seed, rows, cols, gamma, sweeps):
+    """From exact values, modified policy iteration only raises values (Puterman Thm 6.5.5), so the
+    proposal of _propagate_switches is at least as good as the policy it starts from, state by state."""
+    rng = np.random.default_rng(seed)
+    world, theta = _random_grid(rng, rows, cols, 0.3, gamma, walls=2)
+    mdp = world.mdp
+    R = state_action_reward(mdp, theta=theta)
+    T = mdp.dense_transitions()
+    pi = rng.integers(0, mdp.n_actions, mdp.n_states)
+    V = dense_policy_values(T, R, pi, gamma)
+    threshold = 1e-8 * float(np.abs(R).max()) / (1 - gamma)
+    proposal = planning._propagate_switches(mdp.P, gamma, R, pi, V, threshold, sweeps=sweeps)
+    V_new = dense_policy_values(T, R, proposal, gamma)
+    assert np.all(V_new >= V - 1e-10 * float(np.abs(R).max()) / (1 - gamma))
+
+
+def test_krylov_steps_give_the_lu_answer():
+    """A 40 x 40 grid (1,600 states, where Krylov reuse is on): start exact policy iteration from the
+    optimal policy with 12 states perturbed, so the first LU is followed by steps within 64 states of
+    it. The GMRES-evaluated steps must land on the same policy and values as textbook Howard PI."""
+    rng = np.random.default_rng(3)
+    world, theta = _random_grid(rng, 40, 40, 0.3, 0.99, walls=30)
+    mdp = world.mdp
+    exact = policy_iteration(mdp, theta=theta, warm_start=None)
+    start = exact.policy.copy()
+    flip = rng.choice(mdp.n_states, 12, replace=False)
+    start[flip] = (start[flip] + 1) % mdp.n_actions
+    res = policy_iteration(mdp, theta=theta, initial_policy=start, warm_start=None)
+    assert res.n_krylov > 0, "the Krylov path was not taken"
+    assert res.n_factorizations < res.n_iter + 1
+    np.testing.assert_array_equal(res.policy, exact.policy)
+    R = state_action_reward(mdp, theta=theta)
+    eps = 1e-11 * float(np.abs(R).max()) / (1 - mdp.gamma)
+    np.testing.assert_allclose(res.values, exact.values, rtol=0, atol=eps)
+    # The evaluator returned is that of the returned policy, also for the occupancy solve.
+    d_ref = PolicyEvaluator(mdp, res.policy).state_occupancy()
+    np.testing.assert_allclose(res.evaluator.state_occupancy(), d_ref, rtol=0, atol=1e-10)
+    assert res.evaluator.occupancy_error_bound <= 1e-9
+
+
+def test_large_world_is_certified():
+    """A 160 x 160 Abbeel-Ng world (25,600 states) takes the whole fast path (two lumpings, warm-up,
+    exact steps); its certificate must hold when recomputed independently from one backup, its values
+    must be those of textbook Howard PI to the certified bound, and theta . mu = p0 . V."""
+    from irl_lab import feature_expectations
+
+    world = abbeel_ng(160, 20, rng=np.random.default_rng(5))
+    mdp, theta = world.mdp, world.theta
+    res = policy_iteration(mdp, theta=theta)
+    R = state_action_reward(mdp, theta=theta)
+    Q = R + mdp.gamma * (mdp.P @ res.values).reshape(mdp.n_states, mdp.n_actions)
+    residual = float(np.max(Q.max(axis=1) - res.values))
+    assert residual <= 1e-8 * float(np.abs(Q).max()) + 1e-12
+    assert abs(residual - res.bellman_residual) <= 1e-12 * float(np.abs(Q).max())
+    # Every action is within the improvement threshold of the best under the policy's own values.
+    chosen = Q[np.arange(mdp.n_states), res.policy]
+    assert np.all(chosen >= Q.max(axis=1) - 1e-8 * float(np.abs(Q).max()))
+    # Independently: textbook Howard PI (no lumping, warm-up or chain sweeps) reaches the same values.
+    howard = policy_iteration(mdp, theta=theta, warm_start=None)
+    bound = 1e-8 * float(np.abs(Q).max()) / (1 - mdp.gamma)
+    np.testing.assert_allclose(res.values, howard.values, rtol=0, atol=bound)
+    assert res.value_error_bound <= bound
+    mu = feature_expectations(mdp, res.policy, evaluator=res.evaluator)
+    assert abs(float(theta @ mu) - float(mdp.initial @ res.values)) <= 1e-9 * float(np.abs(res.values).max())
