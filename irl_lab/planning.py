@@ -52,8 +52,7 @@ class PlanningResult:
         A greedy policy for ``q_values``; ties (within ``1e-9 max|Q|``) go to
         the lowest action index. Policy iteration takes it greedy in the ``Q`` of
         the last policy it evaluated before this one, so each of its actions
-        is within ``tol`` (default ``1e-8 max|Q|``) of the best in
-        ``q_values``.
+        is within ``tol`` of the best in ``q_values``.
     n_iter : int
         Sweeps (value iteration) or improvement steps (policy iteration).
     history : list of float
@@ -571,12 +570,12 @@ def policy_iteration(
         A state switches action only when another action is better by more
         than ``tol`` (absolute); the iteration stops when none is, i.e. when
         the exact Bellman residual of the evaluated policy is at most ``tol``,
-        which certifies ``||V* - V^pi||_inf <= tol / (1 - gamma)``. Default
-        ``1e-8 max|Q|``, ten times the tie resolution of
-        :func:`greedy_policy`: at the tie resolution itself, near-tied
-        staircase routes on large grids form chains that exact steps advance
-        a few states at a time (52 factorisations on
-        ``abbeel_ng(512, 64, rng=default_rng(2))``).
+        which certifies ``||V* - V^pi||_inf <= tol / (1 - gamma)``. Default:
+        ``1e-9 max|Q|``, the tie resolution of :func:`greedy_policy`, for
+        textbook Howard PI; ``1e-8 max|Q|`` when the warm-up runs, because at
+        the tie resolution near-tied staircase routes on large grids form
+        chains that exact steps advance a few states at a time (52
+        factorisations on ``abbeel_ng(512, 64, rng=default_rng(2))``).
     coarse_to_fine : bool
         Use step 1 when it applies (default True).
 
@@ -656,7 +655,7 @@ def policy_iteration(
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
         best = Q.max(axis=1)
-        threshold = _improve_tol(Q) if tol is None else tol
+        threshold = tol if tol is not None else (_improve_tol(Q) if rounds else _tie_tol(Q))
         improve = best > current + threshold
         n_changed = int(improve.sum())
         history.append(float(n_changed))
