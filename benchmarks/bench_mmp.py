@@ -13,7 +13,8 @@ gamma = 0.99), with the exact QP (Clarabel) and with the subgradient method
 * seconds per loss-augmented plan (warm-started policy iteration + eta),
 * seconds for the QP, and the subgradient method's relative objective gap
   (c_sub - c_qp) / c_qp of the best iterate after 100, 300 and 1000 steps
-  (300 and no QP at 128 x 128) and its milliseconds per step,
+  (no QP at 128 x 128: there the gaps are measured against the cutting plane's
+  certified lower bound) and its milliseconds per step,
 * the relative route-cost gap on 3 held-out maps of the same size
   (cost of the route planned with learned theta vs the optimal route), and
   that of shortest-path routing (uniform step cost) as a baseline.
@@ -117,11 +118,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="sizes 16 and 32 only")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sizes", type=int, nargs="+", help="only these of 16 32 64 128")
+    ap.add_argument("--steps-128", type=int, default=1000, choices=(100, 300, 1000),
+                    help="subgradient steps at 128x128 (default 1000: about 5 CPU min per lam)")
     args = ap.parse_args(argv)
     # (size, run the QP, subgradient steps): fewer steps on the big maps to bound the run time.
     sizes = [(16, True, 1000), (32, True, 1000)]
     if not args.quick:
-        sizes += [(64, True, 1000), (128, False, 300)]
+        sizes += [(64, True, 1000), (128, False, args.steps_128)]
     if args.sizes:
         sizes = [s for s in sizes if s[0] in args.sizes]
     rows = []

@@ -60,7 +60,7 @@ def run_one(size: int, seed: int, macro: int, tol_rel: float) -> dict:
         "size": size, "seed": seed, "macro": macro, "states": mdp.n_states, "features": mdp.n_features,
         "build_s": build, "plan_s": t_plan, "plan_cpu_s": c_plan, "wall_s": wall, "cpu_s": cpu,
         "exact_steps": res.n_iter, "evaluations": res.n_factorizations + ev.n_factorizations - lu_before,
-        "krylov": res.n_krylov + ev.n_krylov,
+        "base_solves": res.n_base_solves + ev.n_base_solves,
         "bellman_residual": bellman, "max_abs_V": float(np.max(np.abs(res.values))),
         "mu_tol": float(ev.occupancy_error_bound) * float(abs(mdp.features).max()),
         "value_error_bound": res.value_error_bound, "tol_rel": tol_rel, "identity_gap": identity, "peak_mib": peak_mib,
@@ -110,7 +110,7 @@ def main() -> None:
             rec["load"] = _load()
             recs.append(rec)
             print(f"  {n}x{n} seed {seed}: wall {rec['wall_s']:.2f} s, cpu {rec['cpu_s']:.2f} s, "
-                  f"LUs {rec['evaluations']}, GMRES its {rec['krylov']}, exact steps {rec['exact_steps']}, peak {rec['peak_mib']:.0f} MiB, load {rec['load']}",
+                  f"LUs {rec['evaluations']}, LU-update solves {rec['base_solves']}, exact steps {rec['exact_steps']}, peak {rec['peak_mib']:.0f} MiB, load {rec['load']}",
                   flush=True)
             if args.json:
                 with open(args.json, "a") as fh:
@@ -118,7 +118,7 @@ def main() -> None:
         summary.append((n, macro, seeds, recs, load_before, _load()))
 
     print("\n| grid | states | k | seeds | plan + exact mu, wall s: median / worst (seed) | CPU s: median / worst "
-          "| LU factorisations: median / max | GMRES its: max | max Bellman residual / max abs V | max mu error bound | "
+          "| LU factorisations: median / max | LU-update solves: max | max Bellman residual / max abs V | max mu error bound | "
           "peak RSS MiB (worst) | load before / after |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n, macro, seeds, recs, lb, la in summary:
@@ -130,7 +130,7 @@ def main() -> None:
         mutol = [r["mu_tol"] for r in recs if r["mu_tol"] is not None]
         print(f"| {n}x{n} | {recs[0]['states']:,} | {recs[0]['features']} | {len(seeds)} | "
               f"{np.median(wall):.2f} / {max(wall):.2f} ({worst}) | {np.median(cpu):.2f} / {max(cpu):.2f} | "
-              f"{np.median(ev):.0f} / {max(ev)} | {max(r['krylov'] for r in recs)} | {rel:.1e} | "
+              f"{np.median(ev):.0f} / {max(ev)} | {max(r.get('base_solves', 0) for r in recs)} | {rel:.1e} | "
               f"{(max(mutol) if mutol else float('nan')):.1e} | {max(r['peak_mib'] for r in recs):.0f} | "
               f"{lb.split(' / ')[0]} / {la.split(' / ')[0]} |")
     if len(summary) >= 2:

@@ -6,8 +6,9 @@ inside Maximum Margin Planning. The reward convention is that of
 ``Q^pi(s, a) = r(s, a) + gamma * sum_s' P(s'|s, a) V^pi(s')`` (eq. 1-3).
 
 Policy evaluation is exact: one sparse LU factorisation of ``I - gamma P_pi``
-(SuperLU through :func:`scipy.sparse.linalg.splu`), whose transpose solve also
-gives the occupancy measure (see :mod:`irl_lab.occupancy`).
+(SuperLU through :func:`scipy.sparse.linalg.splu`), or a low-rank update of
+another policy's LU, whose transpose solve also gives the occupancy measure
+(see :mod:`irl_lab.occupancy`); every solve is certified by its residual.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from ._validation import check_finite as _check_finite, check_int, check_number
@@ -52,7 +54,8 @@ class PlanningResult:
         A greedy policy for ``q_values``; ties (within ``1e-9 max|Q|``) go to
         the lowest action index. Policy iteration takes it greedy in the ``Q`` of
         the last policy it evaluated before this one, so each of its actions
-        is within ``tol`` of the best in ``q_values``.
+        is within ``tol`` of the best in ``q_values``; above 16,384 states it
+        may keep the ties of its warm-up instead (``canonical_ties``).
     n_iter : int
         Sweeps (value iteration) or improvement steps (policy iteration).
     history : list of float
@@ -67,9 +70,9 @@ class PlanningResult:
     value_error_bound : float
         Policy iteration: a bound on ``||V* - V||_inf``,
         ``(bellman_residual + ||V - V^pi||_inf) / (1 - gamma)``.
-    n_factorizations, n_krylov : int
-        Policy iteration: sparse LU factorisations and preconditioned GMRES
-        iterations spent.
+    n_factorizations, n_base_solves : int
+        Policy iteration: sparse LU factorisations, and solves with an
+        earlier LU spent on low-rank (Woodbury) updates of it.
     """
 
     values: np.ndarray
@@ -81,7 +84,7 @@ class PlanningResult:
     bellman_residual: float = float("nan")
     value_error_bound: float = float("nan")
     n_factorizations: int = 0
-    n_krylov: int = 0
+    n_base_solves: int = 0
 
 
 def _tie_tol(q: np.ndarray) -> float:
@@ -98,8 +101,8 @@ def _improve_tol(q: np.ndarray) -> float:
     return 1e-8 * float(np.max(np.abs(q))) if q.size else 0.0
 
 
-#: Policies within this many states of a factorised one are evaluated by preconditioned GMRES.
-_KRYLOV_STATES = 64
+#: Up to this many states the lowest-index tie-break is always applied, whatever it costs.
+_CANONICAL_TIES_STATES = 16384
 
 
 def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
@@ -123,12 +126,14 @@ class PolicyEvaluator:
     :meth:`state_occupancy` solves ``M^T d = p0`` (discounted state visitation),
     ``M = I - gamma P_pi``. By default ``M`` is factorised once (sparse LU).
     With ``base``, the evaluator of a policy that differs from ``policy`` in
-    few states, no new factorisation is made: GMRES preconditioned by the
-    base's LU solves the system (``M_base^{-1} M`` is the identity plus a
-    term of rank at most the number of changed states, so GMRES needs about
-    that many iterations; this is the Krylov form of a Woodbury update). If
-    GMRES misses the tolerance within its iteration cap, the evaluator
-    factorises ``M`` after all, so the answer never depends on the shortcut.
+    ``k <= MAX_RANK`` states, no new factorisation is made: ``M = M_base +
+    E Delta`` differs from the base's matrix in ``k`` rows, and the
+    Sherman-Morrison-Woodbury identity solves with the base's LU and a dense
+    ``k x k`` capacitance matrix ``C = I + Delta M_base^{-1} E`` (built once
+    with ``k`` solves; each later solve costs two). A policy that differs in
+    more states is factorised, as is any solve whose residual the update
+    cannot bring under the target, so the answer never depends on the
+    shortcut.
 
     Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
     (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
@@ -145,13 +150,15 @@ class PolicyEvaluator:
     policy : int ndarray (S,) or float ndarray (S, A)
     base : PolicyEvaluator, optional
         An evaluator of another policy of the same MDP whose factorisation
-        preconditions this one's solves.
+        this one's solves reuse.
     """
 
-    #: Relative residual at which the iterative (preconditioned) solves stop.
+    #: Relative residual at which the solves stop.
     RTOL = 1e-12
-    #: GMRES iterations before falling back to a factorisation.
-    MAX_KRYLOV = 20
+    #: Largest number of changed rows solved by a low-rank update of the base's LU. Building
+    #: ``C`` costs one solve per row; 24 solves take 1.7 s at 512^2 (a new LU: 2.0-2.4 s) and
+    #: 6.7 s at 1024^2 (a new LU: 10-13 s); benchmarks/README.md.
+    MAX_RANK = 24
 
     def __init__(self, mdp: MDP, policy, *, base: Optional["PolicyEvaluator"] = None):
         self.mdp = mdp
@@ -168,16 +175,53 @@ class PolicyEvaluator:
             P_pi = policy_matrix(pol) @ mdp.P
         self._M = (sp.identity(S, format="csr") - mdp.gamma * P_pi).tocsr()
         self.n_factorizations = 0
-        self.n_krylov = 0
+        #: Solves with the base's LU spent by the low-rank update (0 without ``base``).
+        self.n_base_solves = 0
+        #: Rank of the update from the base (None: this evaluator holds its own LU).
+        self.update_rank: Optional[int] = None
         self.value_error_bound = np.nan
         self.occupancy_error_bound = np.nan
+        self._lu = None
         if base is not None:
+            if not isinstance(base, PolicyEvaluator):
+                raise ValueError(f"base must be a PolicyEvaluator, got {type(base).__name__}")
             if base.mdp is not mdp:
                 raise ValueError("base was built for a different MDP than mdp")
-            self._lu = None
-            self._pre = base._pre
-        else:
-            self._factorize()
+            if self._setup_update(*base._factorised()):
+                return
+        self._factorize()
+
+    def _factorised(self) -> tuple:
+        """The LU this evaluator solves with and the matrix it factorises."""
+        if self._lu is not None:
+            return self._lu, self._M
+        return self._base_lu, self._base_M
+
+    def _setup_update(self, lu, M_base: sp.csr_matrix) -> bool:
+        """Prepare ``M = M_base + E Delta`` for Woodbury solves; False if the rank is too high."""
+        D = (self._M - M_base).tocsr()
+        D.eliminate_zeros()
+        rows = np.flatnonzero(np.diff(D.indptr))
+        k = rows.size
+        if k > self.MAX_RANK:
+            return False
+        S = self.mdp.n_states
+        delta = D[rows]
+        C = np.eye(k)
+        # Columns of M_base^{-1} E in small blocks: at 1024^2 one column is 8 MiB.
+        for j0 in range(0, k, 8):
+            j = np.arange(j0, min(j0 + 8, k))
+            E = np.zeros((S, j.size))
+            E[rows[j], np.arange(j.size)] = 1.0
+            C[:, j] += delta @ lu.solve(E)
+        self.n_base_solves += k
+        if k and not np.all(np.isfinite(C)):
+            return False
+        self._base_lu, self._base_M = lu, M_base
+        self._rows, self._delta = rows, delta
+        self._cap = sla.lu_factor(C, check_finite=False) if k else None
+        self.update_rank = int(k)
+        return True
 
     def _factorize(self) -> None:
         # I - gamma P_pi is strictly row diagonally dominant (1 - gamma p_ss >
@@ -190,45 +234,45 @@ class PolicyEvaluator:
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
         )
-        self._pre = self._lu
+        self.update_rank = None
         self.n_factorizations += 1
 
-    def _solve(self, b: np.ndarray, trans: bool, guess: Optional[np.ndarray]) -> tuple[np.ndarray, float]:
+    def _apply_update(self, b: np.ndarray, trans: bool) -> np.ndarray:
+        """Woodbury: ``M^{-1} b = x - M_b^{-1} E C^{-1} Delta x`` with ``x = M_b^{-1} b``; for ``M^T``,
+        ``z - M_b^{-T} Delta^T C^{-T} z[rows]`` with ``z = M_b^{-T} b`` (``E^T M_b^{-T} Delta^T = (C - I)^T``)."""
+        lu = self._base_lu
+        self.n_base_solves += 2
+        if self._cap is None:
+            self.n_base_solves -= 1
+            return lu.solve(b, trans="T" if trans else "N")
+        if trans:
+            z = lu.solve(b, trans="T")
+            y = sla.lu_solve(self._cap, z[self._rows], trans=1, check_finite=False)
+            return z - lu.solve(np.asarray(self._delta.T @ y).ravel(), trans="T")
+        x = lu.solve(b)
+        u = sla.lu_solve(self._cap, self._delta @ x, check_finite=False)
+        e = np.zeros_like(b)
+        e[self._rows] = u
+        return x - lu.solve(e)
+
+    def _solve(self, b: np.ndarray, trans: bool) -> tuple[np.ndarray, float]:
         """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm for trans)."""
         M = self._M.T.tocsr() if trans else self._M
         norm = (lambda r: float(np.sum(np.abs(r)))) if trans else (lambda r: float(np.max(np.abs(r), initial=0.0)))
         # Relative to the solution's scale max|b| / (1 - gamma): a backward-stable LU solve leaves a
         # residual of about 1e-16 ||M|| ||x||, so a target relative to ||b|| alone could be unreachable.
         target = self.RTOL * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
-        flag = "T" if trans else "N"
         if self._lu is None:
-            pre = self._pre
-            op = spla.LinearOperator(M.shape, matvec=lambda v: pre.solve(np.asarray(v, dtype=float).ravel(), trans=flag),
-                                     dtype=float)
-            x0 = pre.solve(b, trans=flag) if guess is None else np.asarray(guess, dtype=float)
-            its = [0]
-
-            def count(_):
-                its[0] += 1
-
-            # gmres bounds the 2-norm; ||r||_1 <= sqrt(S) ||r||_2 and ||r||_inf <= ||r||_2.
-            atol = target / (np.sqrt(b.size) if trans else 1.0)
-            x = x0
-            # scipy's GMRES stops on the preconditioned residual; restart from x until the true
-            # residual meets the target or the iteration budget is spent.
-            while its[0] < self.MAX_KRYLOV:
-                before = its[0]
-                x, _ = spla.gmres(M, b, x0=x, M=op, rtol=0.0, atol=atol, restart=self.MAX_KRYLOV - its[0],
-                                  maxiter=1, callback=count, callback_type="pr_norm")
+            x = self._apply_update(b, trans)
+            res = norm(b - M @ x)
+            if res > target:
+                x = x + self._apply_update(b - M @ x, trans)
                 res = norm(b - M @ x)
-                if res <= target:
-                    self.n_krylov += its[0]
-                    return x, res
-                atol *= 0.1
-                if its[0] == before:
-                    break
-            self.n_krylov += its[0]
+            if res <= target:
+                return x, res
+            # An ill-conditioned capacitance matrix: factorise after all.
             self._factorize()
+        flag = "T" if trans else "N"
         x = self._lu.solve(b, trans=flag)
         res = norm(b - M @ x)
         if res > target:
@@ -243,15 +287,13 @@ class PolicyEvaluator:
             return R[np.arange(R.shape[0]), self.actions]
         return np.einsum("sa,sa->s", self.pi, R)
 
-    def values(self, R: np.ndarray, *, guess: Optional[np.ndarray] = None) -> np.ndarray:
+    def values(self, R: np.ndarray) -> np.ndarray:
         """``V^pi = (I - gamma P_pi)^{-1} r_pi`` for an (S, A) reward (eq. 3).
 
-        ``guess`` (S,) starts the iterative solve of an evaluator with a
-        ``base`` (e.g. the previous policy's values); it is ignored otherwise.
         Sets :attr:`value_error_bound`, a bound on ``||V - V^pi||_inf``.
         """
         b = np.ascontiguousarray(self.reward_vector(R), dtype=float)
-        V, res = self._solve(b, False, guess)
+        V, res = self._solve(b, False)
         self.value_error_bound = res / (1.0 - self.mdp.gamma)
         return V
 
@@ -261,7 +303,7 @@ class PolicyEvaluator:
         Sets :attr:`occupancy_error_bound`, a bound on ``||d - d^pi||_1``.
         """
         b = self.mdp.initial if p0 is None else p0
-        d, res = self._solve(np.ascontiguousarray(b, dtype=float), True, None)
+        d, res = self._solve(np.ascontiguousarray(b, dtype=float), True)
         self.occupancy_error_bound = res / (1.0 - self.mdp.gamma)
         # Round-off can leave -1e-17 where the exact value is 0.
         np.maximum(d, 0.0, out=d)
@@ -520,6 +562,7 @@ def policy_iteration(
     max_iter: int = 1000,
     tol: Optional[float] = None,
     coarse_to_fine: bool = True,
+    canonical_ties: Optional[bool] = None,
 ) -> PlanningResult:
     """Howard's policy iteration with exact, certified evaluation.
 
@@ -541,11 +584,11 @@ def policy_iteration(
     2. *Warm-up.* Modified policy iteration (Puterman 1994, sec. 6.5),
        matrix-vector products only, until its Bellman residual is below
        ``1e-5 max|V|``; it hands over its tie-broken greedy policy.
-    3. *Exact steps.* A sparse LU of ``I - gamma P_pi``. A step that changes
-       few states (at most 64) is followed by cheap sweeps that follow the
-       chain of improvements it starts (from exact values modified policy
-       iteration only raises values), and a policy within 64 states of the
-       factorised one is solved by GMRES preconditioned with that LU.
+    3. *Exact steps.* A sparse LU of ``I - gamma P_pi``. Every step is
+       followed by cheap sweeps that follow the chain of improvements it
+       starts (from exact values modified policy iteration only raises
+       values), and a policy within 24 states of the factorised one is
+       solved by a low-rank (Woodbury) update of that LU.
 
     None of this changes the answer: termination and the certificate are
     always decided by exact evaluation.
@@ -578,6 +621,18 @@ def policy_iteration(
         factorisations on ``abbeel_ng(512, 64, rng=default_rng(2))``).
     coarse_to_fine : bool
         Use step 1 when it applies (default True).
+    canonical_ties : bool, optional
+        Whether the returned policy must be the lowest-index tie-break of the
+        final ``Q``. ``True``: always, at the price of one more factorisation
+        when the tie-break changes many states. ``False``: never; the last
+        exactly evaluated policy is returned. Default: always up to 16,384
+        states (128 x 128), where a factorisation is cheap; above, only when
+        the tie-break changes at most ``PolicyEvaluator.MAX_RANK`` = 24 states
+        (a low-rank update of the existing LU), because on large grids it changes 1,000-2,000
+        near-tied states and would cost a second LU (2 s at 512 x 512, 13 s at
+        1024 x 1024). Either way the certificate is the same: every action of
+        the returned policy is within ``tol`` of the best, and ``values``,
+        ``q_values`` and ``evaluator`` describe the returned policy exactly.
 
     Returns
     -------
@@ -590,6 +645,8 @@ def policy_iteration(
     R = state_action_reward(mdp, theta=theta, reward=reward)
     S = mdp.n_states
     max_iter = check_int(max_iter, "max_iter", 1)
+    if canonical_ties is not None and not isinstance(canonical_ties, (bool, np.bool_)):
+        raise ValueError(f"canonical_ties must be True, False or None, got {canonical_ties!r}")
     if tol is not None:
         try:
             tol = float(tol)
@@ -630,28 +687,30 @@ def policy_iteration(
     ev: Optional[PolicyEvaluator] = None
     base: Optional[PolicyEvaluator] = None  # the last evaluator that holds a factorisation
     V = None
-    n_fact = n_kry = 0
+    n_fact = n_solves = 0
 
-    def evaluate(policy, V_prev):
-        # A policy within a few states of the factorised one is solved by GMRES preconditioned with
-        # that LU (rank-k change: about k iterations); anything else, and every small MDP, where an
-        # LU costs less than GMRES's bookkeeping, gets its own LU.
-        nonlocal base, n_fact, n_kry
-        if base is not None and S >= 1024 and np.count_nonzero(policy != base.actions) <= _KRYLOV_STATES:
+    def near_base(policy) -> bool:
+        return (base is not None and S >= 1024
+                and np.count_nonzero(policy != base.actions) <= PolicyEvaluator.MAX_RANK)
+
+    def evaluate(policy):
+        # A policy within a few states of the factorised one is solved by a low-rank update of that
+        # LU; anything else, and every small MDP, where an LU is cheap, gets its own LU.
+        nonlocal base, n_fact, n_solves
+        if near_base(policy):
             e = PolicyEvaluator(mdp, policy, base=base)
-            v = e.values(R, guess=V_prev)
         else:
             base = None  # release the old factorisation first (hundreds of MiB at 512^2)
             e = PolicyEvaluator(mdp, policy)
-            v = e.values(R)
+        v = e.values(R)
         if e._lu is not None:
             base = e
-        n_fact, n_kry = n_fact + e.n_factorizations, n_kry + e.n_krylov
+        n_fact, n_solves = n_fact + e.n_factorizations, n_solves + e.n_base_solves
         return e, v
 
     for it in range(1, max_iter + 1):
         ev = None
-        ev, V = evaluate(pi, V)
+        ev, V = evaluate(pi)
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
         best = Q.max(axis=1)
@@ -662,19 +721,22 @@ def policy_iteration(
         greedy = greedy_policy(Q)
         if n_changed == 0:
             if not np.array_equal(greedy, pi):
-                # The tie-broken policy is optimal too (to the tolerance); evaluate it
-                # so that values, Q and the evaluator all describe the returned policy.
-                ev = None
-                ev, V = evaluate(greedy, V)
-                Q = _backup(mdp, R, V)
+                if canonical_ties or (canonical_ties is None and (S <= _CANONICAL_TIES_STATES or near_base(greedy))):
+                    # The tie-broken policy is optimal too (to the tolerance); evaluate it
+                    # so that values, Q and the evaluator all describe the returned policy.
+                    ev = None
+                    ev, V = evaluate(greedy)
+                    Q = _backup(mdp, R, V)
+                else:
+                    greedy = pi
             res = PlanningResult(V, Q, greedy, it, history, evaluator=ev)
-            res.n_factorizations, res.n_krylov = n_fact, n_kry
+            res.n_factorizations, res.n_base_solves = n_fact, n_solves
             res.bellman_residual = float(np.max(Q.max(axis=1) - V))
             res.value_error_bound = (max(res.bellman_residual, 0.0) + ev.value_error_bound) / (1.0 - mdp.gamma)
             return res
         # Switch to the tie-broken greedy action, so that the final tie-break changes few states.
         proposal = np.where(improve, greedy, pi)
-        if rounds and n_changed <= _KRYLOV_STATES:
+        if rounds:
             proposal = _propagate_switches(mdp.P, mdp.gamma, R, proposal, V, threshold)
         pi = proposal
     raise ConvergenceError(f"policy_iteration did not converge in max_iter={max_iter} steps")

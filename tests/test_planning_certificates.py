@@ -2,8 +2,8 @@
 
 ``policy_iteration`` reports ``bellman_residual`` and ``value_error_bound`` (a bound on
 ``||V* - V||_inf``); ``PolicyEvaluator`` reports residual bounds on its values and occupancy,
-and with ``base=`` solves by GMRES preconditioned with another policy's LU, falling back to a
-factorisation. Each bound is compared with the true error from dense value iteration / solves.
+and with ``base=`` solves by a low-rank (Woodbury) update of another policy's LU, falling back
+to a factorisation. Each bound is compared with the true error from dense value iteration / solves.
 """
 from __future__ import annotations
 
@@ -64,21 +64,27 @@ def test_evaluator_reusing_a_base_factorisation_matches_a_fresh_one():
     mdp = w.mdp
     R = np.broadcast_to(w.reward()[:, None], (mdp.n_states, mdp.n_actions))
     res = policy_iteration(mdp, theta=w.theta)
-    base = res.evaluator
-    for n_changed in (1, 5, 200):
+    base = PolicyEvaluator(mdp, res.policy)  # its own LU, so update ranks count from this policy
+    for n_changed in (1, 5, 24, 25, 200):
         pi = res.policy.copy()
         idx = np.random.default_rng(n_changed).choice(mdp.n_states, n_changed, replace=False)
         pi[idx] = (pi[idx] + 1) % mdp.n_actions
         fresh = PolicyEvaluator(mdp, pi)
         reuse = PolicyEvaluator(mdp, pi, base=base)
-        assert reuse.n_factorizations == 0
-        V, V_ref = reuse.values(R, guess=res.values), fresh.values(R)
+        V, V_ref = reuse.values(R), fresh.values(R)
         assert np.max(np.abs(V - V_ref)) <= reuse.value_error_bound + fresh.value_error_bound + 1e-13
         d, d_ref = reuse.state_occupancy(), fresh.state_occupancy()
         assert np.sum(np.abs(d - d_ref)) <= reuse.occupancy_error_bound + fresh.occupancy_error_bound + 1e-12
-        # Few changes: GMRES converges without a factorisation; 200 of 1024 states may need one.
-        if n_changed <= 5:
-            assert reuse.n_factorizations == 0 and reuse.n_krylov > 0
+        # Up to MAX_RANK changed rows: the update, k solves for C and two per right-hand side;
+        # more: a factorisation of its own.
+        if n_changed <= PolicyEvaluator.MAX_RANK:
+            assert reuse.n_factorizations == 0 and reuse.update_rank == n_changed
+            assert n_changed + 4 <= reuse.n_base_solves <= n_changed + 8
+        else:
+            assert reuse.n_factorizations == 1 and reuse.update_rank is None and reuse.n_base_solves == 0
+        # An evaluator built on an updated one reuses the same LU (ranks add up against the root).
+        again = PolicyEvaluator(mdp, pi, base=reuse)
+        np.testing.assert_allclose(again.values(R), V_ref, rtol=0, atol=1e-10)
 
 
 def test_evaluator_falls_back_to_a_factorisation(monkeypatch):
@@ -86,11 +92,18 @@ def test_evaluator_falls_back_to_a_factorisation(monkeypatch):
     mdp = w.mdp
     R = np.broadcast_to(w.reward()[:, None], (mdp.n_states, mdp.n_actions))
     base = PolicyEvaluator(mdp, np.zeros(mdp.n_states, dtype=np.int64))
-    pi = np.random.default_rng(0).integers(0, 4, size=mdp.n_states)
-    monkeypatch.setattr(PolicyEvaluator, "MAX_KRYLOV", 1)
+    pi = base.actions.copy()
+    pi[:3] = 1
+    # An update whose solves cannot meet the residual target (here: a target no solve meets)
+    # ends in a factorisation, and the answer is the LU's.
     ev = PolicyEvaluator(mdp, pi, base=base)
+    assert ev.update_rank == 3 and ev.n_factorizations == 0
+    monkeypatch.setattr(PolicyEvaluator, "RTOL", 0.0)
     V = ev.values(R)
-    assert ev.n_factorizations == 1
+    assert ev.n_factorizations == 1 and ev.update_rank is None
+    monkeypatch.undo()
     np.testing.assert_allclose(V, PolicyEvaluator(mdp, pi).values(R), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="base must be a PolicyEvaluator"):
+        PolicyEvaluator(mdp, pi, base="lu")
     with pytest.raises(ValueError, match="base was built for a different MDP"):
         PolicyEvaluator(abbeel_ng(16, 4, rng=np.random.default_rng(1)).mdp, pi, base=base)

@@ -1,6 +1,6 @@
 """The large-MDP machinery of policy_iteration (issue 9), checked against the plain algorithm.
 
-Coarse-to-fine starts, chain sweeps between exact steps and Krylov reuse of an LU change the cost
+Coarse-to-fine starts, chain sweeps between exact steps and low-rank reuse of an LU change the cost
 of policy iteration, never its answer: every test compares with textbook Howard PI
 (``warm_start=None``) or with a dense computation, on grids small enough to run in milliseconds
 (the recursion's size thresholds are lowered where needed).
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irl_lab import MDP, PolicyEvaluator, policy_iteration, state_action_reward
+from irl_lab import MDP, PolicyEvaluator, greedy_policy, policy_iteration, state_action_reward
 from irl_lab import planning
 from irl_lab.worlds import abbeel_ng, gridworld
 
@@ -124,10 +124,10 @@ def test_chain_sweeps_never_lower_the_values(seed, rows, cols, gamma, sweeps):
     assert np.all(V_new >= V - 1e-10 * float(np.abs(R).max()) / (1 - gamma))
 
 
-def test_krylov_steps_give_the_lu_answer():
-    """A 40 x 40 grid (1,600 states, where Krylov reuse is on): start exact policy iteration from the
-    optimal policy with 12 states perturbed, so the first LU is followed by steps within 64 states of
-    it. The GMRES-evaluated steps must land on the same policy and values as textbook Howard PI."""
+def test_low_rank_steps_give_the_lu_answer():
+    """A 40 x 40 grid (1,600 states, where LU updates are on): start exact policy iteration from the
+    optimal policy with 12 states perturbed, so the first LU is followed by steps within 24 states of
+    it. The Woodbury-evaluated steps must land on the same policy and values as textbook Howard PI."""
     rng = np.random.default_rng(3)
     world, theta = _random_grid(rng, 40, 40, 0.3, 0.99, walls=30)
     mdp = world.mdp
@@ -136,7 +136,7 @@ def test_krylov_steps_give_the_lu_answer():
     flip = rng.choice(mdp.n_states, 12, replace=False)
     start[flip] = (start[flip] + 1) % mdp.n_actions
     res = policy_iteration(mdp, theta=theta, initial_policy=start, warm_start=None)
-    assert res.n_krylov > 0, "the Krylov path was not taken"
+    assert res.n_base_solves > 0, "the low-rank path was not taken"
     assert res.n_factorizations < res.n_iter + 1
     np.testing.assert_array_equal(res.policy, exact.policy)
     R = state_action_reward(mdp, theta=theta)
@@ -172,3 +172,34 @@ def test_large_world_is_certified():
     assert res.value_error_bound <= bound
     mu = feature_expectations(mdp, res.policy, evaluator=res.evaluator)
     assert abs(float(theta @ mu) - float(mdp.initial @ res.values)) <= 1e-9 * float(np.abs(res.values).max())
+
+
+def test_canonical_ties_choice_keeps_the_certificate():
+    """canonical_ties=True returns the lowest-index tie-break of the final Q; False returns the last
+    exactly evaluated policy. On a deterministic grid (many exactly tied staircase routes), start
+    from the optimal policy with ties broken to the *highest* index: no state improves, so False
+    keeps that policy and True moves to the lowest index. Both are certified, and in both the
+    values, Q and evaluator are those of the returned policy (checked with a fresh LU)."""
+    phi = np.zeros((12, 12, 2))
+    phi[..., 0] = 1.0  # a step cost everywhere ...
+    phi[11, 11, 1] = 1.0  # ... and a prize in one corner: every monotone staircase route ties
+    world = gridworld(12, 12, phi, slip=0.0, walls=[(3, 4), (7, 2)], gamma=0.95)
+    theta = np.array([-1.0, 10.0])
+    mdp = world.mdp
+    R = state_action_reward(mdp, theta=theta)
+    Q_star = policy_iteration(mdp, theta=theta, warm_start=None).q_values
+    tied = Q_star >= Q_star.max(axis=1, keepdims=True) - 1e-9 * np.abs(Q_star).max()
+    highest = (mdp.n_actions - 1 - np.argmax(tied[:, ::-1], axis=1)).astype(np.int64)
+    lowest = greedy_policy(Q_star)
+    assert np.count_nonzero(highest != lowest) > 10, "the world has no ties to break"
+    for canonical, expected in ((True, lowest), (False, highest)):
+        res = policy_iteration(mdp, theta=theta, canonical_ties=canonical, initial_policy=highest,
+                               warm_start=None)
+        np.testing.assert_array_equal(res.policy, expected)
+        fresh = PolicyEvaluator(mdp, res.policy)
+        eps = 1e-11 * float(np.abs(R).max()) / (1 - mdp.gamma)
+        np.testing.assert_allclose(res.values, fresh.values(R), rtol=0, atol=eps)
+        np.testing.assert_allclose(res.evaluator.state_occupancy(), fresh.state_occupancy(), rtol=0, atol=1e-10)
+        assert res.bellman_residual <= 1e-9 * float(np.abs(res.q_values).max())
+    with pytest.raises(ValueError, match="canonical_ties must be"):
+        policy_iteration(mdp, theta=theta, canonical_ties="yes")
