@@ -12,6 +12,8 @@ another policy's LU, whose transpose solve also gives the occupancy measure
 """
 from __future__ import annotations
 
+import math
+import weakref
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -55,7 +57,8 @@ class PlanningResult:
         the lowest action index. Policy iteration takes it greedy in the ``Q`` of
         the last policy it evaluated before this one, so each of its actions
         is within ``tol`` of the best in ``q_values``; above 16,384 states it
-        may keep the ties of its warm-up instead (``canonical_ties``).
+        keeps the ties of its last exact step instead, by default
+        (``canonical_ties``).
     n_iter : int
         Sweeps (value iteration) or improvement steps (policy iteration).
     history : list of float
@@ -117,6 +120,70 @@ def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
         tol = _tie_tol(q)
     best = q.max(axis=1, keepdims=True)
     return np.argmax(q >= best - tol, axis=1).astype(np.int64)
+
+
+#: Grid MDPs above this many states are factorised in nested-dissection order.
+_DISSECTION_STATES = 16384
+
+
+def _nested_dissection(coords: np.ndarray, leaf: int = 64) -> np.ndarray:
+    """A nested-dissection elimination order of grid states (George 1973).
+
+    ``coords`` (S, d) are the states' integer cells; transitions are assumed to
+    join only neighbouring cells, so one hyperplane of cells separates a box in
+    two. The box is halved across its longest side: the two halves are ordered
+    first (recursively), the separating plane last, which keeps the fill of a
+    2-D grid's LU at O(S log S). Any permutation gives the same solution; this
+    one only makes the factorisation cheaper. Returns perm (S,), a permutation
+    of ``range(S)``.
+    """
+    lo = coords.min(axis=0)
+    shape = tuple(int(n) for n in coords.max(axis=0) - lo + 1)
+    index = np.full(shape, -1, dtype=np.int64)
+    index[tuple((coords - lo).T)] = np.arange(coords.shape[0])
+    out: list = []
+    d = len(shape)
+
+    def order(start: list, stop: list) -> None:
+        sizes = [b - a for a, b in zip(start, stop)]
+        if math.prod(sizes) <= leaf:
+            out.append(index[tuple(slice(a, b) for a, b in zip(start, stop))].ravel())
+            return
+        ax = max(range(d), key=sizes.__getitem__)
+        mid = start[ax] + sizes[ax] // 2
+        order(start, stop[:ax] + [mid] + stop[ax + 1:])
+        if mid + 1 < stop[ax]:
+            order(start[:ax] + [mid + 1] + start[ax + 1:], stop)
+        out.append(index[tuple(slice(mid, mid + 1) if k == ax else slice(a, b)
+                               for k, (a, b) in enumerate(zip(start, stop)))].ravel())
+
+    order([0] * d, list(shape))
+    perm = np.concatenate(out)
+    return perm[perm >= 0]
+
+
+#: One dissection order per MDP, computed on its first factorisation (0.4 s at 1024^2).
+_DISSECTIONS: "weakref.WeakKeyDictionary[MDP, np.ndarray]" = weakref.WeakKeyDictionary()
+
+
+def _dissection_of(mdp: MDP) -> np.ndarray:
+    perm = _DISSECTIONS.get(mdp)
+    if perm is None:
+        perm = _DISSECTIONS[mdp] = _nested_dissection(mdp.coordinates)
+    return perm
+
+
+class _PermutedLU:
+    """An LU of ``M[perm][:, perm]`` that solves with ``M`` (and ``M^T``)."""
+
+    def __init__(self, lu, perm: np.ndarray):
+        self._lu, self._perm = lu, perm
+
+    def solve(self, b: np.ndarray, trans: str = "N") -> np.ndarray:
+        y = self._lu.solve(np.ascontiguousarray(b[self._perm]), trans=trans)
+        x = np.empty_like(y)
+        x[self._perm] = y
+        return x
 
 
 class PolicyEvaluator:
@@ -228,12 +295,15 @@ class PolicyEvaluator:
         # gamma sum_{s' != s} p_ss'), so elimination without pivoting is stable
         # (growth factor <= 2). Diagonal pivots keep the fill-reducing ordering of
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
-        self._lu = spla.splu(
-            self._M.tocsc(),
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.0,
-            options={"SymmetricMode": True},
-        )
+        opts = dict(diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        coords = self.mdp.coordinates
+        if coords is not None and self.mdp.n_states > _DISSECTION_STATES:
+            # Large grids: geometric nested dissection factorises 20-25% faster than MMD
+            # (2.0 vs 2.5 s at 512^2, 9.8 vs 12.7 s at 1024^2) for 35% more fill.
+            perm = _dissection_of(self.mdp)
+            self._lu = _PermutedLU(spla.splu(self._M[perm][:, perm].tocsc(), permc_spec="NATURAL", **opts), perm)
+        else:
+            self._lu = spla.splu(self._M.tocsc(), permc_spec="MMD_AT_PLUS_A", **opts)
         self.update_rank = None
         self.n_factorizations += 1
 
@@ -339,7 +409,7 @@ def q_values(mdp: MDP, values: np.ndarray, *, theta=None, reward=None) -> np.nda
 
 
 def _backup(mdp: MDP, R: np.ndarray, V: np.ndarray) -> np.ndarray:
-    return R + mdp.gamma * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
+    return _q_from(mdp.P, mdp.gamma, R, V)
 
 
 def state_values(mdp: MDP, policy, *, theta=None, reward=None) -> np.ndarray:
@@ -419,6 +489,28 @@ def value_iteration(
     )
 
 
+def _q_from(P: sp.csr_matrix, gamma: float, R: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """``Q = R + gamma P V`` (S, A) for ``P`` (S*A, S), in place of the matrix-vector product."""
+    Q = (P @ V).reshape(R.shape)
+    Q *= gamma
+    Q += R
+    return Q
+
+
+def _partial_evaluation(P: sp.csr_matrix, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.ndarray,
+                        sweeps: int) -> np.ndarray:
+    """``sweeps`` applications of ``V <- r_pi + gamma P_pi V`` (the hot loop of the warm-up)."""
+    S, A = R.shape
+    rows = np.arange(S)
+    gP = P[rows * A + pi]
+    gP.data *= gamma  # a copy's data: scaling once per round saves a pass over V per sweep
+    r_pi = R[rows, pi]
+    for _ in range(sweeps):
+        V = gP @ V
+        V += r_pi
+    return V
+
+
 def _modified_policy_iteration(
     P: sp.csr_matrix,
     gamma: float,
@@ -428,33 +520,30 @@ def _modified_policy_iteration(
     sweeps: int,
     max_rounds: int,
     rtol: float,
+    atol: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Puterman's modified policy iteration, used only to find a good start.
 
     ``P`` is (S*A, S) and ``R`` (S, A). Each round is one Bellman backup
     (improvement) followed by ``sweeps`` cheap partial-evaluation sweeps
     ``V <- r_pi + gamma P_pi V``. It stops when the Bellman residual falls below
-    ``rtol * max|V|``. Exactness is not needed here: :func:`policy_iteration`
+    ``max(rtol * max|V|, atol)``. Exactness is not needed here: :func:`policy_iteration`
     certifies the result with exact solves.
     """
     S, A = R.shape
     rows = np.arange(S)
-    base = rows * A
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        Q = R + gamma * (P @ V).reshape(S, A)
+        Q = _q_from(P, gamma, R, V)
         best = Q.max(axis=1)
         # Keep the current action on near-ties so the start policy survives flat Q.
         improve = best > Q[rows, pi] + _tie_tol(Q)
         pi = np.where(improve, np.argmax(Q, axis=1), pi)
         residual = float(np.max(np.abs(best - V)))
         V = best
-        if residual <= rtol * max(float(np.max(np.abs(V))), 1e-300):
+        if residual <= max(rtol * max(float(np.max(np.abs(V))), 1e-300), atol):
             break
-        P_pi = P[base + pi]
-        r_pi = R[rows, pi]
-        for _ in range(sweeps):
-            V = r_pi + gamma * (P_pi @ V)
+        V = _partial_evaluation(P, gamma, R, pi, V, sweeps)
     return pi, V, rounds
 
 
@@ -474,19 +563,21 @@ def _propagate_switches(P, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.nd
     """
     S, A = R.shape
     rows = np.arange(S)
-    base = rows * A
     for _ in range(max_rounds):
-        P_pi = P[base + pi]
-        r_pi = R[rows, pi]
-        for _ in range(sweeps):
-            V = r_pi + gamma * (P_pi @ V)
-        Q = R + gamma * (P @ V).reshape(S, A)
+        V = _partial_evaluation(P, gamma, R, pi, V, sweeps)
+        Q = _q_from(P, gamma, R, V)
         improve = Q.max(axis=1) > Q[rows, pi] + threshold
         if not improve.any():
             break
         pi = np.where(improve, greedy_policy(Q), pi)
     return pi
 
+
+#: Above 16,384 states the finest warm-up runs until its Bellman residual is below this times max|V|
+#: (1e-5 below, where an LU is cheap): the improvement threshold of the exact steps
+#: (``_improve_tol``), so that they find (almost) nothing left to improve. Stopping at 1e-5 left 100-270 states to switch on 1024^2 worlds, and a second LU
+#: (13 s) costs more than the 10-15 extra rounds (4-5 s); benchmarks/README.md.
+_WARM_RTOL = 1e-8
 
 #: Below this many states the coarse-to-fine recursion solves exactly (an LU is then cheap).
 _COARSEST = 4096
@@ -527,17 +618,16 @@ def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords
 
     Lump ``2 x 2`` blocks (:func:`_aggregate`) until at most ``_COARSEST``
     states remain, solve that exactly, then at each finer level start modified
-    policy iteration from the coarser values (copied to every member of a
-    block). Only the finest level's warm-up remains for the caller. Long-range
+    policy iteration from the coarser values, interpolated (:func:`_prolong`). Only the finest level's warm-up remains for the caller. Long-range
     information (which region to head for) is found where sweeps are cheap;
     the finest sweeps only refine it.
     """
-    levels = []  # per lumping: (block of each finer state, lumped P, lumped R)
+    levels = []  # per lumping: (finer coordinates, block of each finer state, lumped P, lumped R, block coordinates)
     while R.shape[0] > _COARSEST:
         Pc, Rc, cc, label = _aggregate(P, R, coords)
         if Rc.shape[0] > 0.9 * R.shape[0]:
             break  # the blocks hardly lump anything (e.g. a one-cell-wide corridor)
-        levels.append((label, Pc, Rc))
+        levels.append((coords, label, Pc, Rc, cc))
         P, R, coords = Pc, Rc, cc
     if not levels:
         return None
@@ -545,10 +635,43 @@ def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords
     coarsest = MDP(P, np.zeros((S, 1)), gamma, np.full(S, 1.0 / S), n_actions=A)
     V = policy_iteration(coarsest, reward=R).values
     for i in range(len(levels) - 1, 0, -1):
-        _, P_i, R_i = levels[i - 1]
-        _, V, _ = _modified_policy_iteration(P_i, gamma, R_i, greedy_policy(R_i), V[levels[i][0]],
+        P_i, R_i = levels[i - 1][2], levels[i - 1][3]
+        V0 = _prolong(levels[i][0], levels[i][1], levels[i][4], V)
+        _, V, _ = _modified_policy_iteration(P_i, gamma, R_i, greedy_policy(R_i), V0,
                                              sweeps=30, max_rounds=200, rtol=1e-5)
-    return V[levels[0][0]]
+    return _prolong(levels[0][0], levels[0][1], levels[0][4], V)
+
+
+def _prolong(fine: np.ndarray, label: np.ndarray, coarse: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Cell-centred multilinear interpolation of block values ``V`` (n,) to the finer cells.
+
+    A fine cell lies a quarter of a block from its block's centre along every
+    axis, so it takes weight 3/4 from its own block and 1/4 from the block on
+    its side, per axis (9/16, 3/16, 3/16, 1/16 in 2-D). Blocks that do not
+    exist (outside the grid, walls) drop out and the weights are renormalised.
+    Piecewise-constant injection would leave an error of half a cell's value
+    step everywhere; this one is second order where ``V`` is smooth.
+    """
+    S, d = fine.shape
+    lo = coarse.min(axis=0)
+    shape = tuple(int(n) for n in coarse.max(axis=0) - lo + 1)
+    index = np.full(shape, -1, dtype=np.int64)
+    index[tuple((coarse - lo).T)] = np.arange(coarse.shape[0])
+    own = coarse[label] - lo
+    side = 2 * (fine % 2) - 1
+    num = np.zeros(S)
+    den = np.zeros(S)
+    for m in range(1 << d):
+        step = np.array([(m >> k) & 1 for k in range(d)])
+        w = float(np.prod(np.where(step == 1, 0.25, 0.75)))
+        nb = own + step * side
+        inside = np.all((nb >= 0) & (nb < np.array(shape)), axis=1)
+        j = np.full(S, -1, dtype=np.int64)
+        j[inside] = index[tuple(nb[inside].T)]
+        ok = j >= 0
+        num[ok] += w * V[j[ok]]
+        den[ok] += w
+    return num / den
 
 
 def policy_iteration(
@@ -580,10 +703,13 @@ def policy_iteration(
        (every gridworld does) and more than 16,384 states, ``2 x 2`` blocks of
        cells are lumped into one state (averaged transitions and rewards)
        until at most 4,096 remain; that MDP is solved exactly and its values,
-       copied to the members of each block, start the next finer level.
+       interpolated to the finer cells (cell-centred, multilinear), start
+       modified policy iteration at the next finer level.
     2. *Warm-up.* Modified policy iteration (Puterman 1994, sec. 6.5),
        matrix-vector products only, until its Bellman residual is below
-       ``1e-5 max|V|``; it hands over its tie-broken greedy policy.
+       ``1e-8 max|V|`` above 16,384 states (the exact steps' improvement
+       threshold, or ``tol``), ``1e-5 max|V|`` below; it hands over its
+       tie-broken greedy policy.
     3. *Exact steps.* A sparse LU of ``I - gamma P_pi``. Every step is
        followed by cheap sweeps that follow the chain of improvements it
        starts (from exact values modified policy iteration only raises
@@ -623,14 +749,13 @@ def policy_iteration(
         Use step 1 when it applies (default True).
     canonical_ties : bool, optional
         Whether the returned policy must be the lowest-index tie-break of the
-        final ``Q``. ``True``: always, at the price of one more factorisation
-        when the tie-break changes many states. ``False``: never; the last
-        exactly evaluated policy is returned. Default: always up to 16,384
-        states (128 x 128), where a factorisation is cheap; above, only when
-        the tie-break changes at most ``PolicyEvaluator.MAX_RANK`` = 24 states
-        (a low-rank update of the existing LU), because on large grids it changes 1,000-2,000
-        near-tied states and would cost a second LU (2 s at 512 x 512, 13 s at
-        1024 x 1024). Either way the certificate is the same: every action of
+        final ``Q``. ``True``: always, at the price of one more evaluation
+        (a factorisation when the tie-break changes many states). ``False``:
+        never; the last exactly evaluated policy is returned. Default (None):
+        up to 16,384 states (128 x 128), where an evaluation is cheap, and not
+        above, where it changes 1,000-2,000 near-tied states on large grids
+        and would cost another LU (2 s at 512 x 512, 8-13 s at 1024 x 1024).
+        Either way the certificate is the same: every action of
         the returned policy is within ``tol`` of the best, and ``values``,
         ``q_values`` and ``evaluator`` describe the returned policy exactly.
 
@@ -679,7 +804,9 @@ def policy_iteration(
             V0 = np.asarray(initial_values, dtype=float)
             if V0.shape != (S,) or not np.all(np.isfinite(V0)):
                 raise ValueError(f"initial_values must be a finite array of shape ({S},)")
-        pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds, rtol=1e-5)
+        pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds,
+                                                rtol=_WARM_RTOL if S > 4 * _COARSEST else 1e-5,
+                                                atol=0.0 if tol is None else tol)
         # Hand over the tie-broken greedy policy, so that the final tie-break changes few states.
         pi = greedy_policy(_backup(mdp, R, V_w))
     history = []
@@ -721,7 +848,7 @@ def policy_iteration(
         greedy = greedy_policy(Q)
         if n_changed == 0:
             if not np.array_equal(greedy, pi):
-                if canonical_ties or (canonical_ties is None and (S <= _CANONICAL_TIES_STATES or near_base(greedy))):
+                if canonical_ties or (canonical_ties is None and S <= _CANONICAL_TIES_STATES):
                     # The tie-broken policy is optimal too (to the tolerance); evaluate it
                     # so that values, Q and the evaluator all describe the returned policy.
                     ev = None

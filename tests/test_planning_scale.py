@@ -203,3 +203,71 @@ def test_canonical_ties_choice_keeps_the_certificate():
         assert res.bellman_residual <= 1e-9 * float(np.abs(res.q_values).max())
     with pytest.raises(ValueError, match="canonical_ties must be"):
         policy_iteration(mdp, theta=theta, canonical_ties="yes")
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 40), cols=st.integers(1, 40),
+       leaf=st.sampled_from([1, 4, 64]))
+def test_nested_dissection_is_a_permutation_with_separators_last(seed, rows, cols, leaf):
+    """The order lists every state once, and the states of the first separator (the middle plane
+    across the longest side of the bounding box) come last, after both halves they separate."""
+    rng = np.random.default_rng(seed)
+    walls = {(int(r), int(c)) for r, c in zip(rng.integers(0, rows, 5), rng.integers(0, cols, 5))}
+    cells = np.array([(r, c) for r in range(rows) for c in range(cols) if (r, c) not in walls], dtype=np.int64)
+    if cells.size == 0:
+        return
+    cells = cells.reshape(-1, 2)
+    perm = planning._nested_dissection(cells, leaf=leaf)
+    np.testing.assert_array_equal(np.sort(perm), np.arange(cells.shape[0]))
+    lo, hi = cells.min(axis=0), cells.max(axis=0)
+    size = hi - lo + 1
+    if int(np.prod(size)) > leaf:
+        ax = int(np.argmax(size))
+        plane = np.flatnonzero(cells[:, ax] - lo[ax] == size[ax] // 2)
+        if plane.size:
+            assert set(perm[-plane.size:].tolist()) == set(plane.tolist())
+
+
+def test_dissection_ordered_lu_gives_the_mmd_answer(monkeypatch):
+    """Factorising in nested-dissection order (on for grids above 16,384 states) changes the cost
+    only: on a 30 x 30 grid with walls, values and occupancy match the default ordering's."""
+    rng = np.random.default_rng(7)
+    world, theta = _random_grid(rng, 30, 30, 0.3, 0.99, walls=40)
+    mdp = world.mdp
+    R = state_action_reward(mdp, theta=theta)
+    pi = rng.integers(0, mdp.n_actions, mdp.n_states)
+    plain = PolicyEvaluator(mdp, pi)
+    monkeypatch.setattr(planning, "_DISSECTION_STATES", 0)
+    nd = PolicyEvaluator(mdp, pi)
+    assert isinstance(nd._lu, planning._PermutedLU)
+    eps = 1e-11 * float(np.abs(R).max()) / (1 - mdp.gamma)
+    np.testing.assert_allclose(nd.values(R), plain.values(R), rtol=0, atol=eps)
+    np.testing.assert_allclose(nd.state_occupancy(), plain.state_occupancy(), rtol=0, atol=1e-12)
+    # A low-rank update of a dissection-ordered LU (the transposed solve included).
+    pi2 = pi.copy()
+    pi2[:5] = (pi2[:5] + 1) % mdp.n_actions
+    upd, ref = PolicyEvaluator(mdp, pi2, base=nd), PolicyEvaluator(mdp, pi2)
+    assert upd.update_rank == 5
+    np.testing.assert_allclose(upd.values(R), ref.values(R), rtol=0, atol=eps)
+    np.testing.assert_allclose(upd.state_occupancy(), ref.state_occupancy(), rtol=0, atol=1e-12)
+
+
+def test_prolongation_reproduces_affine_values_inside_and_constants_everywhere():
+    """Cell-centred multilinear interpolation is exact for affine functions of the cell centre
+    wherever all neighbouring blocks exist, and for constants everywhere (walls and edges only
+    renormalise the weights)."""
+    world, _ = _random_grid(np.random.default_rng(2), 20, 24, 0.3, 0.9, walls=12)
+    coords = world.mdp.coordinates
+    S, A = world.mdp.n_states, world.mdp.n_actions
+    _, _, cc, label = planning._aggregate(world.mdp.P, np.zeros((S, A)), coords)
+    a, c = np.array([0.7, -1.3]), 2.5
+    centre = 2 * cc + 0.5  # block centres in fine cell units
+    fine = planning._prolong(coords, label, cc, centre @ a + c)
+    present = {tuple(x) for x in cc}
+    own = cc[label]
+    side = 2 * (coords % 2) - 1
+    interior = np.array([all((tuple(o + np.array([i, j]) * sd) in present) for i in (0, 1) for j in (0, 1))
+                         for o, sd in zip(own, side)])
+    assert interior.sum() > S // 2
+    np.testing.assert_allclose(fine[interior], (coords @ a + c)[interior], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(planning._prolong(coords, label, cc, np.full(cc.shape[0], 3.0)), 3.0, rtol=0, atol=1e-14)
