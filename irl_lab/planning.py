@@ -90,18 +90,30 @@ class PlanningResult:
     n_base_solves: int = 0
 
 
+def _row_max(q: np.ndarray) -> np.ndarray:
+    """``q.max(axis=1)`` for (S, A) Q-values, a third of the time for few actions (one pass per action)."""
+    out = q[:, 0].copy()
+    for a in range(1, q.shape[1]):
+        np.maximum(out, q[:, a], out=out)
+    return out
+
+
+def _abs_max(q: np.ndarray) -> float:
+    return max(float(q.max()), -float(q.min()))
+
+
 def _tie_tol(q: np.ndarray) -> float:
     # Near-ties within this tolerance are ties, so VI and PI pick the same action.
     # Purely relative: an absolute floor would make PI stop early (and return a
     # suboptimal policy) whenever rewards are small, e.g. theta = 1e-9 phi.
-    return 1e-9 * float(np.max(np.abs(q))) if q.size else 0.0
+    return 1e-9 * _abs_max(q) if q.size else 0.0
 
 
 def _improve_tol(q: np.ndarray) -> float:
     # Policy iteration switches a state only for a gain above this (10x the tie resolution). Near-
     # tied staircase routes on large grids otherwise form chains that exact steps flip a few states
     # at a time (52 LUs on abbeel_ng(512, 64, rng=default_rng(2)); benchmarks/README.md).
-    return 1e-8 * float(np.max(np.abs(q))) if q.size else 0.0
+    return 1e-8 * _abs_max(q) if q.size else 0.0
 
 
 #: Up to this many states the lowest-index tie-break is always applied, whatever it costs.
@@ -118,7 +130,7 @@ def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if tol is None:
         tol = _tie_tol(q)
-    best = q.max(axis=1, keepdims=True)
+    best = _row_max(q)[:, None] if q.size else q.max(axis=1, keepdims=True)
     return np.argmax(q >= best - tol, axis=1).astype(np.int64)
 
 
@@ -126,43 +138,66 @@ def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
 _DISSECTION_STATES = 16384
 
 
-def _nested_dissection(coords: np.ndarray, leaf: int = 64) -> np.ndarray:
-    """A nested-dissection elimination order of grid states (George 1973).
-
-    ``coords`` (S, d) are the states' integer cells; transitions are assumed to
-    join only neighbouring cells, so one hyperplane of cells separates a box in
-    two. The box is halved across its longest side: the two halves are ordered
-    first (recursively), the separating plane last, which keeps the fill of a
-    2-D grid's LU at O(S log S). Any permutation gives the same solution; this
-    one only makes the factorisation cheaper. Returns perm (S,), a permutation
-    of ``range(S)``.
-    """
-    lo = coords.min(axis=0)
-    shape = tuple(int(n) for n in coords.max(axis=0) - lo + 1)
-    index = np.full(shape, -1, dtype=np.int64)
-    index[tuple((coords - lo).T)] = np.arange(coords.shape[0])
-    out: list = []
+def _dissect(shape: tuple, leaf: int, visit) -> None:
+    """Nested dissection of the box ``shape``: ``visit(start, stop, separator)`` for every leaf box
+    and every separating plane, in elimination order (both halves first, then their separator)."""
     d = len(shape)
 
     def order(start: list, stop: list) -> None:
         sizes = [b - a for a, b in zip(start, stop)]
         if math.prod(sizes) <= leaf:
-            out.append(index[tuple(slice(a, b) for a, b in zip(start, stop))].ravel())
+            visit(start, stop, False)
             return
         ax = max(range(d), key=sizes.__getitem__)
         mid = start[ax] + sizes[ax] // 2
         order(start, stop[:ax] + [mid] + stop[ax + 1:])
         if mid + 1 < stop[ax]:
             order(start[:ax] + [mid + 1] + start[ax + 1:], stop)
-        out.append(index[tuple(slice(mid, mid + 1) if k == ax else slice(a, b)
-                               for k, (a, b) in enumerate(zip(start, stop)))].ravel())
+        visit(start[:ax] + [mid] + start[ax + 1:], stop[:ax] + [mid + 1] + stop[ax + 1:], True)
 
     order([0] * d, list(shape))
+
+
+def _nested_dissection(coords: np.ndarray, leaf: int = 4, block: int = 256) -> np.ndarray:
+    """A nested-dissection elimination order of grid states (George 1973).
+
+    ``coords`` (S, d) are the states' integer cells; transitions are assumed to
+    join only neighbouring cells, so one hyperplane of cells separates a box in
+    two. Each box of the bounding grid is halved across its longest side: both
+    halves are ordered first (recursively), the separating plane last, until
+    boxes hold at most ``leaf`` cells. This keeps the fill of a 2-D grid's LU at
+    O(S log S). Any permutation gives the same solution; this one only makes the
+    factorisation cheaper (leaf 4: 9.8 s at 1024^2, leaf 64: 13.4 s, MMD: 12.7 s).
+    Boxes of at most ``block`` cells are ordered by a template per box shape, so
+    the Python recursion stops there (0.2 s at 1024^2). Returns perm (S,), a
+    permutation of ``range(S)``.
+    """
+    lo = coords.min(axis=0)
+    shape = tuple(int(n) for n in coords.max(axis=0) - lo + 1)
+    index = np.full(shape, -1, dtype=np.int64)
+    index[tuple((coords - lo).T)] = np.arange(coords.shape[0])
+    templates: dict = {}
+
+    def template(sizes: tuple) -> np.ndarray:
+        if sizes not in templates:
+            local = np.arange(math.prod(sizes)).reshape(sizes)
+            parts: list = []
+            _dissect(sizes, leaf, lambda a, b, _: parts.append(local[tuple(map(slice, a, b))].ravel()))
+            templates[sizes] = np.concatenate(parts)
+        return templates[sizes]
+
+    out: list = []
+
+    def visit(start: list, stop: list, separator: bool) -> None:
+        cells = index[tuple(map(slice, start, stop))]
+        out.append(cells.ravel() if separator or cells.size <= leaf else cells.ravel()[template(cells.shape)])
+
+    _dissect(shape, max(block, leaf), visit)
     perm = np.concatenate(out)
     return perm[perm >= 0]
 
 
-#: One dissection order per MDP, computed on its first factorisation (0.4 s at 1024^2).
+#: One dissection order per MDP, computed on its first factorisation.
 _DISSECTIONS: "weakref.WeakKeyDictionary[MDP, np.ndarray]" = weakref.WeakKeyDictionary()
 
 
@@ -535,7 +570,7 @@ def _modified_policy_iteration(
     rounds = 0
     for rounds in range(1, max_rounds + 1):
         Q = _q_from(P, gamma, R, V)
-        best = Q.max(axis=1)
+        best = _row_max(Q)
         # Keep the current action on near-ties so the start policy survives flat Q.
         improve = best > Q[rows, pi] + _tie_tol(Q)
         pi = np.where(improve, np.argmax(Q, axis=1), pi)
@@ -566,7 +601,7 @@ def _propagate_switches(P, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.nd
     for _ in range(max_rounds):
         V = _partial_evaluation(P, gamma, R, pi, V, sweeps)
         Q = _q_from(P, gamma, R, V)
-        improve = Q.max(axis=1) > Q[rows, pi] + threshold
+        improve = _row_max(Q) > Q[rows, pi] + threshold
         if not improve.any():
             break
         pi = np.where(improve, greedy_policy(Q), pi)
@@ -840,7 +875,7 @@ def policy_iteration(
         ev, V = evaluate(pi)
         Q = _backup(mdp, R, V)
         current = Q[rows, pi]
-        best = Q.max(axis=1)
+        best = _row_max(Q)
         threshold = tol if tol is not None else (_improve_tol(Q) if rounds else _tie_tol(Q))
         improve = best > current + threshold
         n_changed = int(improve.sum())
@@ -858,7 +893,7 @@ def policy_iteration(
                     greedy = pi
             res = PlanningResult(V, Q, greedy, it, history, evaluator=ev)
             res.n_factorizations, res.n_base_solves = n_fact, n_solves
-            res.bellman_residual = float(np.max(Q.max(axis=1) - V))
+            res.bellman_residual = float(np.max(_row_max(Q) - V))
             res.value_error_bound = (max(res.bellman_residual, 0.0) + ev.value_error_bound) / (1.0 - mdp.gamma)
             return res
         # Switch to the tie-broken greedy action, so that the final tie-break changes few states.

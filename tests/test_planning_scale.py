@@ -205,27 +205,47 @@ def test_canonical_ties_choice_keeps_the_certificate():
         policy_iteration(mdp, theta=theta, canonical_ties="yes")
 
 
+def _reference_dissection(present: np.ndarray, leaf: int) -> list:
+    """Textbook recursive nested dissection of a 2-D boolean grid: the cells (row, col) in order."""
+    out = []
+
+    def rec(r0, r1, c0, c1):
+        h, w = r1 - r0, c1 - c0
+        if h * w <= leaf:
+            out.extend((r, c) for r in range(r0, r1) for c in range(c0, c1) if present[r, c])
+        elif h >= w:
+            m = r0 + h // 2
+            rec(r0, m, c0, c1)
+            rec(m + 1, r1, c0, c1)
+            out.extend((m, c) for c in range(c0, c1) if present[m, c])
+        else:
+            m = c0 + w // 2
+            rec(r0, r1, c0, m)
+            rec(r0, r1, m + 1, c1)
+            out.extend((r, m) for r in range(r0, r1) if present[r, m])
+
+    rec(0, present.shape[0], 0, present.shape[1])
+    return out
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 40), cols=st.integers(1, 40),
-       leaf=st.sampled_from([1, 4, 64]))
-def test_nested_dissection_is_a_permutation_with_separators_last(seed, rows, cols, leaf):
-    """The order lists every state once, and the states of the first separator (the middle plane
-    across the longest side of the bounding box) come last, after both halves they separate."""
+       leaf=st.sampled_from([1, 4, 64]), block=st.sampled_from([4, 16, 256]))
+def test_nested_dissection_matches_the_textbook_recursion(seed, rows, cols, leaf, block):
+    """The library orders small boxes by per-shape templates; the order must be exactly that of
+    the plain recursion (halve the longest side, both halves first, then the separating line),
+    walls skipped, and a permutation of the states."""
     rng = np.random.default_rng(seed)
-    walls = {(int(r), int(c)) for r, c in zip(rng.integers(0, rows, 5), rng.integers(0, cols, 5))}
-    cells = np.array([(r, c) for r in range(rows) for c in range(cols) if (r, c) not in walls], dtype=np.int64)
-    if cells.size == 0:
+    present = rng.random((rows, cols)) > 0.15
+    if not present.any():
         return
-    cells = cells.reshape(-1, 2)
-    perm = planning._nested_dissection(cells, leaf=leaf)
+    cells = np.argwhere(present)  # row-major: state s is cells[s]
+    perm = planning._nested_dissection(cells, leaf=leaf, block=block)
     np.testing.assert_array_equal(np.sort(perm), np.arange(cells.shape[0]))
-    lo, hi = cells.min(axis=0), cells.max(axis=0)
-    size = hi - lo + 1
-    if int(np.prod(size)) > leaf:
-        ax = int(np.argmax(size))
-        plane = np.flatnonzero(cells[:, ax] - lo[ax] == size[ax] // 2)
-        if plane.size:
-            assert set(perm[-plane.size:].tolist()) == set(plane.tolist())
+    lo = cells.min(axis=0)
+    hi = cells.max(axis=0) + 1
+    expected = _reference_dissection(present[lo[0]:hi[0], lo[1]:hi[1]], leaf)
+    assert [tuple(x) for x in (cells[perm] - lo)] == expected
 
 
 def test_dissection_ordered_lu_gives_the_mmd_answer(monkeypatch):
