@@ -145,8 +145,8 @@ def main(argv=None) -> int:
         star = "*" if r.get("gap_ref") else ""
         print(
             f"| {r['n']}x{r['n']} | {r['S']} | {r['lam']:g} | {1e3 * r['plan_cold']:.1f} / {1e3 * r['plan_warm']:.1f} "
-            f"| {f(r.get('qp_s'), '.2f')} / {f(r.get('qp_cpu'), '.2f')} "
-            f"| {r['cp_s']:.1f} / {r['cp_cpu']:.1f}, {r['cp_iter']}, {r['cp_gap']:.1e} ({r['cp_status']}) "
+            + (f"| {r['qp_s']:.2f} / {r['qp_cpu']:.2f} " if "qp_s" in r else "| not run: Clarabel stops at `optimal_inaccurate` ")
+            + f"| {r['cp_s']:.1f} / {r['cp_cpu']:.1f}, {r['cp_iter']}, {r['cp_gap']:.1e} ({r['cp_status']}) "
             f"| {r['sg_per_iter_ms']:.1f} / {r['sg_cpu_per_iter_ms']:.1f} "
             f"| {f(r.get('sg_gap_100'), '.2%')}{star} | {f(r.get('sg_gap_300'), '.2%')}{star} | {f(r.get('sg_gap_1000'), '.2%')}{star} "
             f"| {f(r.get('avg_gap_100'), '.2%')} / {f(r.get('avg_gap_300'), '.2%')} / {f(r.get('avg_gap_1000'), '.2%')}{star} "
