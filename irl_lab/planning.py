@@ -258,8 +258,8 @@ class PolicyEvaluator:
     #: Relative residual at which the solves stop.
     RTOL = 1e-12
     #: Largest number of changed rows solved by a low-rank update of the base's LU. Building
-    #: ``C`` costs one solve per row; 24 solves take 1.7 s at 512^2 (a new LU: 2.0-2.4 s) and
-    #: 6.7 s at 1024^2 (a new LU: 10-13 s); benchmarks/README.md.
+    #: ``C`` costs one solve per row and each right-hand side two: at most 28 solves, about 2.0 s
+    #: at 512^2 (a new LU: 2.3 s) and 7.8 s at 1024^2 (a new LU: 11-13 s); benchmarks/README.md.
     MAX_RANK = 24
 
     def __init__(self, mdp: MDP, policy, *, base: Optional["PolicyEvaluator"] = None):
