@@ -22,7 +22,7 @@ import scipy.sparse as sp
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
-from ._validation import check_finite as _check_finite, check_int, check_number
+from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
 
 __all__ = [
@@ -116,8 +116,10 @@ def _improve_tol(q: np.ndarray) -> float:
     return 1e-8 * _abs_max(q) if q.size else 0.0
 
 
-#: Up to this many states the lowest-index tie-break is always applied, whatever it costs.
-_CANONICAL_TIES_STATES = 16384
+#: Above this many states (128 x 128) policy iteration is in its large-MDP regime: grids are
+#: factorised in nested-dissection order, the warm-up runs to the improvement threshold, and the
+#: final lowest-index tie-break is skipped by default (``canonical_ties``); benchmarks/README.md.
+_LARGE_STATES = 16384
 
 
 def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
@@ -134,8 +136,13 @@ def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
     return np.argmax(q >= best - tol, axis=1).astype(np.int64)
 
 
-#: Grid MDPs above this many states are factorised in nested-dissection order.
-_DISSECTION_STATES = 16384
+def _cell_index(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding grid of integer cells ``coords`` (S, d): an int array holding each cell's
+    state (-1 where no state is), and the grid's lowest corner."""
+    lo = coords.min(axis=0)
+    index = np.full(tuple(int(n) for n in coords.max(axis=0) - lo + 1), -1, dtype=np.int64)
+    index[tuple((coords - lo).T)] = np.arange(coords.shape[0])
+    return index, lo
 
 
 def _dissect(shape: tuple, leaf: int, visit) -> None:
@@ -167,15 +174,12 @@ def _nested_dissection(coords: np.ndarray, leaf: int = 4, block: int = 256) -> n
     halves are ordered first (recursively), the separating plane last, until
     boxes hold at most ``leaf`` cells. This keeps the fill of a 2-D grid's LU at
     O(S log S). Any permutation gives the same solution; this one only makes the
-    factorisation cheaper (leaf 4: 9.8 s at 1024^2, leaf 64: 13.4 s, MMD: 12.7 s).
+    factorisation cheaper (at 1024^2, leaf 4: 9.8-11.9 s, leaf 64: 13.4 s, MMD: 12.7-16.4 s).
     Boxes of at most ``block`` cells are ordered by a template per box shape, so
     the Python recursion stops there (0.2 s at 1024^2). Returns perm (S,), a
     permutation of ``range(S)``.
     """
-    lo = coords.min(axis=0)
-    shape = tuple(int(n) for n in coords.max(axis=0) - lo + 1)
-    index = np.full(shape, -1, dtype=np.int64)
-    index[tuple((coords - lo).T)] = np.arange(coords.shape[0])
+    index, _ = _cell_index(coords)
     templates: dict = {}
 
     def template(sizes: tuple) -> np.ndarray:
@@ -192,7 +196,7 @@ def _nested_dissection(coords: np.ndarray, leaf: int = 4, block: int = 256) -> n
         cells = index[tuple(map(slice, start, stop))]
         out.append(cells.ravel() if separator or cells.size <= leaf else cells.ravel()[template(cells.shape)])
 
-    _dissect(shape, max(block, leaf), visit)
+    _dissect(index.shape, max(block, leaf), visit)
     perm = np.concatenate(out)
     return perm[perm >= 0]
 
@@ -215,7 +219,7 @@ class _PermutedLU:
         self._lu, self._perm = lu, perm
 
     def solve(self, b: np.ndarray, trans: str = "N") -> np.ndarray:
-        y = self._lu.solve(np.ascontiguousarray(b[self._perm]), trans=trans)
+        y = self._lu.solve(b[self._perm], trans=trans)
         x = np.empty_like(y)
         x[self._perm] = y
         return x
@@ -332,9 +336,9 @@ class PolicyEvaluator:
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
         opts = dict(diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         coords = self.mdp.coordinates
-        if coords is not None and self.mdp.n_states > _DISSECTION_STATES:
-            # Large grids: geometric nested dissection factorises 20-25% faster than MMD
-            # (2.0 vs 2.5 s at 512^2, 9.8 vs 12.7 s at 1024^2) for 35% more fill.
+        if coords is not None and self.mdp.n_states > _LARGE_STATES:
+            # Large grids: geometric nested dissection factorises 20-30% faster than MMD
+            # (1024^2: 9.8-11.9 s against 12.7-16.4 s) for 35% more fill.
             perm = _dissection_of(self.mdp)
             self._lu = _PermutedLU(spla.splu(self._M[perm][:, perm].tocsc(), permc_spec="NATURAL", **opts), perm)
         else:
@@ -346,10 +350,10 @@ class PolicyEvaluator:
         """Woodbury: ``M^{-1} b = x - M_b^{-1} E C^{-1} Delta x`` with ``x = M_b^{-1} b``; for ``M^T``,
         ``z - M_b^{-T} Delta^T C^{-T} z[rows]`` with ``z = M_b^{-T} b`` (``E^T M_b^{-T} Delta^T = (C - I)^T``)."""
         lu = self._base_lu
-        self.n_base_solves += 2
-        if self._cap is None:
-            self.n_base_solves -= 1
+        if self._cap is None:  # rank 0: the base's own policy
+            self.n_base_solves += 1
             return lu.solve(b, trans="T" if trans else "N")
+        self.n_base_solves += 2
         if trans:
             z = lu.solve(b, trans="T")
             y = sla.lu_solve(self._cap, z[self._rows], trans=1, check_finite=False)
@@ -608,10 +612,11 @@ def _propagate_switches(P, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.nd
     return pi
 
 
-#: Above 16,384 states the finest warm-up runs until its Bellman residual is below this times max|V|
-#: (1e-5 below, where an LU is cheap): the improvement threshold of the exact steps
-#: (``_improve_tol``), so that they find (almost) nothing left to improve. Stopping at 1e-5 left 100-270 states to switch on 1024^2 worlds, and a second LU
-#: (13 s) costs more than the 10-15 extra rounds (4-5 s); benchmarks/README.md.
+#: Above ``_LARGE_STATES`` the finest warm-up runs until its Bellman residual is below this times
+#: max|V| (1e-5 below, where an LU is cheap): the improvement threshold of the exact steps
+#: (``_improve_tol``), so that they find (almost) nothing left to improve. Stopping at 1e-5 left
+#: 100-270 states to switch on 1024^2 worlds, and a second LU (13 s) costs more than the 10-15
+#: extra rounds (4-5 s); benchmarks/README.md.
 _WARM_RTOL = 1e-8
 
 #: Below this many states the coarse-to-fine recursion solves exactly (an LU is then cheap).
@@ -653,7 +658,8 @@ def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords
 
     Lump ``2 x 2`` blocks (:func:`_aggregate`) until at most ``_COARSEST``
     states remain, solve that exactly, then at each finer level start modified
-    policy iteration from the coarser values, interpolated (:func:`_prolong`). Only the finest level's warm-up remains for the caller. Long-range
+    policy iteration from the coarser values, interpolated (:func:`_prolong`).
+    Only the finest level's warm-up remains for the caller. Long-range
     information (which region to head for) is found where sweeps are cheap;
     the finest sweeps only refine it.
     """
@@ -688,10 +694,8 @@ def _prolong(fine: np.ndarray, label: np.ndarray, coarse: np.ndarray, V: np.ndar
     step everywhere; this one is second order where ``V`` is smooth.
     """
     S, d = fine.shape
-    lo = coarse.min(axis=0)
-    shape = tuple(int(n) for n in coarse.max(axis=0) - lo + 1)
-    index = np.full(shape, -1, dtype=np.int64)
-    index[tuple((coarse - lo).T)] = np.arange(coarse.shape[0])
+    index, lo = _cell_index(coarse)
+    shape = np.array(index.shape)
     own = coarse[label] - lo
     side = 2 * (fine % 2) - 1
     num = np.zeros(S)
@@ -700,7 +704,7 @@ def _prolong(fine: np.ndarray, label: np.ndarray, coarse: np.ndarray, V: np.ndar
         step = np.array([(m >> k) & 1 for k in range(d)])
         w = float(np.prod(np.where(step == 1, 0.25, 0.75)))
         nb = own + step * side
-        inside = np.all((nb >= 0) & (nb < np.array(shape)), axis=1)
+        inside = np.all((nb >= 0) & (nb < shape), axis=1)
         j = np.full(S, -1, dtype=np.int64)
         j[inside] = index[tuple(nb[inside].T)]
         ok = j >= 0
@@ -729,7 +733,7 @@ def policy_iteration(
     guarantees termination. The returned policy is then the greedy policy of
     the final ``Q`` with ties (within ``1e-9 max|Q|``) to the lowest action
     index, evaluated again if that changed it, as :func:`value_iteration`
-    breaks ties.
+    breaks ties (by default only up to 16,384 states; see ``canonical_ties``).
 
     Large MDPs (``warm_start="auto"`` and ``S >= 1024``) are solved with the
     same exact steps but far fewer factorisations (benchmarks/README.md):
@@ -805,15 +809,10 @@ def policy_iteration(
     R = state_action_reward(mdp, theta=theta, reward=reward)
     S = mdp.n_states
     max_iter = check_int(max_iter, "max_iter", 1)
-    if canonical_ties is not None and not isinstance(canonical_ties, (bool, np.bool_)):
-        raise ValueError(f"canonical_ties must be True, False or None, got {canonical_ties!r}")
+    if canonical_ties is not None:
+        canonical_ties = check_bool(canonical_ties, "canonical_ties")
     if tol is not None:
-        try:
-            tol = float(tol)
-        except (TypeError, ValueError):
-            raise ValueError(f"tol must be a non-negative number, got {tol!r}") from None
-        if not (np.isfinite(tol) and tol >= 0):
-            raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+        tol = check_number(tol, "tol", minimum=0.0)
     if initial_policy is None:
         pi = greedy_policy(R)
     else:
@@ -840,7 +839,7 @@ def policy_iteration(
             if V0.shape != (S,) or not np.all(np.isfinite(V0)):
                 raise ValueError(f"initial_values must be a finite array of shape ({S},)")
         pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds,
-                                                rtol=_WARM_RTOL if S > 4 * _COARSEST else 1e-5,
+                                                rtol=_WARM_RTOL if S > _LARGE_STATES else 1e-5,
                                                 atol=0.0 if tol is None else tol)
         # Hand over the tie-broken greedy policy, so that the final tie-break changes few states.
         pi = greedy_policy(_backup(mdp, R, V_w))
@@ -883,7 +882,7 @@ def policy_iteration(
         greedy = greedy_policy(Q)
         if n_changed == 0:
             if not np.array_equal(greedy, pi):
-                if canonical_ties or (canonical_ties is None and S <= _CANONICAL_TIES_STATES):
+                if canonical_ties or (canonical_ties is None and S <= _LARGE_STATES):
                     # The tie-broken policy is optimal too (to the tolerance); evaluate it
                     # so that values, Q and the evaluator all describe the returned policy.
                     ev = None

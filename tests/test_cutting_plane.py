@@ -11,7 +11,13 @@ import pytest
 
 from irl_lab import Demonstration, mmp, mmp_objective, optimal_policy
 from irl_lab.worlds import terrain
-from tests.test_max_margin_planning import random_demo
+from tests.test_max_margin_planning import random_demo, random_demos
+
+
+def _terrain_demos(rng: np.random.Generator, n: int, maps: int = 2) -> list:
+    """Expert routes (optimal under the true terrain costs) on ``maps`` random n x n terrain maps."""
+    worlds = [terrain(n, n, rng=rng) for _ in range(maps)]
+    return [Demonstration.from_policy(w.mdp, optimal_policy(w.mdp, theta=w.theta)) for w in worlds]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
@@ -19,7 +25,7 @@ from tests.test_max_margin_planning import random_demo
 def test_cutting_plane_agrees_with_the_qp(seed, lam):
     rng = np.random.default_rng(seed)
     true = rng.normal(size=3)
-    demos = [random_demo(rng, int(rng.integers(4, 9)), int(rng.integers(2, 4)), 3, theta=true)[1] for _ in range(2)]
+    demos = random_demos(rng, true)
     qp = mmp(demos, lam=lam, method="qp")
     cp = mmp(demos, lam=lam, method="cutting-plane", gap=1e-6, n_iter=500)
     assert cp.status == "optimal" and cp.method == "cutting-plane"
@@ -37,9 +43,7 @@ def test_cutting_plane_agrees_with_the_qp(seed, lam):
 
 
 def test_cutting_plane_on_terrain_maps_matches_the_qp_and_its_bounds_are_monotone():
-    rng = np.random.default_rng(7)
-    worlds = [terrain(12, 12, rng=rng) for _ in range(2)]
-    demos = [Demonstration.from_policy(w.mdp, optimal_policy(w.mdp, theta=w.theta)) for w in worlds]
+    demos = _terrain_demos(np.random.default_rng(7), 12)
     qp = mmp(demos, lam=0.1, method="qp")
     cp = mmp(demos, lam=0.1, method="cutting-plane", gap=1e-5, n_iter=500)
     assert cp.status == "optimal"
@@ -52,9 +56,7 @@ def test_cutting_plane_on_terrain_maps_matches_the_qp_and_its_bounds_are_monoton
 
 
 def test_a_time_or_iteration_cap_still_returns_a_valid_certificate():
-    rng = np.random.default_rng(3)
-    worlds = [terrain(10, 10, rng=rng) for _ in range(2)]
-    demos = [Demonstration.from_policy(w.mdp, optimal_policy(w.mdp, theta=w.theta)) for w in worlds]
+    demos = _terrain_demos(np.random.default_rng(3), 10)
     qp = mmp(demos, lam=0.01, method="qp")
     cp = mmp(demos, lam=0.01, method="cutting-plane", gap=1e-9, n_iter=3)
     assert cp.status == "max_iter" and cp.n_iter == 3

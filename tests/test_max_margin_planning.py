@@ -48,6 +48,12 @@ def flow_lp_value(T: np.ndarray, p0: np.ndarray, gamma: float, R: np.ndarray) ->
     return -res.fun
 
 
+def random_demos(rng: np.random.Generator, theta, n: int = 2) -> list:
+    """``n`` Demonstrations on random MDPs of 4-8 states and 2-3 actions, optimal for ``theta``."""
+    return [random_demo(rng, int(rng.integers(4, 9)), int(rng.integers(2, 4)), len(theta), theta=theta)[1]
+            for _ in range(n)]
+
+
 def random_demo(rng: np.random.Generator, S: int, A: int, k: int = 3, gamma: float = 0.9, theta=None):
     """A random MDP and the Demonstration of a policy optimal for a random true theta."""
     case = random_mdp_case(rng, S, A, k, gamma, density=0.4)
@@ -214,7 +220,7 @@ def test_subgradient_step_is_theta_minus_alpha_g():
 def test_subgradient_and_qp_reach_the_same_objective(seed, lam):
     rng = np.random.default_rng(seed)
     true = rng.normal(size=3)
-    demos = [random_demo(rng, int(rng.integers(4, 9)), int(rng.integers(2, 4)), 3, theta=true)[1] for _ in range(2)]
+    demos = random_demos(rng, true)
     qp = mmp(demos, lam=lam, method="qp")
     sg = mmp(demos, lam=lam, method="subgradient", n_iter=300)
     assert qp.status == "optimal"

@@ -257,7 +257,7 @@ def test_dissection_ordered_lu_gives_the_mmd_answer(monkeypatch):
     R = state_action_reward(mdp, theta=theta)
     pi = rng.integers(0, mdp.n_actions, mdp.n_states)
     plain = PolicyEvaluator(mdp, pi)
-    monkeypatch.setattr(planning, "_DISSECTION_STATES", 0)
+    monkeypatch.setattr(planning, "_LARGE_STATES", 0)
     nd = PolicyEvaluator(mdp, pi)
     assert isinstance(nd._lu, planning._PermutedLU)
     eps = 1e-11 * float(np.abs(R).max()) / (1 - mdp.gamma)
