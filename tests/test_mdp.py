@@ -393,12 +393,23 @@ BAD_POLICIES = [
 ]
 
 
-@pytest.mark.parametrize("consumer", sorted(_policy_consumers()))
+# Each rule once, against the shared validator; then each consumer against one case of
+# every family of rules (shape, action range, integrality, row sums, signs, finiteness),
+# which shows it routes its policy through that validator rather than a looser copy.
+POLICY_FAMILIES = [BAD_POLICIES[i] for i in (0, 6, 8, 11, 13, 14)]
+
+
 @pytest.mark.parametrize("policy, pattern", BAD_POLICIES)
-def test_invalid_policies_are_rejected_everywhere(consumer, policy, pattern):
-    mdp = _valid_mdp()
+def test_invalid_policies_are_rejected_by_the_validator(policy, pattern):
     with pytest.raises(ValueError, match=pattern):
-        _policy_consumers()[consumer](mdp, policy)
+        validate_policy(_valid_mdp(), policy)
+
+
+@pytest.mark.parametrize("consumer", sorted(_policy_consumers()))
+@pytest.mark.parametrize("policy, pattern", POLICY_FAMILIES)
+def test_every_policy_consumer_uses_the_validator(consumer, policy, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        _policy_consumers()[consumer](_valid_mdp(), policy)
 
 
 def test_invalid_initial_policy_names_its_argument():
@@ -421,19 +432,27 @@ def _theta_consumers():
     }
 
 
+BAD_THETAS = [
+    (np.ones(3), r"theta must have shape \(2,\), got shape \(3,\)"),
+    (np.ones(1), r"theta must have shape \(2,\), got shape \(1,\)"),
+    (np.ones((2, 1)), r"theta must have shape \(2,\), got shape \(2, 1\)"),
+    (np.float64(1.0), r"theta must have shape \(2,\), got shape \(\)"),
+    (np.array([1.0, np.nan]), r"theta has a non-finite entry"),
+    (np.array([np.inf, 0.0]), r"theta has a non-finite entry"),
+]
+# shape, then finiteness: one case of each family per consumer.
+THETA_FAMILIES = [BAD_THETAS[0], BAD_THETAS[4]]
+
+
+@pytest.mark.parametrize("theta, pattern", BAD_THETAS)
+def test_invalid_theta_is_rejected_by_the_validator(theta, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        _theta_consumers()["state_action_reward"](_valid_mdp(), theta)
+
+
 @pytest.mark.parametrize("consumer", sorted(_theta_consumers()))
-@pytest.mark.parametrize(
-    "theta, pattern",
-    [
-        (np.ones(3), r"theta must have shape \(2,\), got shape \(3,\)"),
-        (np.ones(1), r"theta must have shape \(2,\), got shape \(1,\)"),
-        (np.ones((2, 1)), r"theta must have shape \(2,\), got shape \(2, 1\)"),
-        (np.float64(1.0), r"theta must have shape \(2,\), got shape \(\)"),
-        (np.array([1.0, np.nan]), r"theta has a non-finite entry"),
-        (np.array([np.inf, 0.0]), r"theta has a non-finite entry"),
-    ],
-)
-def test_invalid_theta(consumer, theta, pattern):
+@pytest.mark.parametrize("theta, pattern", THETA_FAMILIES)
+def test_every_theta_consumer_uses_the_validator(consumer, theta, pattern):
     with pytest.raises(ValueError, match=pattern):
         _theta_consumers()[consumer](_valid_mdp(), theta)
 
@@ -450,21 +469,29 @@ def _reward_consumers():
     }
 
 
+BAD_REWARDS = [
+    ({"reward": np.ones(4)}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(4,\)"),
+    ({"reward": np.ones((3, 3))}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(3, 3\)"),
+    ({"reward": np.ones((2, 3))}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(2, 3\)"),
+    ({"reward": np.ones((3, 2, 1))}, r"reward must have shape .*got shape \(3, 2, 1\)"),
+    ({"reward": 1.0}, r"reward must have shape .*got shape \(\)"),
+    ({"reward": np.array([0.0, np.nan, 1.0])}, r"reward has a non-finite entry"),
+    ({"reward": np.ones(3), "theta": np.ones(2)}, r"exactly one of reward= or theta="),
+    ({}, r"exactly one of reward= or theta="),
+]
+# shape, finiteness, and the either-or rule: one case of each family per consumer.
+REWARD_FAMILIES = [BAD_REWARDS[0], BAD_REWARDS[5], BAD_REWARDS[6]]
+
+
+@pytest.mark.parametrize("kwargs, pattern", BAD_REWARDS)
+def test_invalid_rewards_are_rejected_by_the_validator(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        _reward_consumers()["state_action_reward"](_valid_mdp(), **kwargs)
+
+
 @pytest.mark.parametrize("consumer", sorted(_reward_consumers()))
-@pytest.mark.parametrize(
-    "kwargs, pattern",
-    [
-        ({"reward": np.ones(4)}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(4,\)"),
-        ({"reward": np.ones((3, 3))}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(3, 3\)"),
-        ({"reward": np.ones((2, 3))}, r"reward must have shape \(3,\) or \(3, 2\), got shape \(2, 3\)"),
-        ({"reward": np.ones((3, 2, 1))}, r"reward must have shape .*got shape \(3, 2, 1\)"),
-        ({"reward": 1.0}, r"reward must have shape .*got shape \(\)"),
-        ({"reward": np.array([0.0, np.nan, 1.0])}, r"reward has a non-finite entry"),
-        ({"reward": np.ones(3), "theta": np.ones(2)}, r"exactly one of reward= or theta="),
-        ({}, r"exactly one of reward= or theta="),
-    ],
-)
-def test_invalid_rewards(consumer, kwargs, pattern):
+@pytest.mark.parametrize("kwargs, pattern", REWARD_FAMILIES)
+def test_every_reward_consumer_uses_the_validator(consumer, kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
         _reward_consumers()[consumer](_valid_mdp(), **kwargs)
 
