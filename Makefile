@@ -9,6 +9,7 @@
 #   make test    run the whole test suite with pytest, including the headless-browser
 #                check of every page; builds the book first if it is missing or stale,
 #                and installs Debian's chromium + chromium-driver if they are missing
+#   make test-fast  the library's tests only: no book, browser, sandbox or slow test
 #   make pdf     render the built book as one PDF (book/_build/pdf/irl-lab.pdf) offline
 #                with headless Chromium: math typeset by the local MathJax, figures included
 #   make bench   run the benchmark scripts benchmarks/bench_*.py (each prints a table)
@@ -40,10 +41,10 @@ BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
 CHROMIUM := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 
-.PHONY: help venv lock lab dist book book-if-stale pdf pdf-if-stale test bench clean distclean browser
+.PHONY: help venv lock lab dist book book-if-stale pdf pdf-if-stale test test-fast bench clean distclean browser
 
 help:
-	@sed -n '2,16p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,17p' Makefile | sed 's/^# \{0,1\}//'
 
 # --------------------------------------------------------------------- venv
 venv: $(VENV_STAMP)
@@ -140,6 +141,12 @@ PYTEST_JOBS ?= 2
 PYTEST_ARGS ?=
 test: venv book-if-stale browser pdf-if-stale
 	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS) tests/
+
+# The quick lane while editing irl_lab: no build, no browser, no sandbox, nothing marked
+# slow (markers in pyproject.toml; tests/conftest.py marks the book and grading folders).
+FAST_MARKERS := not slow and not browser and not sandbox
+test-fast: venv
+	$(PY) -m pytest -q -n $(PYTEST_JOBS) -m "$(FAST_MARKERS)" $(PYTEST_ARGS) tests/
 
 # --------------------------------------------------------------------- bench
 # The timing scripts (benchmarks/bench_*.py); each prints a table. Others, e.g. the
