@@ -40,7 +40,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._cvx import SolverError
+from ._cvx import SolverError, cp, solve
 
 __all__: list = []
 
@@ -57,8 +57,6 @@ def _project_simplex(v: np.ndarray) -> np.ndarray:
 
 def _solve_dual(A: np.ndarray, b: np.ndarray, lam: float, solver: str, alpha0: Optional[np.ndarray]):
     """max_{alpha in simplex} b . alpha - ||A^T alpha||^2 / (2 lam); returns a feasible alpha."""
-    import cvxpy as cp
-
     n = b.size
     if n == 1:
         return np.ones(1)
@@ -66,14 +64,9 @@ def _solve_dual(A: np.ndarray, b: np.ndarray, lam: float, solver: str, alpha0: O
     if alpha0 is not None:
         alpha.value = alpha0
     prob = cp.Problem(cp.Maximize(b @ alpha - cp.sum_squares(A.T @ alpha) / (2.0 * lam)), [cp.sum(alpha) == 1])
-    try:
-        prob.solve(solver=solver)
-    except cp.error.SolverError as exc:
-        raise SolverError(f"mmp(method='cutting-plane'): solver {solver} failed on the working-set QP: {exc}") from exc
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or alpha.value is None:
-        raise SolverError(
-            f"mmp(method='cutting-plane'): solver {solver} returned status {prob.status!r} on the working-set QP"
-        )
+    solve(prob, solver, "mmp(method='cutting-plane')'s working-set QP", accept_inaccurate=True)
+    if alpha.value is None:
+        raise SolverError(f"mmp(method='cutting-plane'): solver {solver} returned no solution of the working-set QP")
     # Feasible by projection, so the lower bound L(alpha) is valid whatever the solver's accuracy.
     return _project_simplex(np.asarray(alpha.value, dtype=float))
 
@@ -84,10 +77,9 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
 
     ``evaluate(theta, warm) -> {d: LossAugmentedResult}``, ``objective_from(theta, plans)`` and
     ``finish(theta, plans, history, n_iter, best_iter, theta_last, status)`` are the mmp
-    module's own helpers, passed in so this module does not import it.
+    module's own helpers, passed in so this module does not import it; ``history`` is a dict
+    of the per-iteration arrays (the fields of ``MMPHistory``).
     """
-    from .max_margin_planning import MMPHistory
-
     if not lam > 0:
         raise ValueError(f"method='cutting-plane' needs lam > 0 (the dual bound divides by lam), got {lam!r}")
     if not (isinstance(gap, (int, float)) and np.isfinite(gap) and gap > 0):
@@ -142,7 +134,7 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
             break
         theta = -w / lam
     upper, best_theta, best_t, best_plans = best
-    history = MMPHistory(
+    history = dict(
         iteration=np.array(it_hist, dtype=np.int64),
         objective=np.array(c_hist),
         theta=np.array(th_hist),

@@ -44,17 +44,21 @@ def check_solver(solver) -> str:
 
 
 def solve(problem, solver: str, what: str, *, options: Optional[dict] = None,
-          why: Optional[Callable[[str], str]] = None) -> None:
+          why: Optional[Callable[[str], str]] = None, accept_inaccurate: bool = False) -> None:
     """``problem.solve(solver=solver, **options)``; raise :class:`SolverError` unless it ends ``optimal``.
 
     ``what`` names the problem in the message (e.g. ``"lp_irl's 'payoff' LP"``);
     ``why(status)`` may add the likely reason for a non-optimal status.
+    ``accept_inaccurate=True`` also accepts ``optimal_inaccurate``: only for a caller
+    that repairs the solution itself and certifies what it uses (the cutting plane
+    projects its duals onto the simplex, so its lower bound holds at any accuracy).
     """
     try:
         problem.solve(solver=solver, **(options or {}))
     except cp.error.SolverError as exc:
         raise SolverError(f"{what}: solver {solver} failed: {exc}") from exc
-    if problem.status != cp.OPTIMAL:
+    accepted = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) if accept_inaccurate else (cp.OPTIMAL,)
+    if problem.status not in accepted:
         reason = why(problem.status) if why is not None else (
             "the problem is always feasible and bounded in exact arithmetic, so this is a numerical failure"
         )

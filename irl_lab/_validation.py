@@ -77,7 +77,9 @@ def check_rng(rng, name: str = "rng", *, optional: bool = False) -> Optional[np.
     if rng is None and optional:
         return None
     if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"{name} must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise ValueError(
+            f"{name} must be a numpy.random.Generator (e.g. np.random.default_rng(0)), got {type(rng).__name__}"
+        )
     return rng
 
 

@@ -9,7 +9,10 @@ import numpy as np
 from ._validation import check_int as _check_int, check_rng
 from .mdp import MDP, as_stochastic_policy, state_action_reward
 
-__all__ = ["Trajectories", "sample_trajectories", "empirical_feature_expectations", "discounted_returns"]
+__all__ = [
+    "Trajectories", "sample_trajectories", "empirical_feature_expectations", "discounted_returns",
+    "parse_trajectories",
+]
 
 
 @dataclass(frozen=True)
@@ -108,7 +111,7 @@ def _int_steps(arr: np.ndarray, what: str, hi: int, i: int, name: str) -> np.nda
     return out
 
 
-def _parse_trajectories(
+def parse_trajectories(
     trajectories, n_states: int, n_actions: Optional[int] = None, *, actions: bool = False,
     name: str = "trajectories",
 ) -> List[Tuple[np.ndarray, Optional[np.ndarray]]]:
@@ -196,7 +199,7 @@ def empirical_feature_expectations(mdp: MDP, trajectories, *, normalize: bool = 
     S = mdp.n_states
     total = np.zeros(mdp.n_features)
     m = 0
-    for b, _ in _parse_trajectories(trajectories, S):
+    for b, _ in parse_trajectories(trajectories, S):
         disc = mdp.gamma ** np.arange(b.shape[1])
         # Discounted visit counts per state, then one product with phi.
         counts = np.bincount(b.ravel(), weights=np.broadcast_to(disc, b.shape).ravel(), minlength=S)
@@ -229,6 +232,6 @@ def discounted_returns(mdp: MDP, trajectories: Trajectories, *, theta=None, rewa
     if not isinstance(trajectories, Trajectories):
         raise ValueError("trajectories must be a Trajectories (from sample_trajectories)")
     R = state_action_reward(mdp, theta=theta, reward=reward)
-    ((states, actions),) = _parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
+    ((states, actions),) = parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
     disc = mdp.gamma ** np.arange(trajectories.horizon)
     return (R[states, actions] * disc).sum(axis=1)

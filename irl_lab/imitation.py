@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._validation import check_int as _check_int, check_rng
-from .demos import Trajectories, _parse_trajectories, sample_trajectories
+from .demos import Trajectories, parse_trajectories, sample_trajectories
 from .mdp import MDP, dense_features, state_action_reward, validate_policy
 from .planning import PolicyEvaluator
 
@@ -91,7 +91,7 @@ def _as_int_array(x, name: str) -> np.ndarray:
 
 def _demonstration_pairs(mdp: MDP, trajectories) -> tuple[np.ndarray, np.ndarray]:
     """Flatten demonstrations to (states, actions) 1-D int arrays, validated against ``mdp``."""
-    batches = _parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
+    batches = parse_trajectories(trajectories, mdp.n_states, mdp.n_actions, actions=True)
     states = np.concatenate([st.ravel() for st, _ in batches])
     actions = np.concatenate([ac.ravel() for _, ac in batches])
     return states, actions

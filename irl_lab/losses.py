@@ -29,7 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._validation import check_int, check_number
-from .demos import _parse_trajectories
+from .demos import parse_trajectories
 from .mdp import MDP, as_stochastic_policy, validate_policy
 
 __all__ = ["equivalent_actions", "hamming_loss", "trajectory_distance_loss"]
@@ -256,7 +256,7 @@ def trajectory_distance_loss(
     if profile not in ("linear", "gaussian"):
         raise ValueError(f"profile must be 'linear' or 'gaussian', got {profile!r}")
 
-    ex = np.concatenate([st.ravel() for st, _ in _parse_trajectories(expert_states, S, name="expert_states")])
+    ex = np.concatenate([st.ravel() for st, _ in parse_trajectories(expert_states, S, name="expert_states")])
 
     # Nearest expert state for every state in O(S log n), not an S x n matrix.
     tree = cKDTree(coords[np.unique(ex)])

@@ -84,7 +84,7 @@ import scipy.sparse as sp
 
 from ._cvx import SolverError, check_solver, cp, solve
 from ._validation import check_int, check_number, check_rng
-from .demos import _parse_trajectories
+from .demos import parse_trajectories
 from .losses import hamming_loss
 from .mdp import MDP, repeat_features, validate_theta
 from .occupancy import occupancy_measure
@@ -132,7 +132,7 @@ def _empirical_occupancy(mdp: MDP, trajectories) -> np.ndarray:
     S, A = mdp.n_states, mdp.n_actions
     flat = np.zeros(S * A)
     m = 0
-    for st, ac in _parse_trajectories(trajectories, S, A, actions=True, name="trajectories"):
+    for st, ac in parse_trajectories(trajectories, S, A, actions=True, name="trajectories"):
         disc = mdp.gamma ** np.arange(st.shape[1])
         for row in st * A + ac:  # one trajectory at a time: the summation order of eq. 8
             flat += np.bincount(row, weights=disc, minlength=S * A)
@@ -990,8 +990,8 @@ def mmp(
             theta0=None if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, "initial_theta"),
             evaluate=lambda th, warm: _evaluate(th, demos, lam, warm=warm, planner=planner),
             objective_from=lambda th, plans: _objective_from(th, demos, lam, plans),
-            finish=lambda th, plans, hist, n, bi, last, st: _finish(th, demos, lam, plans, "cutting-plane", hist, n,
-                                                                    bi, last, None, st),
+            finish=lambda th, plans, hist, n, bi, last, st: _finish(th, demos, lam, plans, "cutting-plane",
+                                                                    MMPHistory(**hist), n, bi, last, None, st),
         )
     if method == "qp":
         return _mmp_qp(demos, lam, projection=projection, solver=solver, planner=planner, solver_options=solver_options)

@@ -46,7 +46,7 @@ import scipy.optimize
 from scipy.special import logsumexp
 
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number
-from .demos import Trajectories, _parse_trajectories
+from .demos import Trajectories, parse_trajectories
 from .mdp import MDP, policy_matrix, state_action_reward, validate_theta
 from .planning import ConvergenceError, PolicyEvaluator
 
@@ -449,7 +449,7 @@ def _as_demos(mdp: MDP, mu_expert, c: float, g: float, horizon: Optional[int]):
     if isinstance(mu_expert, Trajectories) or (
         isinstance(mu_expert, (list, tuple)) and len(mu_expert) > 0 and isinstance(mu_expert[0], (list, tuple))
     ):
-        batches = _parse_trajectories(mu_expert, mdp.n_states, mdp.n_actions, actions=True, name="mu_expert")
+        batches = parse_trajectories(mu_expert, mdp.n_states, mdp.n_actions, actions=True, name="mu_expert")
         states = [row for st, _ in batches for row in st]
         actions = [row for _, ac in batches for row in ac]
         if horizon is not None:

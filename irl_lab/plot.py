@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 import numpy as np
 
 from ._validation import check_int
-from .demos import _parse_trajectories
+from .demos import parse_trajectories
 from .mdp import validate_policy
 from .worlds import GridWorld
 
@@ -446,7 +446,7 @@ def plot_policy(
 # --------------------------------------------------------------- trajectories
 def _trajectory_states(world: GridWorld, trajectories) -> list:
     """Trajectories, an int array (n, H) or (H,), or a list of state arrays or pairs: 1-D state arrays."""
-    return [row for st, _ in _parse_trajectories(trajectories, world.n_states) for row in st]
+    return [row for st, _ in parse_trajectories(trajectories, world.n_states) for row in st]
 
 
 def plot_trajectories(

@@ -13,7 +13,7 @@ import pytest
 
 import irl_lab
 from irl_lab import _cvx, _validation
-from irl_lab.demos import _parse_trajectories
+from irl_lab.demos import parse_trajectories
 from irl_lab.worlds import abbeel_ng
 
 # Functions *of* theta take it first, as the point of evaluation (and validate_theta validates it).
@@ -161,21 +161,21 @@ def test_one_trajectory_parser_reads_every_form_alike():
              [tuple(x) for x in zip(states.tolist(), actions.tolist())]]
     rows = []
     for form in forms:
-        batches = _parse_trajectories(form, 3, 2, actions=True)
+        batches = parse_trajectories(form, 3, 2, actions=True)
         rows.append((np.vstack([s for s, _ in batches]), np.vstack([a for _, a in batches])))
     for s, a in rows:
         np.testing.assert_array_equal(s, states)
         np.testing.assert_array_equal(a, actions)
     # State-only forms: an int array, a flat list, a list of state arrays.
     for form in (states, list(states), [0, 1, 2]):
-        got = np.vstack([s for s, _ in _parse_trajectories(form, 3)])
+        got = np.vstack([s for s, _ in parse_trajectories(form, 3)])
         assert got.shape[1] == 3 and got.min() >= 0
     for bad, pattern in (([], "empty"), ([(np.array([0, 3]), np.array([0, 0]))], r"state 3 at step 1 is outside 0\.\.2"),
                          ([(np.array([0, 1]), np.array([0, 2]))], r"action 2 at step 1"),
                          ([np.array([0, 1])], r"\(states, actions\) pair"),
                          ([(np.array([0.5]), np.array([0]))], "integer")):
         with pytest.raises(ValueError, match=pattern):
-            _parse_trajectories(bad, 3, 2, actions=True)
+            parse_trajectories(bad, 3, 2, actions=True)
 
 
 def test_validation_helpers_name_the_argument():

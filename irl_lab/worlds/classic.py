@@ -15,17 +15,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import check_int as _check_int
+from .._validation import check_rng as _check_rng
 from .grid import GridWorld, gridworld
 
 __all__ = ["abbeel_ng", "abbeel_ng_theta", "ng_russell"]
-
-
-def _check_rng(rng) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(
-            f"rng must be a numpy.random.Generator (e.g. np.random.default_rng(0)), got {type(rng).__name__}"
-        )
-    return rng
 
 
 def abbeel_ng_theta(n_features: int, rng: np.random.Generator, *, density: float = 0.1) -> np.ndarray:

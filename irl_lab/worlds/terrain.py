@@ -14,7 +14,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from .._validation import check_int as _check_int
-from .classic import _check_rng
+from .._validation import check_rng as _check_rng
 from .grid import GridWorld, gridworld
 
 __all__ = ["terrain", "TERRAIN_TYPES", "TERRAIN_FEATURES", "TERRAIN_THETA"]
