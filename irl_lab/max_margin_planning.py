@@ -847,6 +847,14 @@ def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
     return _finish(th, demos, lam, plans, "qp", history, 0, 0, th.copy(), float(prob.value), "optimal")
 
 
+# The options of each method beyond lam, mdp, loss, projection and planner (shared).
+_MMP_KEYWORDS = {
+    "subgradient": {"n_iter", "step_size", "rng", "radius", "initial_theta", "batch_size", "eval_every"},
+    "qp": {"solver", "solver_options"},
+    "cutting-plane": {"n_iter", "solver", "initial_theta", "gap", "time_limit"},
+}
+
+
 def mmp(
     demonstrations,
     *,
@@ -854,18 +862,18 @@ def mmp(
     mdp: Optional[MDP] = None,
     loss=None,
     method: str = "subgradient",
-    n_iter: int = 200,
+    n_iter: Optional[int] = None,
     step_size: Union[None, float, Callable[[int], float]] = None,
     projection=None,
     rng: Optional[np.random.Generator] = None,
-    solver: str = "CLARABEL",
+    solver: Optional[str] = None,
     radius: Union[None, float, str] = "auto",
     initial_theta=None,
     batch_size: Optional[int] = None,
-    eval_every: int = 1,
+    eval_every: Optional[int] = None,
     planner: str = "policy_iteration",
     solver_options: Optional[dict] = None,
-    gap: float = 1e-4,
+    gap: Optional[float] = None,
     time_limit: Optional[float] = None,
 ) -> MMPResult:
     r"""Maximum Margin Planning (Ratliff, Bagnell & Zinkevich 2006; lecture eq. 34-41).
@@ -915,10 +923,15 @@ def mmp(
         ``lam > 0``; the result carries ``upper_bound``, ``lower_bound`` (which
         bracket the optimum ``c*``) and ``gap``; ``status`` is ``"optimal"``
         when ``gap`` was reached. Scales to maps where the QP does not.
-    n_iter : int
-        Subgradient steps.
+    n_iter : int, optional
+        ``"subgradient"``: steps; ``"cutting-plane"``: at most this many cuts
+        (default 200 for both). Not for ``"qp"``.
+
+    The keywords below each belong to some of the methods (each says which); a
+    keyword given with a value for a method that does not use it is a
+    ValueError naming it, never silently ignored.
     step_size : None, float or callable
-        ``None``: ``alpha_t = 1/(lam t)``, the schedule for a ``lam``-strongly
+        ``"subgradient"`` only. ``None``: ``alpha_t = 1/(lam t)``, the schedule for a ``lam``-strongly
         convex objective (Shalev-Shwartz et al.'s Pegasos; ``O(log T / T)``
         suboptimality). A float ``alpha_0``: ``alpha_t = alpha_0/sqrt(t)``
         (classic diminishing steps). A callable: ``alpha_t = step_size(t)``
@@ -928,10 +941,11 @@ def mmp(
         non-negative costs). For ``"qp"`` the strings become constraints;
         callables are subgradient-only.
     rng : numpy.random.Generator, optional
-        Used only with ``batch_size < D``: the online/stochastic subgradient
+        ``"subgradient"`` only, and used only with ``batch_size < D``: the online/stochastic subgradient
         method (lecture eq. 40) samples ``batch_size`` demonstrations per step.
-    solver : str
-        cvxpy solver for ``"qp"`` (default Clarabel); status must be optimal.
+    solver : str, optional
+        cvxpy solver for ``"qp"`` and the cutting plane's QPs (default
+        Clarabel); status must be optimal.
     radius : None, float or "auto"
         Subgradient method only: also project the iterates onto the ball
         ``||theta|| <= radius``. ``"auto"`` (default) uses the Pegasos bound
@@ -941,18 +955,18 @@ def mmp(
         is ``>= 0``) and ``theta = 0`` is feasible for ``projection``;
         otherwise no ball. It tames the huge first steps of ``1/(lam t)``.
     initial_theta : ndarray (k,), optional
-        Warm start of the subgradient method (default 0).
+        Warm start of the subgradient or cutting-plane method (default 0).
     batch_size : int, optional
-        Demonstrations per subgradient step (default all).
-    eval_every : int
-        Evaluate the exact objective (all demonstrations) every this many steps
+        ``"subgradient"`` only: demonstrations per step (default all).
+    eval_every : int, optional
+        ``"subgradient"`` only (default 1): evaluate the exact objective (all demonstrations) every this many steps
         and at the end; the best iterate is chosen among evaluated ones.
     planner : {"policy_iteration", "value_iteration"}
         Loss-augmented planner; policy iteration is warm-started from the
         previous iterate's policy.
     solver_options : dict, optional
-        Extra keyword arguments for ``problem.solve``.
-    gap : float
+        ``"qp"`` only: extra keyword arguments for ``problem.solve``.
+    gap : float, optional
         ``"cutting-plane"`` only: stop when the certified relative duality gap
         ``(upper - lower) / upper`` is at most this (default 1e-4).
     time_limit : float, optional
@@ -971,13 +985,25 @@ def mmp(
     ------
     ValueError
         On ``lam < 0``, empty ``demonstrations``, a loss or ``eta`` of the wrong
-        shape, mismatched feature counts, or an unknown ``method``.
+        shape, mismatched feature counts, an unknown ``method``, or a keyword
+        of another method.
     irl_lab.SolverError
         If the QP solver fails or ends with a status other than optimal (the
         message gives the status and the likely reason).
     """
     if method not in ("subgradient", "qp", "cutting-plane"):
         raise ValueError(f"method must be 'subgradient', 'qp' or 'cutting-plane', got {method!r}")
+    given = {"n_iter": n_iter is not None, "step_size": step_size is not None, "rng": rng is not None,
+             "solver": solver is not None, "radius": not (isinstance(radius, str) and radius == "auto"),
+             "initial_theta": initial_theta is not None, "batch_size": batch_size is not None,
+             "eval_every": eval_every is not None, "solver_options": solver_options is not None,
+             "gap": gap is not None, "time_limit": time_limit is not None}
+    foreign = sorted(name for name, passed in given.items() if passed and name not in _MMP_KEYWORDS[method])
+    if foreign:
+        raise ValueError(f"mmp(method={method!r}) does not use {', '.join(foreign)}; "
+                         f"its own options are {', '.join(sorted(_MMP_KEYWORDS[method]))}")
+    n_iter = 200 if n_iter is None else n_iter
+    solver = "CLARABEL" if solver is None else solver
     lam = _validate_lam(lam)
     demos = _as_demonstrations(mdp, demonstrations, loss)
     if method == "cutting-plane":
@@ -986,7 +1012,7 @@ def mmp(
         if projection is not None:
             raise ValueError(f"method='cutting-plane' supports projection=None only, got {projection!r}")
         return mmp_cutting_plane(
-            demos, lam, gap=gap, n_iter=n_iter, solver=solver, time_limit=time_limit,
+            demos, lam, gap=1e-4 if gap is None else gap, n_iter=n_iter, solver=solver, time_limit=time_limit,
             theta0=None if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, "initial_theta"),
             evaluate=lambda th, warm: _evaluate(th, demos, lam, warm=warm, planner=planner),
             objective_from=lambda th, plans: _objective_from(th, demos, lam, plans),
@@ -1005,6 +1031,6 @@ def mmp(
         initial_theta=initial_theta,
         rng=rng,
         batch_size=batch_size,
-        eval_every=eval_every,
+        eval_every=1 if eval_every is None else eval_every,
         planner=planner,
     )

@@ -445,7 +445,7 @@ def test_learned_theta_reproduces_the_demonstrations(method, loss_kind):
             path = np.flatnonzero(eta.sum(1) > 1e-9)
             demos.append(Demonstration(w.mdp, eta, trajectory_distance_loss(w, path, scale=3.0)))
             assert abs(float(np.sum(demos[-1].loss * eta))) <= 1e-12
-    res = mmp(demos, lam=1e-2, method=method, n_iter=300)
+    res = mmp(demos, lam=1e-2, method=method, **({"n_iter": 300} if method == "subgradient" else {}))
     for (w, pi), d, learned in zip(worlds, demos, res.policies):
         assert visited_disagreements(d, learned, w.absorbing) == 0
         # Same route, so the same value under the true reward.
@@ -518,6 +518,7 @@ def test_bad_arguments_raise_value_errors_naming_them():
         mmp_subgradient_step(np.zeros(2), demo, lam=1.0, step_size=0.0)
     with pytest.raises(ValueError, match="n_iter"):
         mmp(demo, lam=1.0, n_iter=0)
+
     with pytest.raises(ValueError, match="rng"):
         mmp([demo, demo], lam=1.0, batch_size=1)
     with pytest.raises(ValueError, match="batch_size"):
@@ -552,3 +553,19 @@ def test_unbounded_qp_raises_with_the_reason():
     assert not demo.is_occupancy
     with pytest.raises(RuntimeError, match="CLARABEL.*unbounded"):
         mmp(demo, lam=0.0, method="qp")
+
+
+@pytest.mark.parametrize("method, foreign", [
+    ("qp", {"n_iter": 10}), ("qp", {"initial_theta": np.zeros(2)}), ("qp", {"step_size": 0.1}),
+    ("qp", {"rng": np.random.default_rng(0)}), ("qp", {"gap": 1e-3}), ("qp", {"radius": None}),
+    ("subgradient", {"solver": "SCS"}), ("subgradient", {"gap": 1e-3}), ("subgradient", {"time_limit": 5.0}),
+    ("subgradient", {"solver_options": {}}), ("cutting-plane", {"step_size": 0.1}),
+    ("cutting-plane", {"batch_size": 1}), ("cutting-plane", {"eval_every": 2}),
+    ("cutting-plane", {"solver_options": {}}),
+])
+def test_mmp_rejects_the_options_of_another_method(rng, method, foreign):
+    """No keyword is silently ignored: one meant for another method is an error naming it."""
+    demo = random_demo(rng, 4, 2, 2)[1]
+    (name,) = foreign
+    with pytest.raises(ValueError, match=rf"mmp\(method='{method}'\) does not use {name}"):
+        mmp(demo, lam=1.0, method=method, **foreign)
