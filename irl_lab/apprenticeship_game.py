@@ -73,6 +73,7 @@ import numpy as np
 import scipy.optimize
 import scipy.sparse as sp
 
+from ._cvx import SolverError
 from ._validation import check_finite as _check_finite, check_int as _check_int
 from .demos import Trajectories, empirical_feature_expectations
 from .mdp import MDP
@@ -222,7 +223,7 @@ def lpal(
     ------
     ValueError
         Bad ``mu_expert`` or ``signs``.
-    RuntimeError
+    irl_lab.SolverError
         If HiGHS does not report an optimal solution (it names the status).
     """
     mu_e = _expert_mu(mdp, mu_expert, normalize)
@@ -247,7 +248,7 @@ def lpal(
                                  method=highs_method, options=options)
     solve_time = time.perf_counter() - t0
     if res.status != 0 or res.x is None:
-        raise RuntimeError(f"lpal: HiGHS ({highs_method}) did not solve the LP: status {res.status}, {res.message}")
+        raise SolverError(f"lpal: HiGHS ({highs_method}) did not solve the LP: status {res.status}, {res.message}")
     x = res.x[:n].reshape(S, A)
     pi = _policy_from_occupancy(x)
     mu = feature_expectations(mdp, pi, normalize=normalize)

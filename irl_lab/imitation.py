@@ -33,7 +33,7 @@ from .planning import PolicyEvaluator
 
 __all__ = [
     "BCResult", "behavior_cloning", "DaggerResult", "DaggerStep", "dagger", "dagger_step", "policy_from_counts",
-    "SmileResult", "smile", "smile_weights",
+    "SmileResult", "SmileWeights", "smile", "smile_weights",
 ]
 
 _FALLBACKS = ("uniform", "default", "nearest")
@@ -588,8 +588,17 @@ class SmileResult:
         return len(self.learners)
 
 
-def smile_weights(alpha: float, n_iter: int) -> tuple[np.ndarray, float]:
-    """SMILe's mixture weights after ``n_iter`` rounds: ``(learner weights (N,), expert weight)``.
+class SmileWeights(NamedTuple):
+    """What :func:`smile_weights` returns (a named pair: ``learner, expert = smile_weights(...)`` works)."""
+
+    learner: np.ndarray
+    """(N,) weights of the learned policies in ``pi_tilde_N``, summing to 1."""
+    expert: float
+    """``(1 - alpha)^N``, the expert's weight in ``pi_N`` before it is removed."""
+
+
+def smile_weights(alpha: float, n_iter: int) -> SmileWeights:
+    """SMILe's mixture weights after ``n_iter`` rounds: ``SmileWeights(learner (N,), expert)``.
 
     ``pi_N = (1 - alpha)^N pi* + alpha sum_{j=1..N} (1 - alpha)^(j-1) pi_hat_j``;
     the learner weights returned are those of ``pi_tilde_N``, the mixture with
@@ -604,7 +613,7 @@ def smile_weights(alpha: float, n_iter: int) -> tuple[np.ndarray, float]:
     N = _check_int(n_iter, "n_iter", 1)
     raw = a * (1.0 - a) ** np.arange(N)
     expert = (1.0 - a) ** N
-    return raw / raw.sum(), float(expert)
+    return SmileWeights(raw / raw.sum(), float(expert))
 
 
 def smile(

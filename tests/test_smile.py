@@ -12,7 +12,9 @@ import irl_lab
 @settings(max_examples=50, deadline=None)
 @given(alpha=st.floats(0.01, 1.0), n=st.integers(1, 40))
 def test_smile_weights_are_the_geometric_mixture(alpha, n):
-    w, expert = irl_lab.smile_weights(alpha, n)
+    res = irl_lab.smile_weights(alpha, n)
+    w, expert = res
+    assert res.learner is w and res.expert == expert
     # Unroll Ross & Bagnell's update pi_n = pi_{n-1} + a (1-a)^(n-1) (pi_hat_n - pi*):
     # each new learner takes its share from the expert's weight only.
     coef = np.zeros(n + 1)  # coef[0]: expert, coef[j]: pi_hat_j
