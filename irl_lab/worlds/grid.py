@@ -296,6 +296,79 @@ def grid_transitions(
 
 
 # ------------------------------------------------------------------ builder
+def _grid_features(features, feature_names, shape: tuple, open_mask: np.ndarray):
+    """``gridworld``'s features ``phi`` (S, k), dense or sparse, and their names."""
+    rows, cols = shape
+    S = int(open_mask.sum())
+    if features is None:
+        if S > MAX_ONE_HOT_STATES:
+            raise ValueError(
+                f"features=None means one-hot features, an {S}x{S} dense matrix; "
+                f"pass explicit features for grids above {MAX_ONE_HOT_STATES} states"
+            )
+        phi = np.eye(S)
+        default_names = tuple(f"s{i}" for i in range(S))
+    elif sp.issparse(features):
+        # Sparse per-state (S, k) or per-cell (rows*cols, k) features stay sparse.
+        f = sp.csr_array(features, dtype=float)
+        if f.shape[0] == S:
+            phi = f
+        elif f.shape[0] == rows * cols:
+            phi = f[np.flatnonzero(open_mask.ravel())]
+        else:
+            raise ValueError(f"sparse features must have shape ({S}, k) or ({rows * cols}, k), got shape {f.shape}")
+        default_names = tuple(f"f{j}" for j in range(phi.shape[1]))
+    else:
+        f = np.asarray(features, dtype=float)
+        if f.ndim == 2 and f.shape[0] == S:
+            phi = f  # already one row per state
+        elif f.ndim == 2 and f.shape[0] == rows * cols:
+            phi = f[open_mask.ravel()]
+        elif f.ndim == 3 and f.shape[:2] == shape:
+            # Without walls a reshape is a view: no copy of a large feature matrix.
+            phi = f.reshape(S, -1) if S == rows * cols else f[open_mask]
+        else:
+            raise ValueError(
+                f"features must have shape ({rows}, {cols}, k) or ({S}, k), got shape {f.shape}"
+            )
+        # Non-finite values are reported by MDP, naming the state and feature.
+        default_names = tuple(f"f{j}" for j in range(phi.shape[1]))
+    k = phi.shape[1]
+    if feature_names is None:
+        names = default_names
+    else:
+        names = tuple(str(n) for n in feature_names)
+        if len(names) != k:
+            raise ValueError(f"feature_names has {len(names)} names but there are {k} features")
+    return phi, names
+
+
+def _grid_initial(initial, shape: tuple, wall_mask: np.ndarray, state_cell: np.ndarray) -> np.ndarray:
+    """``gridworld``'s ``p0`` (S,): uniform over open cells by default; grid- or state-shaped otherwise."""
+    open_mask = ~wall_mask
+    S = int(open_mask.sum())
+    if initial is None:
+        p0 = np.full(S, 1.0 / S)
+    else:
+        p = np.asarray(initial, dtype=float)
+        if p.shape == shape:
+            on_wall = wall_mask & (p != 0)
+            if on_wall.any():
+                r, c = np.argwhere(on_wall)[0]
+                raise ValueError(f"initial puts mass {p[r, c]:g} on wall cell ({r}, {c})")
+            p = p[open_mask]
+        elif p.shape != (S,):
+            raise ValueError(f"initial must have shape {shape} or ({S},), got shape {p.shape}")
+        if not np.all(np.isfinite(p)) or (p < 0).any():
+            s = int(np.flatnonzero(~np.isfinite(p) | (p < 0))[0])
+            r, c = state_cell[s]
+            raise ValueError(f"initial has an invalid probability {p[s]!r} at cell ({r}, {c})")
+        if abs(p.sum() - 1.0) > 1e-8:
+            raise ValueError(f"initial must sum to 1 (a distribution p0), sums to {p.sum():.10g}")
+        p0 = p.copy()
+    return p0
+
+
 def gridworld(
     rows: int,
     cols: int,
@@ -385,69 +458,9 @@ def gridworld(
     state_cell = np.argwhere(open_mask).astype(np.int64)  # row-major, matches cell_state
     absorbing_s = absorb_mask[open_mask]
 
-    # Features (S, k).
-    if features is None:
-        if S > MAX_ONE_HOT_STATES:
-            raise ValueError(
-                f"features=None means one-hot features, an {S}x{S} dense matrix; "
-                f"pass explicit features for grids above {MAX_ONE_HOT_STATES} states"
-            )
-        phi = np.eye(S)
-        default_names = tuple(f"s{i}" for i in range(S))
-    elif sp.issparse(features):
-        # Sparse per-state (S, k) or per-cell (rows*cols, k) features stay sparse.
-        f = sp.csr_array(features, dtype=float)
-        if f.shape[0] == S:
-            phi = f
-        elif f.shape[0] == rows * cols:
-            phi = f[np.flatnonzero(open_mask.ravel())]
-        else:
-            raise ValueError(f"sparse features must have shape ({S}, k) or ({rows * cols}, k), got shape {f.shape}")
-        default_names = tuple(f"f{j}" for j in range(phi.shape[1]))
-    else:
-        f = np.asarray(features, dtype=float)
-        if f.ndim == 2 and f.shape[0] == S:
-            phi = f  # already one row per state
-        elif f.ndim == 2 and f.shape[0] == rows * cols:
-            phi = f[open_mask.ravel()]
-        elif f.ndim == 3 and f.shape[:2] == shape:
-            # Without walls a reshape is a view: no copy of a large feature matrix.
-            phi = f.reshape(S, -1) if S == rows * cols else f[open_mask]
-        else:
-            raise ValueError(
-                f"features must have shape ({rows}, {cols}, k) or ({S}, k), got shape {f.shape}"
-            )
-        # Non-finite values are reported by MDP, naming the state and feature.
-        default_names = tuple(f"f{j}" for j in range(phi.shape[1]))
+    phi, names = _grid_features(features, feature_names, shape, open_mask)
+    p0 = _grid_initial(initial, shape, wall_mask, state_cell)
     k = phi.shape[1]
-    if feature_names is None:
-        names = default_names
-    else:
-        names = tuple(str(n) for n in feature_names)
-        if len(names) != k:
-            raise ValueError(f"feature_names has {len(names)} names but there are {k} features")
-
-    # Initial distribution over states.
-    if initial is None:
-        p0 = np.full(S, 1.0 / S)
-    else:
-        p = np.asarray(initial, dtype=float)
-        if p.shape == shape:
-            on_wall = wall_mask & (p != 0)
-            if on_wall.any():
-                r, c = np.argwhere(on_wall)[0]
-                raise ValueError(f"initial puts mass {p[r, c]:g} on wall cell ({r}, {c})")
-            p = p[open_mask]
-        elif p.shape != (S,):
-            raise ValueError(f"initial must have shape {shape} or ({S},), got shape {p.shape}")
-        if not np.all(np.isfinite(p)) or (p < 0).any():
-            s = int(np.flatnonzero(~np.isfinite(p) | (p < 0))[0])
-            r, c = state_cell[s]
-            raise ValueError(f"initial has an invalid probability {p[s]!r} at cell ({r}, {c})")
-        if abs(p.sum() - 1.0) > 1e-8:
-            raise ValueError(f"initial must sum to 1 (a distribution p0), sums to {p.sum():.10g}")
-        p0 = p.copy()
-
     th = None
     if theta is not None:
         th = np.asarray(theta, dtype=float)
