@@ -30,6 +30,123 @@ ArrayLike = Union[np.ndarray, list, tuple]
 PROB_ATOL = 1e-8
 
 
+def _valid_features(features):
+    """``features`` as a float ndarray (S, k) or a canonical CSR array, checked finite."""
+    if sp.issparse(features):
+        # Sparse features (e.g. indicators of a partition) stay sparse: a 512 x 512 world with
+        # 1,024 macrocell indicators is 2 GiB dense and 3 MiB as CSR.
+        if features.ndim != 2:
+            raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
+        features = sp.csr_array(features, dtype=float, copy=True)
+        features.sum_duplicates()
+        if features.data.size and not np.all(np.isfinite(features.data)):
+            k = int(np.flatnonzero(~np.isfinite(features.data))[0])
+            row = int(np.searchsorted(features.indptr, k, side="right") - 1)
+            raise ValueError(
+                f"features has a non-finite entry {float(features.data[k])!r} at index ({row}, {int(features.indices[k])})"
+            )
+        features.eliminate_zeros()
+        features.sort_indices()
+    else:
+        features = _as_float_array(features, "features")
+        if features.ndim != 2:
+            raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
+        _check_finite(features, "features")
+    return features
+
+
+def _valid_transitions(transitions, n_states: int, n_actions: Optional[int]):
+    """``transitions`` as a checked CSR ``P`` (S*A, S) with rows ``s*A + a``, and ``A``."""
+    if sp.issparse(transitions):
+        # copy=True: the caller's matrix must neither be pruned below nor alias our validated P.
+        P = sp.csr_matrix(transitions, dtype=float, copy=True)
+        if P.shape[1] != n_states:
+            raise ValueError(
+                f"transitions has {P.shape[1]} columns but features has {n_states} states"
+            )
+        if n_actions is None:
+            if P.shape[0] % n_states:
+                raise ValueError(
+                    f"transitions has {P.shape[0]} rows, not a multiple of S={n_states}"
+                )
+            n_actions = P.shape[0] // n_states
+        if P.shape[0] != n_states * n_actions:
+            raise ValueError(
+                f"transitions has {P.shape[0]} rows, expected S*A = {n_states}*{n_actions}"
+            )
+    else:
+        T = _as_float_array(transitions, "transitions")
+        if T.ndim != 3 or T.shape[0] != T.shape[2]:
+            raise ValueError(f"transitions must have shape (S, A, S), got shape {T.shape}")
+        if T.shape[0] != n_states:
+            raise ValueError(
+                f"transitions has {T.shape[0]} states but features has {n_states}"
+            )
+        if n_actions is not None and n_actions != T.shape[1]:
+            raise ValueError(f"n_actions={n_actions} disagrees with transitions of shape {T.shape}")
+        n_actions = T.shape[1]
+        P = sp.csr_matrix(T.reshape(n_states * n_actions, n_states))
+    if n_actions < 1:
+        raise ValueError("transitions must have at least one action")
+
+    data = P.data
+    if data.size:
+        bad = ~np.isfinite(data)
+        if bad.any():
+            row = int(np.searchsorted(P.indptr, np.flatnonzero(bad)[0], side="right") - 1)
+            s, a = divmod(row, n_actions)
+            raise ValueError(f"transitions has a non-finite entry in P(.|s={s}, a={a})")
+        if (data < 0).any():
+            k = int(np.flatnonzero(data < 0)[0])
+            row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+            s, a = divmod(row, n_actions)
+            raise ValueError(
+                f"transitions has a negative entry {data[k]:g} in P(s'={P.indices[k]}|s={s}, a={a})"
+            )
+    sums = np.asarray(P.sum(axis=1)).ravel()
+    off = np.abs(sums - 1.0) > PROB_ATOL
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        s, a = divmod(row, n_actions)
+        raise ValueError(
+            f"transitions row P(.|s={s}, a={a}) sums to {sums[row]:.10g}, not 1"
+        )
+    P.eliminate_zeros()
+    P.sort_indices()
+    return P, n_actions
+
+
+def _valid_initial(initial, n_states: int) -> np.ndarray:
+    """``initial`` as a checked distribution ``p0`` (S,)."""
+    p0 = _as_float_array(initial, "initial")
+    if p0.shape != (n_states,):
+        raise ValueError(f"initial must have shape ({n_states},), got shape {p0.shape}")
+    _check_finite(p0, "initial")
+    if (p0 < 0).any():
+        s = int(np.flatnonzero(p0 < 0)[0])
+        raise ValueError(f"initial has a negative probability {p0[s]:g} at state {s}")
+    if abs(p0.sum() - 1.0) > PROB_ATOL:
+        raise ValueError(f"initial must sum to 1 (a distribution p0), sums to {p0.sum():.10g}")
+    return p0
+
+
+def _valid_coordinates(coordinates, n_states: int) -> Optional[np.ndarray]:
+    """``coordinates`` as a read-only int64 array (S, d) of non-negative grid cells, or None."""
+    if coordinates is None:
+        return None
+    xy = np.asarray(coordinates)
+    if xy.ndim != 2 or xy.shape[0] != n_states or xy.shape[1] < 1:
+        raise ValueError(f"coordinates must have shape ({n_states}, d), got shape {xy.shape}")
+    if xy.dtype.kind not in "iu":
+        raise ValueError(f"coordinates must be integers (grid cells), got dtype {xy.dtype}")
+    if xy.size and xy.min() < 0:
+        s = int(np.argwhere(xy < 0)[0][0])
+        raise ValueError(f"coordinates has a negative entry at state {s}: {xy[s].tolist()}")
+    out = xy.astype(np.int64)
+    out.setflags(write=False)
+    return out
+
+
 class MDP:
     """A finite discounted Markov decision process with linear state features.
 
@@ -72,86 +189,12 @@ class MDP:
         *,
         coordinates=None,
     ):
-        if sp.issparse(features):
-            # Sparse features (e.g. indicators of a partition) stay sparse: a 512 x 512 world with
-            # 1,024 macrocell indicators is 2 GiB dense and 3 MiB as CSR.
-            if features.ndim != 2:
-                raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
-            features = sp.csr_array(features, dtype=float, copy=True)
-            features.sum_duplicates()
-            if features.data.size and not np.all(np.isfinite(features.data)):
-                k = int(np.flatnonzero(~np.isfinite(features.data))[0])
-                row = int(np.searchsorted(features.indptr, k, side="right") - 1)
-                raise ValueError(
-                    f"features has a non-finite entry {float(features.data[k])!r} at index ({row}, {int(features.indices[k])})"
-                )
-            features.eliminate_zeros()
-            features.sort_indices()
-        else:
-            features = _as_float_array(features, "features")
-            if features.ndim != 2:
-                raise ValueError(f"features must have shape (S, k), got shape {features.shape}")
-            _check_finite(features, "features")
+        features = _valid_features(features)
         n_states = features.shape[0]
         if n_states == 0:
             raise ValueError("features must describe at least one state, got shape (0, k)")
 
-        if sp.issparse(transitions):
-            # copy=True: the caller's matrix must neither be pruned below nor alias our validated P.
-            P = sp.csr_matrix(transitions, dtype=float, copy=True)
-            if P.shape[1] != n_states:
-                raise ValueError(
-                    f"transitions has {P.shape[1]} columns but features has {n_states} states"
-                )
-            if n_actions is None:
-                if P.shape[0] % n_states:
-                    raise ValueError(
-                        f"transitions has {P.shape[0]} rows, not a multiple of S={n_states}"
-                    )
-                n_actions = P.shape[0] // n_states
-            if P.shape[0] != n_states * n_actions:
-                raise ValueError(
-                    f"transitions has {P.shape[0]} rows, expected S*A = {n_states}*{n_actions}"
-                )
-        else:
-            T = _as_float_array(transitions, "transitions")
-            if T.ndim != 3 or T.shape[0] != T.shape[2]:
-                raise ValueError(f"transitions must have shape (S, A, S), got shape {T.shape}")
-            if T.shape[0] != n_states:
-                raise ValueError(
-                    f"transitions has {T.shape[0]} states but features has {n_states}"
-                )
-            if n_actions is not None and n_actions != T.shape[1]:
-                raise ValueError(f"n_actions={n_actions} disagrees with transitions of shape {T.shape}")
-            n_actions = T.shape[1]
-            P = sp.csr_matrix(T.reshape(n_states * n_actions, n_states))
-        if n_actions < 1:
-            raise ValueError("transitions must have at least one action")
-
-        data = P.data
-        if data.size:
-            bad = ~np.isfinite(data)
-            if bad.any():
-                row = int(np.searchsorted(P.indptr, np.flatnonzero(bad)[0], side="right") - 1)
-                s, a = divmod(row, n_actions)
-                raise ValueError(f"transitions has a non-finite entry in P(.|s={s}, a={a})")
-            if (data < 0).any():
-                k = int(np.flatnonzero(data < 0)[0])
-                row = int(np.searchsorted(P.indptr, k, side="right") - 1)
-                s, a = divmod(row, n_actions)
-                raise ValueError(
-                    f"transitions has a negative entry {data[k]:g} in P(s'={P.indices[k]}|s={s}, a={a})"
-                )
-        sums = np.asarray(P.sum(axis=1)).ravel()
-        off = np.abs(sums - 1.0) > PROB_ATOL
-        if off.any():
-            row = int(np.flatnonzero(off)[0])
-            s, a = divmod(row, n_actions)
-            raise ValueError(
-                f"transitions row P(.|s={s}, a={a}) sums to {sums[row]:.10g}, not 1"
-            )
-        P.eliminate_zeros()
-        P.sort_indices()
+        P, n_actions = _valid_transitions(transitions, n_states, n_actions)
 
         try:
             gamma = float(gamma)
@@ -160,15 +203,7 @@ class MDP:
         if not (0.0 <= gamma < 1.0):
             raise ValueError(f"gamma must lie in [0, 1), got {gamma!r}")
 
-        p0 = _as_float_array(initial, "initial")
-        if p0.shape != (n_states,):
-            raise ValueError(f"initial must have shape ({n_states},), got shape {p0.shape}")
-        _check_finite(p0, "initial")
-        if (p0 < 0).any():
-            s = int(np.flatnonzero(p0 < 0)[0])
-            raise ValueError(f"initial has a negative probability {p0[s]:g} at state {s}")
-        if abs(p0.sum() - 1.0) > PROB_ATOL:
-            raise ValueError(f"initial must sum to 1 (a distribution p0), sums to {p0.sum():.10g}")
+        p0 = _valid_initial(initial, n_states)
 
         self._P = P
         # Own copies: freezing them must not freeze, or be bypassed through, the caller's arrays.
@@ -186,18 +221,7 @@ class MDP:
         self._n_states = n_states
         self._n_actions = int(n_actions)
         self._P_T: Optional[sp.csr_matrix] = None
-        self._coordinates = None
-        if coordinates is not None:
-            xy = np.asarray(coordinates)
-            if xy.ndim != 2 or xy.shape[0] != n_states or xy.shape[1] < 1:
-                raise ValueError(f"coordinates must have shape ({n_states}, d), got shape {xy.shape}")
-            if xy.dtype.kind not in "iu":
-                raise ValueError(f"coordinates must be integers (grid cells), got dtype {xy.dtype}")
-            if xy.size and xy.min() < 0:
-                s = int(np.argwhere(xy < 0)[0][0])
-                raise ValueError(f"coordinates has a negative entry at state {s}: {xy[s].tolist()}")
-            self._coordinates = xy.astype(np.int64)
-            self._coordinates.setflags(write=False)
+        self._coordinates = _valid_coordinates(coordinates, n_states)
 
     # ------------------------------------------------------------------ shape
     @property
