@@ -153,6 +153,58 @@ def _difference_operator(mdp: MDP, pi: np.ndarray) -> tuple[sp.csr_matrix, np.nd
     return sp.csr_matrix(D), s_alt, a_alt
 
 
+def _lp_irl_arguments(mdp, expert_policy, r_max, lam, solver, formulation, basis, soft_penalty, margin_floor):
+    """:func:`lp_irl`'s arguments, validated: ``(pi, r_max, lam, soft_penalty, margin_floor, solver)``."""
+    pi = _deterministic_expert(mdp, expert_policy)
+    r_max = check_number(r_max, "r_max", minimum=0.0, strict=True)
+    lam = check_number(lam, "lam", minimum=0.0)
+    if formulation not in _FORMULATIONS:
+        raise ValueError(f"formulation must be one of {_FORMULATIONS}, got {formulation!r}")
+    if basis not in _BASES:
+        raise ValueError(f"basis must be one of {_BASES}, got {basis!r}")
+    if soft_penalty is not None:
+        soft_penalty = check_number(soft_penalty, "soft_penalty")
+        if soft_penalty < 1:
+            raise ValueError(f"soft_penalty must be >= 1 (violations cost at least as much as margin gains), got {soft_penalty!r}")
+    margin_floor = check_number(margin_floor, "margin_floor", minimum=0.0)
+    if margin_floor > 0 and soft_penalty is not None:
+        raise ValueError("margin_floor > 0 needs hard constraints: it cannot be combined with soft_penalty")
+    solver = check_solver(solver)
+    if mdp.n_actions < 2:
+        raise ValueError("lp_irl needs at least two actions: with one there is nothing to prefer the expert's action to")
+    if mdp.gamma == 0:
+        raise ValueError("lp_irl needs gamma > 0: with gamma = 0 every policy is optimal for every state reward")
+    return pi, r_max, lam, soft_penalty, margin_floor, solver
+
+
+def _margin_expression(mdp, pi, x, R_expr, formulation, basis, D, s_alt, a_alt, M, constraints):
+    """The LP's margins ``margin(s, a)`` for the listed alternatives, in "future payoff" units.
+
+    ``formulation`` picks how the expert's optimality is written (module docstring); the
+    value and Q variables it needs are added, with their defining equalities, to ``constraints``.
+    """
+    S, A, g = mdp.n_states, mdp.n_actions, mdp.gamma
+    if formulation == "payoff":
+        V = cp.Variable(S, name="V")
+        constraints.append(M @ V == R_expr)
+        margin = D @ V
+    elif formulation == "q":
+        V = cp.Variable(S, name="V")
+        Q = cp.Variable(S * A, name="Q")
+        # Q(s,a) = R(s) + gamma P_a(s) V, flattened at s*A + a; V(s) = Q(s, pi(s)).
+        expand = sp.csr_matrix((np.ones(S * A), (np.arange(S * A), np.repeat(np.arange(S), A))), shape=(S * A, S))
+        constraints += [Q == expand @ R_expr + g * (mdp.P @ V), V == Q[np.arange(S) * A + pi]]
+        # The Q-gap is gamma times the payoff margin (R(s) cancels); divide to report payoff units.
+        margin = (Q[s_alt * A + pi[s_alt]] - Q[s_alt * A + a_alt]) / g
+    else:
+        Minv = spla.splu(M).solve(np.eye(S))  # (I - gamma P_pi)^{-1}, dense
+        G = np.asarray(D @ Minv)
+        if basis == "features":
+            G = G @ mdp.features
+        margin = G @ x
+    return margin
+
+
 def lp_irl(
     mdp: MDP,
     expert_policy,
@@ -233,25 +285,8 @@ def lp_irl(
         If the solver fails or reports a status other than optimal; the
         message names the solver and the status.
     """
-    pi = _deterministic_expert(mdp, expert_policy)
-    r_max = check_number(r_max, "r_max", minimum=0.0, strict=True)
-    lam = check_number(lam, "lam", minimum=0.0)
-    if formulation not in _FORMULATIONS:
-        raise ValueError(f"formulation must be one of {_FORMULATIONS}, got {formulation!r}")
-    if basis not in _BASES:
-        raise ValueError(f"basis must be one of {_BASES}, got {basis!r}")
-    if soft_penalty is not None:
-        soft_penalty = check_number(soft_penalty, "soft_penalty")
-        if soft_penalty < 1:
-            raise ValueError(f"soft_penalty must be >= 1 (violations cost at least as much as margin gains), got {soft_penalty!r}")
-    margin_floor = check_number(margin_floor, "margin_floor", minimum=0.0)
-    if margin_floor > 0 and soft_penalty is not None:
-        raise ValueError("margin_floor > 0 needs hard constraints: it cannot be combined with soft_penalty")
-    solver = check_solver(solver)
-    if mdp.n_actions < 2:
-        raise ValueError("lp_irl needs at least two actions: with one there is nothing to prefer the expert's action to")
-    if mdp.gamma == 0:
-        raise ValueError("lp_irl needs gamma > 0: with gamma = 0 every policy is optimal for every state reward")
+    pi, r_max, lam, soft_penalty, margin_floor, solver = _lp_irl_arguments(
+        mdp, expert_policy, r_max, lam, solver, formulation, basis, soft_penalty, margin_floor)
 
     S, A, g = mdp.n_states, mdp.n_actions, mdp.gamma
     D, s_alt, a_alt = _difference_operator(mdp, pi)
@@ -266,24 +301,7 @@ def lp_irl(
         R_expr = mdp.features @ x
     constraints = [cp.abs(x) <= r_max]
 
-    if formulation == "payoff":
-        V = cp.Variable(S, name="V")
-        constraints.append(M @ V == R_expr)
-        margin = D @ V
-    elif formulation == "q":
-        V = cp.Variable(S, name="V")
-        Q = cp.Variable(S * A, name="Q")
-        # Q(s,a) = R(s) + gamma P_a(s) V, flattened at s*A + a; V(s) = Q(s, pi(s)).
-        expand = sp.csr_matrix((np.ones(S * A), (np.arange(S * A), np.repeat(np.arange(S), A))), shape=(S * A, S))
-        constraints += [Q == expand @ R_expr + g * (mdp.P @ V), V == Q[np.arange(S) * A + pi]]
-        # The Q-gap is gamma times the payoff margin (R(s) cancels); divide to report payoff units.
-        margin = (Q[s_alt * A + pi[s_alt]] - Q[s_alt * A + a_alt]) / g
-    else:
-        Minv = spla.splu(M).solve(np.eye(S))  # (I - gamma P_pi)^{-1}, dense
-        G = np.asarray(D @ Minv)
-        if basis == "features":
-            G = G @ mdp.features
-        margin = G @ x
+    margin = _margin_expression(mdp, pi, x, R_expr, formulation, basis, D, s_alt, a_alt, M, constraints)
 
     t = cp.Variable(S, name="t")
     if soft_penalty is None:
