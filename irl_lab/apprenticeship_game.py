@@ -74,7 +74,7 @@ import scipy.optimize
 import scipy.sparse as sp
 
 from ._cvx import SolverError
-from ._validation import check_finite as _check_finite, check_int as _check_int
+from ._validation import check_int as _check_int, check_vector as _check_vector
 from .demos import Trajectories, empirical_feature_expectations
 from .mdp import MDP
 from .occupancy import feature_expectations, occupancy_measure
@@ -112,14 +112,7 @@ def _expert_mu(mdp: MDP, mu_expert, normalize: bool, name: str = "mu_expert") ->
         isinstance(mu_expert, (list, tuple)) and len(mu_expert) > 0 and isinstance(mu_expert[0], (list, tuple))
     ):
         return empirical_feature_expectations(mdp, mu_expert, normalize=normalize)
-    try:
-        mu = np.asarray(mu_expert, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a vector of shape ({mdp.n_features},) or trajectories") from None
-    if mu.shape != (mdp.n_features,):
-        raise ValueError(f"{name} must have shape ({mdp.n_features},), got shape {mu.shape}")
-    _check_finite(mu, name)
-    return mu
+    return _check_vector(mu_expert, name, mdp.n_features)
 
 
 def _check_signs(mdp: MDP, signs) -> np.ndarray:

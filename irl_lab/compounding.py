@@ -27,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._validation import check_int, check_number
 from .demos import Trajectories, sample_trajectories
 from .imitation import behavior_cloning
 from .mdp import MDP
@@ -50,15 +51,13 @@ def _check_cost(mdp: MDP, cost) -> np.ndarray:
 
 
 def _check_horizon(horizon, name: str = "horizon") -> int:
-    if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {horizon!r}")
-    return int(horizon)
+    return check_int(horizon, name, 1)
 
 
 def _check_epsilon(epsilon) -> float:
-    e = float(epsilon)
-    if not 0.0 <= e < 1.0:
-        raise ValueError(f"epsilon must be in [0, 1), got {epsilon!r}")
+    e = check_number(epsilon, "epsilon", minimum=0.0)
+    if e >= 1.0:
+        raise ValueError(f"epsilon must be in [0, 1) (a per-step error rate), got {epsilon!r}")
     return e
 
 

@@ -85,6 +85,9 @@ def test_erring_policy():
     assert np.array_equal(pi[1], [0, 1, 0, 0])  # unlabelled: the extrapolated action, no error
     with pytest.raises(ValueError, match="epsilon"):
         erring_policy(actions, labelled, 1.0, 4)
+    for bad in (None, float("nan"), -0.1, [0.1]):  # each a ValueError naming epsilon, never a TypeError
+        with pytest.raises(ValueError, match="epsilon"):
+            erring_policy(actions, labelled, bad, 4)
     with pytest.raises(ValueError, match="n_actions"):
         erring_policy(np.zeros(3, int), labelled, 0.1, 1)
 
@@ -93,8 +96,9 @@ def test_bad_input_is_named():
     world, expert, cost = lane()
     with pytest.raises(ValueError, match="cost"):
         finite_horizon_cost(world.mdp, expert, 2 * cost, 5)
-    with pytest.raises(ValueError, match="horizon"):
-        finite_horizon_cost(world.mdp, expert, cost, 0)
+    for bad in (0, None, "5", 2.5, True):  # each a ValueError naming horizon, never a TypeError
+        with pytest.raises(ValueError, match="horizon"):
+            finite_horizon_cost(world.mdp, expert, cost, bad)
     with pytest.raises(ValueError, match="horizons"):
         compounding_errors(world.mdp, expert, cost, [5, 0], epsilon=0.1, n_seeds=2,
                            rng=np.random.default_rng(0))
