@@ -40,6 +40,7 @@ def _game_value(mdp, pi, mu_e, signs):
 @settings(max_examples=25, deadline=None)
 @given(case=mdp_cases(min_states=2, max_states=6, min_actions=1, max_actions=3, max_gamma=0.9),
        seed=st.integers(0, 2**16))
+@pytest.mark.slow
 def test_lpal_value_equals_exact_evaluation_and_beats_every_deterministic_policy(case, seed):
     rng = np.random.default_rng(seed)
     mdp = case.mdp
@@ -122,6 +123,7 @@ def test_mwal_round_matches_its_formula():
 @settings(max_examples=12, deadline=None)
 @given(case=mdp_cases(min_states=3, max_states=8, min_actions=2, max_actions=3, min_features=2,
                       max_features=4, max_gamma=0.9), seed=st.integers(0, 2**16))
+@pytest.mark.slow
 def test_mwal_game_value_brackets_lpal_and_meets_its_guarantee(case, seed):
     rng = np.random.default_rng(seed)
     mdp = case.mdp

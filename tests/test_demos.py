@@ -95,6 +95,7 @@ def test_monte_carlo_mu_matches_exact_mu_within_hoeffding_bound(seed, S, A, k, g
     assert np.any(np.abs(mu_hat - mu_other) > tol), "test has no power against a wrong policy"
 
 
+@pytest.mark.slow
 def test_monte_carlo_error_shrinks_like_one_over_sqrt_n():
     r"""RMS error at n and at 16 n differ by a factor of 4, within a derived band.
 

@@ -221,6 +221,7 @@ def test_ditch_world_expert_climbs_out(ditch):
             assert expert[L + 1 + j * K + k - 1] == (j + k) % A
 
 
+@pytest.mark.slow
 def test_dagger_beats_behaviour_cloning_statistically(ditch):
     """Mean value gap of DAgger <= that of BC, by a one-sided paired t-test over 20 seeds.
 

@@ -229,6 +229,7 @@ def test_soft_margin_with_small_lambda_follows_max_margin_direction():
 
 
 # ---------------------------------------------------------- satisficing RL
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["projection", "max-margin", "soft-margin"])
 @pytest.mark.parametrize("seed", [3])
 def test_satisficing_rl_step_beats_expert_and_converges(method, seed):

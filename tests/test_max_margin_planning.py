@@ -157,6 +157,7 @@ def demo_sets(draw, max_demos: int = 2):
     return k, demos
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(data=st.data(), ks=demo_sets())
 def test_subgradient_satisfies_the_convexity_inequality(data, ks):
@@ -173,6 +174,7 @@ def test_subgradient_satisfies_the_convexity_inequality(data, ks):
         assert c_other >= c + float(g @ (other - theta)) - 1e-8 * (1 + abs(c_other))
 
 
+@pytest.mark.slow
 def test_subgradient_matches_finite_differences():
     rng = np.random.default_rng(17)
     checked = 0
@@ -215,6 +217,7 @@ def test_subgradient_step_is_theta_minus_alpha_g():
 
 
 # --------------------------------------------------------- subgradient vs QP
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("lam", [1.0, 0.1])
 def test_subgradient_and_qp_reach_the_same_objective(seed, lam):
@@ -287,6 +290,7 @@ def test_auto_radius_contains_the_optimum_and_bounds_iterates():
     assert mmp(emp, lam=lam, n_iter=3).radius is None
 
 
+@pytest.mark.slow
 def test_projection_nonpositive_in_both_methods():
     rng = np.random.default_rng(12)
     true = -np.abs(rng.normal(size=3))
@@ -326,6 +330,7 @@ def test_several_demonstrations_average_their_hinges():
     assert res.hinge.shape == (3,) and np.all(res.hinge >= -1e-7)
 
 
+@pytest.mark.slow
 def test_online_batches_are_reproducible_and_converge():
     rng = np.random.default_rng(22)
     true = rng.normal(size=3)
@@ -430,6 +435,7 @@ def learnable_worlds(rng: np.random.Generator, n: int):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("loss_kind", ["hamming", "distance"])
 @pytest.mark.parametrize("method", ["qp", "subgradient"])
 def test_learned_theta_reproduces_the_demonstrations(method, loss_kind):

@@ -107,6 +107,7 @@ def test_evd_hand_computed():
     assert expected_value_difference(mdp, half, theta=theta, normalize=False) == pytest.approx(9.0 - 4.5 / 0.55)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(data=st.data(), case=mdp_cases(max_states=6, max_actions=3, min_gamma=0.1))
 def test_evd_against_brute_force_over_all_policies(data, case):

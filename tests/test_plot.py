@@ -323,6 +323,7 @@ def test_given_axes_are_returned_and_rendering_works(world, tmp_path):
     assert out.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_import_does_not_load_pyplot():
     code = "import sys, irl_lab, irl_lab.plot; assert 'matplotlib.pyplot' not in sys.modules, 'pyplot loaded'"
     subprocess.run([sys.executable, "-c", code], check=True)

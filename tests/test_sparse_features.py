@@ -70,6 +70,7 @@ def test_max_margin_irl_agrees_dense_and_sparse():
         np.testing.assert_allclose(rb.theta, ra.theta, rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_mmp_agrees_dense_and_sparse():
     rng = np.random.default_rng(5)
     worlds = [terrain(8, 8, rng=rng) for _ in range(2)]
