@@ -211,3 +211,57 @@ def test_cvx_solve_raises_one_exception_type():
     with pytest.raises(ValueError, match="installed cvxpy solvers"):
         _cvx.check_solver("NO_SUCH_SOLVER")
     assert issubclass(irl_lab.SolverError, RuntimeError)
+
+
+def _every_public_callable():
+    """Every public function, class and public method of irl_lab, its worlds, compounding and plot."""
+    import dataclasses
+
+    import irl_lab.compounding
+    import irl_lab.worlds
+
+    seen, out = set(), []
+    for mod, names in ((irl_lab, irl_lab.__all__), (irl_lab.worlds, irl_lab.worlds.__all__),
+                       (irl_lab.compounding, irl_lab.compounding.__all__), (irl_lab.plot, irl_lab.plot.__all__)):
+        for name in names:
+            obj = getattr(mod, name)
+            if id(obj) in seen or not callable(obj) or inspect.ismodule(obj):
+                continue
+            seen.add(id(obj))
+            if inspect.isclass(obj):
+                # A result record's fields are data, not options: its constructor is not checked.
+                if not (dataclasses.is_dataclass(obj) or issubclass(obj, tuple) or issubclass(obj, Exception)):
+                    out.append((name, obj))
+                for attr, member in vars(obj).items():
+                    if not attr.startswith("_") and inspect.isfunction(member):
+                        out.append((f"{name}.{attr}", member))
+            elif inspect.isfunction(obj):
+                out.append((f"{mod.__name__.removeprefix('irl_lab').lstrip('.') or 'irl_lab'}.{name}", obj))
+    return out
+
+
+# Arguments that are data, not options, although they have a default: the array a method works on.
+DATA_WITH_DEFAULT = set()
+
+
+def test_options_are_keyword_only_everywhere():
+    """After the data arguments a `*`: an option with a default is never positional (issue 18, item 6)."""
+    found, checked = [], 0
+    for name, f in _every_public_callable():
+        for p in inspect.signature(f).parameters.values():
+            if p.name == "self":
+                continue
+            checked += 1
+            if p.kind is p.POSITIONAL_OR_KEYWORD and p.default is not p.empty \
+                    and f"{name}({p.name})" not in DATA_WITH_DEFAULT:
+                found.append(f"{name}({p.name})")
+    assert checked > 300
+    assert not found, "options that can be passed positionally: " + ", ".join(found)
+
+
+def test_the_interactive_learners_take_their_loop_settings_by_name():
+    """dagger and smile: the world and the expert are data; rounds, rollouts, horizon and rng are named."""
+    for f in (irl_lab.dagger, irl_lab.smile):
+        params = list(inspect.signature(f).parameters.values())
+        assert [p.name for p in params[:2]] == ["mdp", "expert_policy"]
+        assert all(p.kind is p.KEYWORD_ONLY for p in params[2:]), f.__name__
