@@ -233,6 +233,8 @@ def _every_public_callable():
                 if not (dataclasses.is_dataclass(obj) or issubclass(obj, tuple) or issubclass(obj, Exception)):
                     out.append((name, obj))
                 for attr, member in vars(obj).items():
+                    if isinstance(member, (classmethod, staticmethod)):
+                        member = member.__func__
                     if not attr.startswith("_") and inspect.isfunction(member):
                         out.append((f"{name}.{attr}", member))
             elif inspect.isfunction(obj):
@@ -249,7 +251,7 @@ def test_options_are_keyword_only_everywhere():
     found, checked = [], 0
     for name, f in _every_public_callable():
         for p in inspect.signature(f).parameters.values():
-            if p.name == "self":
+            if p.name in ("self", "cls"):
                 continue
             checked += 1
             if p.kind is p.POSITIONAL_OR_KEYWORD and p.default is not p.empty \
