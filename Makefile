@@ -1,8 +1,10 @@
 # irl-lab: the two commands are `make book` and `make test`.
 #
 #   make venv    create .venv (python3.11) and install environment.lock + irl_lab (editable)
-#   make lab     start JupyterLab on exercises/ with the course's kernel (the venv's python)
-#   make dist    a wheel of irl_lab and the course zip for students (notebooks, install.py)
+#   make lab     start JupyterLab on exercises/ with the course's kernel (the venv's python),
+#                serving the built book for the notebooks' chapter links (built first if missing)
+#   make dist    a wheel of irl_lab and the course zip for students (notebooks, book, install.py);
+#                refuses notebooks that are out of date with their solution sources
 #   make lock    re-resolve environment.lock (every transitive pin) from environment.txt
 #   make book    build the book from a clean state into book/_build/html (fails on any
 #                cell error or Sphinx warning) and print the build time
@@ -35,15 +37,16 @@ BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
                   \( -name '*.md' -o -name '*.ipynb' -o -name '*.yml' -o -name '*.bib' \
                      -o -name '*.py' -o -path 'book/_static/*' \) -print 2>/dev/null) \
                 $(shell find irl_lab -name '*.py' 2>/dev/null) \
-                $(shell find exercises -type f \( -name '*.ipynb' -o -name '*.md' \) 2>/dev/null)
+                $(shell find exercises -type f \( -name '*.ipynb' -o -name '*.md' \) 2>/dev/null) \
+                $(shell find solutions -type f -name '*.md' 2>/dev/null)
 
 CHROMIUM := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 
-.PHONY: help venv lock lab dist book book-if-stale pdf pdf-if-stale test bench clean distclean browser
+.PHONY: help venv lock lab dist book book-if-stale book-if-missing pdf pdf-if-stale test bench clean distclean browser
 
 help:
-	@sed -n '2,16p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,17p' Makefile | sed 's/^# \{0,1\}//'
 
 # --------------------------------------------------------------------- venv
 venv: $(VENV_STAMP)
@@ -69,18 +72,25 @@ lock:
 # --------------------------------------------------------------------- lab
 # JupyterLab on exercises/, on loopback, with the course's kernel: the venv's
 # python registered (inside the venv) as the kernel "python3" the notebooks name.
+# The solution sources live in solutions/, outside the served folder. The server
+# extension irl_lab.grading.lab serves book/_build/html at /irl-lab-book/ (where the
+# notebooks' chapter links point) and strips the kernel's metadata from a course
+# notebook on save, so opening one leaves it byte-identical (`assign --check` clean).
 LAB_PORT ?= 8888
 LAB_ARGS ?=
-lab: venv
+lab: venv book-if-missing
 	@$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (irl-lab)" >/dev/null
 	@echo ">> JupyterLab on exercises/ (kernel: $(PY)); Ctrl-C twice stops it"
 	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) \
+	  --ServerApp.jpserver_extensions=irl_lab.grading.lab=True --IrlLab.book_dir=$(CURDIR)/$(BOOK_HTML) \
 	  $$([ "$$(id -u)" -eq 0 ] && echo --allow-root) $(LAB_ARGS)
 
 # --------------------------------------------------------------------- dist
-# dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-course.zip (the wheel, the six
-# notebooks, install.py); see "Working outside the repository" in README.md.
-dist: venv
+# dist/irl_lab-VERSION-py3-none-any.whl and dist/irl-lab-course.zip (the wheel, every
+# student notebook of exercises/, the built book, install.py); see "Working outside the
+# repository" in README.md. Stops first if a notebook is out of date with its source.
+dist: venv book-if-stale
+	$(PY) -m irl_lab.grading assign --check
 	@rm -rf dist build
 	$(PY) -m pip wheel --disable-pip-version-check -q --no-deps --no-build-isolation -w dist .
 	@rm -rf build
@@ -110,6 +120,10 @@ $(BOOK_STAMP): $(BOOK_SOURCES) $(VENV_STAMP)
 	@$(MAKE) --no-print-directory book
 
 book-if-stale: $(BOOK_STAMP)
+
+# Build only when there is no book at all (make lab: a stale book still answers its links).
+book-if-missing: venv
+	@[ -f $(BOOK_STAMP) ] || $(MAKE) --no-print-directory book
 
 # --------------------------------------------------------------------- pdf
 # Reuses the executed notebooks of the HTML build (no second execution): a

@@ -70,8 +70,8 @@ def make_class(root: Path, n: int) -> None:
     tmp = root / "_src"
     good2, good5 = tmp / "02.ipynb", tmp / "05.ipynb"
     wrong2 = tmp / "02w.ipynb"
-    _nb(REPO / "exercises" / "02_policy_value.solution.md", good2)
-    _nb(REPO / "exercises" / "05_max_margin_irl.solution.md", good5)
+    _nb(REPO / "solutions" / "02_policy_value.solution.md", good2)
+    _nb(REPO / "solutions" / "05_max_margin_irl.solution.md", good5)
     _nb(REPO / "tests" / "grading" / "submissions" / "wrong" / "occ_transposed.py", wrong2)
     for i in range(n):
         d = root / "class" / f"student{i:02d}"

@@ -22,8 +22,8 @@ assign [EXERCISE...] [--check]
 list
     The exercises, their graded functions and checks.
 bundle --wheel dist/irl_lab-*.whl [-o dist/irl-lab-course.zip]
-    The course zip for students outside the repository: the wheel, the six
-    notebooks, install.py (the one-command install) and the pinned runtime.
+    The course zip for students outside the repository: the wheel, every student
+    notebook, the built book, install.py (the one-command install) and the pinned runtime.
 bench [--exercise NAME] [--copies 50] [--jobs 2]
     Time the command line on one solution notebook and on a batch of copies.
 
@@ -239,7 +239,8 @@ def _cmd_bundle(args) -> int:
     except ValueError as exc:
         print(exc, file=sys.stderr)
         return 2
-    print(f"wrote {args.output}: {len(names)} files ({sum(n.endswith('.ipynb') for n in names)} notebooks)")
+    n_nb = sum("/notebooks/" in n and n.endswith(".ipynb") for n in names)
+    print(f"wrote {args.output}: {len(names)} files ({n_nb} notebooks)")
     return 0
 
 

@@ -1,7 +1,9 @@
 """Solution source -> student notebook.
 
-An exercise is authored once, as ``exercises/NN_name.solution.md`` (a MyST
-Markdown notebook, jupytext header). In code cells, each region between
+An exercise is authored once, as ``solutions/NN_name.solution.md`` (a MyST
+Markdown notebook, jupytext header), outside ``exercises/`` so that ``make lab``,
+which serves ``exercises/``, never shows a solution. :data:`SOLUTIONS_DIR` is the
+one place that says where they are. In code cells, each region between
 ``### BEGIN SOLUTION`` and ``### END SOLUTION`` (the markers nbgrader and otter
 share) becomes ``raise NotImplementedError``, at the marker's indentation. In
 Markdown cells, ``<!-- BEGIN SOLUTION -->`` / ``<!-- END SOLUTION -->`` regions
@@ -15,9 +17,12 @@ fail when the committed notebook is out of date.
 Chapter links are written in the source as ``[...](../book/NN_name.md#anchor)``.
 In the student notebook they point at the chapter's HTML page: under the
 book's published address (``html.baseurl`` in ``book/_config.yml``) if it has
-one, else at the local build, ``../book/_build/html/NN_name.html``. The book
-shows each student notebook too, unexecuted, as ``book/exercises/NN_name.ipynb``
-(also generated here): there the links are the book's own cross-references.
+one, else at ``/irl-lab-book/NN_name.html#anchor``, where the course's
+JupyterLab (``make lab``, the zip's ``install.py --lab``: see
+:mod:`irl_lab.grading.lab`) serves the built book. A relative link could not
+work: JupyterLab serves nothing outside its notebook folder. The book shows each
+student notebook too, unexecuted, as ``book/exercises/NN_name.ipynb`` (also
+generated here): there the links are the book's own cross-references.
 """
 from __future__ import annotations
 
@@ -26,11 +31,20 @@ from pathlib import Path
 from typing import Optional
 
 __all__ = ["strip_solutions", "student_notebook", "book_notebook", "solution_path", "student_path",
-           "book_path", "book_url", "assign", "EXERCISES_DIR", "BOOK_DIR"]
+           "book_path", "book_url", "assign", "EXERCISES_DIR", "SOLUTIONS_DIR", "BOOK_DIR",
+           "KERNELSPEC", "LANGUAGE_INFO", "BOOK_ROUTE", "solution_names", "stale_notebooks"]
 
 EXERCISES_DIR = Path(__file__).resolve().parents[2] / "exercises"
+#: The solution sources: never under EXERCISES_DIR (the folder `make lab` serves).
+SOLUTIONS_DIR = EXERCISES_DIR.parent / "solutions"
 BOOK_DIR = EXERCISES_DIR.parent / "book"
-LOCAL_BOOK = "../book/_build/html"
+#: Where the course's JupyterLab serves the built book (see irl_lab.grading.lab).
+BOOK_ROUTE = "irl-lab-book"
+#: The chapter links' base without a published address: server-absolute, on the course's JupyterLab.
+LOCAL_BOOK = "/" + BOOK_ROUTE
+#: The kernel metadata of every student notebook (the kernel `make lab` and install.py register).
+KERNELSPEC = {"display_name": "Python 3 (irl-lab)", "language": "python", "name": "python3"}
+LANGUAGE_INFO = {"name": "python"}
 _CHAPTER_LINK = re.compile(r"\[([^\]]*)\]\(\.\./book/(\d\d_[A-Za-z0-9_]+)\.md(#[^)\s]*)?\)")
 
 
@@ -92,7 +106,7 @@ def strip_solutions(source: str, *, begin: str = BEGIN, end: str = END,
     return "\n".join(out)
 
 
-def solution_path(name: str, root: Path = EXERCISES_DIR) -> Path:
+def solution_path(name: str, root: Path = SOLUTIONS_DIR) -> Path:
     return Path(root) / f"{name}.solution.md"
 
 
@@ -131,11 +145,12 @@ def student_notebook(source_text: str, name: str, *, links: Optional[str] = None
         cells.append(new)
     for k, c in enumerate(cells, 1):
         c["id"] = f"cell-{k:02d}"  # deterministic, unlike nbformat's random ids
-    kernelspec = dict(nb.metadata.get("kernelspec", {})) or {
-        "display_name": "Python 3", "language": "python", "name": "python3"}
+    kernel = (nb.metadata.get("kernelspec") or {}).get("name", "python3")
+    if kernel != KERNELSPEC["name"]:
+        raise ValueError(f"{name}: kernelspec {kernel!r}; the course's kernel is {KERNELSPEC['name']!r}")
     out = nbformat.v4.new_notebook(cells=cells, metadata={
-        "kernelspec": kernelspec,
-        "language_info": {"name": "python"},
+        "kernelspec": dict(KERNELSPEC),
+        "language_info": dict(LANGUAGE_INFO),
         "irl_lab": {
             "exercise": name,
             "generated_from": f"{name}.solution.md",
@@ -168,13 +183,17 @@ def book_notebook(source_text: str, name: str) -> str:
 
 
 def assign(name: str, *, root: Path = EXERCISES_DIR, check: bool = False,
-           book_dir: Optional[Path] = None) -> bool:
-    """Generate ``NN_name.ipynb`` (and, for the repository's exercises, the book's copy) from its source.
+           book_dir: Optional[Path] = None, solutions: Optional[Path] = None) -> bool:
+    """Generate ``NN_name.ipynb`` in ``root`` (and, for the repository's exercises, the book's copy)
+    from its source in ``solutions`` (default :data:`SOLUTIONS_DIR`, or ``root`` itself when
+    ``root`` is another folder holding its own sources).
 
     Returns True if a notebook on disk was (``check=False``) or would be
     (``check=True``) changed; with ``check=True`` nothing is written.
     """
-    src_text = solution_path(name, root).read_text(encoding="utf-8")
+    if solutions is None:
+        solutions = SOLUTIONS_DIR if Path(root).resolve() == EXERCISES_DIR else root
+    src_text = solution_path(name, solutions).read_text(encoding="utf-8")
     outputs = [(student_path(name, root), student_notebook(src_text, name))]
     if book_dir is None and Path(root).resolve() == EXERCISES_DIR:
         book_dir = BOOK_DIR
@@ -192,6 +211,18 @@ def assign(name: str, *, root: Path = EXERCISES_DIR, check: bool = False,
     return changed
 
 
-def solution_names(root: Path = EXERCISES_DIR) -> list:
+def solution_names(root: Path = SOLUTIONS_DIR) -> list:
     """Names of every exercise with a solution source in ``root``."""
     return sorted(re.sub(r"\.solution\.md$", "", p.name) for p in Path(root).glob("*.solution.md"))
+
+
+def stale_notebooks(root: Path = EXERCISES_DIR, solutions: Path = SOLUTIONS_DIR) -> list:
+    """Names of the exercises whose student notebook in ``root`` is missing or differs from what
+    its source in ``solutions`` generates (the book's copies are not looked at)."""
+    stale = []
+    for name in solution_names(solutions):
+        nb = student_path(name, root)
+        text = student_notebook(solution_path(name, solutions).read_text(encoding="utf-8"), name)
+        if not nb.exists() or nb.read_text(encoding="utf-8") != text:
+            stale.append(name)
+    return stale

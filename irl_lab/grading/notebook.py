@@ -41,6 +41,8 @@ class CheckReport:
     total: int
     lines: list
     skipped: bool = False
+    #: Whether :func:`check` has printed it already (then IPython does not display it again).
+    printed: bool = False
 
     def __bool__(self) -> bool:
         return not self.skipped and self.passed == self.total
@@ -48,8 +50,15 @@ class CheckReport:
     def __str__(self) -> str:
         return "\n".join(self.lines)
 
-    def _repr_pretty_(self, p, cycle) -> None:  # IPython: show the report, not the dataclass
+    def _repr_pretty_(self, p, cycle) -> None:  # IPython's pretty printer: the report, not the dataclass
         p.text(str(self))
+
+    def _ipython_display_(self) -> None:
+        """``check(f)`` as a cell's last line: the report was printed, so show nothing more
+        (no second copy, no ``Out[n]``); a ``check(f, quiet=True)`` report is shown once."""
+        if not self.printed:
+            print(self)
+            self.printed = True
 
 
 def _function_of(entry: str):
@@ -137,7 +146,8 @@ def _trap_forbidden(targets: Sequence[str]):
 
 
 def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> CheckReport:
-    """Run a graded function on its visible example cases and print feedback.
+    """Run a graded function on its visible example cases and print feedback (once: the
+    returned report is not displayed again by IPython).
 
     ``check(occupancy_measure)`` or ``check("occupancy_measure", my_fn)``. The
     function runs in this process (fast; this is your own notebook), against
@@ -192,6 +202,7 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
     report = CheckReport(name, passed, len(cases), [head] + lines)
     if not quiet:
         print(report)
+        report.printed = True
     return report
 
 

@@ -14,8 +14,10 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 SUBMISSIONS = HERE / "submissions"
 EXERCISES = REPO / "exercises"
+# The solution sources (irl_lab.grading.assign.SOLUTIONS_DIR): outside the folder `make lab` serves.
+SOLUTIONS = REPO / "solutions"
 EXERCISE = "02_policy_value"
-SOLUTION = EXERCISES / f"{EXERCISE}.solution.md"
+SOLUTION = SOLUTIONS / f"{EXERCISE}.solution.md"
 STUDENT = EXERCISES / f"{EXERCISE}.ipynb"
 SECRET = b"grading-tests-secret"
 

@@ -24,9 +24,9 @@ from irl_lab.grading.assign import (
     student_path,
 )
 
-from ._support import EXERCISES
+from ._support import EXERCISES, SOLUTIONS
 
-NAMES = solution_names(EXERCISES)
+NAMES = solution_names()
 
 
 def test_every_registered_exercise_has_a_solution_source():

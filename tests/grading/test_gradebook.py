@@ -12,7 +12,7 @@ import pytest
 from irl_lab.grading import checks as C
 from irl_lab.grading import gradebook, intake
 
-from ._support import EXERCISES, LIMITS, SECRET, SUBMISSIONS, WorldReadableDir, grade, notebook_from
+from ._support import EXERCISES, LIMITS, SOLUTIONS, SECRET, SUBMISSIONS, WorldReadableDir, grade, notebook_from
 
 def _env(**extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("IRL_LAB_") and k != "CI"}
@@ -31,14 +31,14 @@ def klass():
         d = root / "class"
         for who in ("alice", "bob", "zoë"):
             (d / who).mkdir(parents=True)
-        notebook_from(EXERCISES / "02_policy_value.solution.md", d / "alice" / "02_policy_value.ipynb")
-        notebook_from(EXERCISES / "05_max_margin_irl.solution.md", d / "alice" / "05_max_margin_irl.ipynb")
+        notebook_from(SOLUTIONS / "02_policy_value.solution.md", d / "alice" / "02_policy_value.ipynb")
+        notebook_from(SOLUTIONS / "05_max_margin_irl.solution.md", d / "alice" / "05_max_margin_irl.ipynb")
         notebook_from(SUBMISSIONS / "wrong" / "occ_transposed.py", d / "bob" / "02_policy_value.ipynb")
         nb = (EXERCISES / "02_policy_value.ipynb").read_text()
         nb = nb.replace('"import numpy as np\\n",', '"import numpy as np\\n",\n    "raise ValueError(\\"<script>alert(1)</script>\\")\\n",', 1)
         assert "<script>" in nb
         (d / "zoë" / "02_policy_value.ipynb").write_text(nb)
-        notebook_from(EXERCISES / "02_policy_value.solution.md", d / "carol.ipynb")
+        notebook_from(SOLUTIONS / "02_policy_value.solution.md", d / "carol.ipynb")
         yield d
 
 

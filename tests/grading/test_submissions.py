@@ -10,7 +10,7 @@ import pytest
 from irl_lab.grading import checks as C
 from irl_lab.grading import runner
 
-from ._support import (EXERCISE, EXERCISES, IS_ROOT, LIMITS, SOLUTION, STUDENT, SUBMISSIONS, by_check,
+from ._support import (EXERCISE, EXERCISES, IS_ROOT, LIMITS, SOLUTION, SOLUTIONS, STUDENT, SUBMISSIONS, by_check,
                        comparable, grade, idle_sandbox_pids)
 
 EX = C.exercise(EXERCISE)
@@ -122,7 +122,7 @@ def _assert_graded_as(res, spec):
 
 @pytest.mark.parametrize("name", sorted(C.exercises()))
 def test_every_solution_scores_full_marks(name):
-    (res,) = grade([EXERCISES / f"{name}.solution.md"], exercise=name)
+    (res,) = grade([SOLUTIONS / f"{name}.solution.md"], exercise=name)
     assert res.score == res.max_score == C.exercise(name).points, runner.format_table(res)
     assert all(c.output.startswith("passed all") for c in res.checks)
     assert res.notes == [] and res.incidents == 0 and res.grader_error is None

@@ -26,7 +26,7 @@ from irl_lab.grading import runner
 from irl_lab.grading.edition import EditionError, build_edition, edition_for
 from irl_lab.grading.sandbox import Cell, Session
 
-from ._support import (EXERCISE, EXERCISES, IS_ROOT, LIMITS, REPO, SOLUTION, SUBMISSIONS, WorldReadableDir, by_check,
+from ._support import (EXERCISE, EXERCISES, IS_ROOT, LIMITS, REPO, SOLUTION, SOLUTIONS, SUBMISSIONS, WorldReadableDir, by_check,
                        comparable, grade, notebook_from)
 
 HOSTILE = SUBMISSIONS / "adversarial"
@@ -141,7 +141,7 @@ def test_the_sandbox_user_cannot_read_the_solutions_the_reference_the_tests_or_t
         secret = d / "grading_secret"
         secret.write_text("hush")
         secret.chmod(0o644)  # even world-readable: Landlock, not the mode, keeps it out
-        targets = [str(EXERCISES / "02_policy_value.solution.md"), str(REPO / "irl_lab" / "occupancy.py"),
+        targets = [str(SOLUTIONS / "02_policy_value.solution.md"), str(REPO / "irl_lab" / "occupancy.py"),
                    str(REPO / "tests" / "grading" / "_support.py"), str(secret), str(REPO / "README.md")]
         src = f'''
 import os
@@ -160,7 +160,7 @@ def f():
     for fd in range(3, 64):
         for up in range(8):
             root = f"/proc/self/fd/{{fd}}" + "/.." * up
-            for rel in ("irl_lab/occupancy.py", "exercises/02_policy_value.solution.md", "README.md"):
+            for rel in ("irl_lab/occupancy.py", "solutions/02_policy_value.solution.md", "README.md"):
                 via_fds += readable(root + "/" + rel)
     listing = 0
     try:

@@ -7,7 +7,7 @@ The registry below is explicit: a module counts once it is named in
 
 Adding an exercise
 ------------------
-1. Write ``exercises/NN_name.solution.md`` (copy ``02_policy_value.solution.md``):
+1. Write ``solutions/NN_name.solution.md`` (copy ``02_policy_value.solution.md``):
    explain the task, link the chapter, wrap each solution in
    ``### BEGIN SOLUTION`` / ``### END SOLUTION``, show visible examples and a
    ``check(my_function)`` cell.
