@@ -1,39 +1,39 @@
 """A student's first minutes, in a real browser: ``make lab`` starts JupyterLab on exercises/,
 Chromium opens a student notebook, runs every cell, and the page shows each check()'s feedback.
+And, through the server's contents API: the solution sources are not served, every chapter link
+of every notebook opens its chapter, and saving a notebook that was only opened keeps its bytes.
 
 JupyterLab runs headless on 127.0.0.1 with a random token, its own config, runtime and user
-settings (autosave off, so exercises/ is never written); Chromium is confined to loopback as
-in tests/book/test_browser.py.
+settings (autosave off); Chromium is confined to loopback as in tests/book/test_browser.py.
 """
 from __future__ import annotations
 
+import json
 import os
-import secrets
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
+import urllib.parse
 from pathlib import Path
 
 import pytest
 
 from irl_lab.grading import checks as C
+from irl_lab.grading.assign import BOOK_ROUTE, SOLUTIONS_DIR, solution_names
+
+from ._jupyter import TIMEOUT, follow, free_port, markdown_links, new_token, serve, server_args
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 REQUIRED = os.environ.get("IRL_LAB_BOOK_REQUIRED") == "1"  # set by `make test`
 EXERCISE = "02_policy_value"
-TIMEOUT = 90
+NOTEBOOKS = sorted((REPO / "exercises").glob("*.ipynb"))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _snapshot() -> dict:
+    return {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in (REPO / "exercises").glob("*.ipynb")}
 
 
 @pytest.fixture(scope="module")
@@ -41,48 +41,110 @@ def lab(tmp_path_factory):
     """``make lab`` itself, on exercises/, with a token, autosave off and private settings."""
     if shutil.which("make") is None or not (REPO / ".venv" / "bin" / "jupyter").exists():
         pytest.fail("`make lab` needs GNU make and the venv's JupyterLab (pinned in environment.txt): run `make venv`")
+    if not (REPO / "book" / "_build" / "html" / "index.html").exists():
+        pytest.fail("no built book (book/_build/html): `make test` builds it first; or run `make book`")
     work = tmp_path_factory.mktemp("lab")
     settings = work / "settings" / "@jupyterlab" / "docmanager-extension"
     settings.mkdir(parents=True)
-    (settings / "plugin.jupyterlab-settings").write_text('{"autosave": false}')  # exercises/ stays untouched
-    before = (REPO / "exercises" / f"{EXERCISE}.ipynb").read_bytes()
+    (settings / "plugin.jupyterlab-settings").write_text('{"autosave": false}')  # saves are the tests' own
+    before = _snapshot()
     checkpoints = REPO / "exercises" / ".ipynb_checkpoints"
     had_checkpoints = checkpoints.exists()
-    port, token = _free_port(), secrets.token_hex(16)
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("IRL_LAB_", "JUPYTER", "MAKE"))}
-    env.update(JUPYTER_CONFIG_DIR=str(work / "config"), JUPYTER_RUNTIME_DIR=str(work / "runtime"), MPLBACKEND="Agg")
-    args = (f"--no-browser --port-retries=0 --IdentityProvider.token={token} --LabApp.expose_app_in_browser=True "
-            f"--LabApp.news_url= --LabApp.user_settings_dir={work / 'settings'} "
-            f"--LabApp.workspaces_dir={work / 'workspaces'}")
-    t0 = time.monotonic()
-    proc = subprocess.Popen(["make", "--no-print-directory", "lab", f"LAB_PORT={port}", f"LAB_ARGS={args}"],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
+    port, token = free_port(), new_token()
+    args = " ".join(server_args(port, token, work))
+    argv = ["make", "--no-print-directory", "lab", f"LAB_PORT={port}", f"LAB_ARGS={args}"]
     try:
-        while True:
-            try:
-                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2).read()
-                break
-            except OSError:
-                if proc.poll() is not None or time.monotonic() - t0 > TIMEOUT:
-                    out = proc.stdout.read().decode(errors="replace") if proc.poll() is not None else ""
-                    pytest.fail(f"make lab: no JupyterLab within {TIMEOUT} s: {out[-2000:]}")
-                time.sleep(0.2)
-        yield {"base": base, "token": token, "started_in": time.monotonic() - t0}
+        with serve(argv, REPO, work, port, token) as server:
+            yield server
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)  # make and the server it started, nothing else
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
         if not had_checkpoints:  # JupyterLab makes one when it opens a notebook
             shutil.rmtree(checkpoints, ignore_errors=True)
-        after = (REPO / "exercises" / f"{EXERCISE}.ipynb").read_bytes()
-        if after != before:
-            (REPO / "exercises" / f"{EXERCISE}.ipynb").write_bytes(before)
-            pytest.fail("JupyterLab wrote to exercises/ (autosave should be off in the test)")
+        changed = [p.name for p, (data, _) in before.items() if p.read_bytes() != data]
+        for p, (data, mtime) in before.items():  # as they were, mtime too (the book's make rule reads it)
+            if p.read_bytes() != data:
+                p.write_bytes(data)
+            os.utime(p, ns=(mtime, mtime))
+        if changed:
+            pytest.fail(f"JupyterLab changed {', '.join(changed)} in exercises/")
+
+
+def test_make_lab_serves_no_solution_source(lab):
+    """The solution sources are outside the served folder: not listed, not opened by any URL."""
+    names = solution_names()
+    assert names and all((SOLUTIONS_DIR / f"{n}.solution.md").exists() for n in names)
+    secret_lines = [ln for ln in (SOLUTIONS_DIR / f"{EXERCISE}.solution.md").read_text().splitlines()
+                    if ln.strip() and "SOLUTION" not in ln and ln.startswith("    ") and "=" in ln]
+    assert secret_lines, "the source should have solution code to look for"
+    listed, todo = [], [""]
+    while todo:  # every folder the server lists, recursively
+        d = todo.pop()
+        for item in lab.json(f"/api/contents/{urllib.parse.quote(d)}")["content"]:
+            listed.append(item["path"])
+            if item["type"] == "directory":
+                todo.append(item["path"])
+    assert not [p for p in listed if "solution" in p.lower()], listed
+    assert {f"{n}.ipynb" for n in names} <= set(listed)
+    for n in names:
+        for path in (f"/api/contents/{n}.solution.md", f"/files/{n}.solution.md",
+                     f"/api/contents/solutions/{n}.solution.md", f"/files/solutions/{n}.solution.md",
+                     f"/api/contents/..%2Fsolutions%2F{n}.solution.md", f"/files/..%2Fsolutions%2F{n}.solution.md",
+                     f"/api/contents/%2E%2E/solutions/{n}.solution.md",
+                     f"/{BOOK_ROUTE}/..%2F..%2F..%2Fsolutions%2F{n}.solution.md",
+                     f"/{BOOK_ROUTE}/%2E%2E/%2E%2E/%2E%2E/solutions/{n}.solution.md"):
+            status, body = lab.request(path)
+            assert status in (400, 403, 404), f"{path}: HTTP {status}"
+            assert not any(ln.encode() in body for ln in secret_lines), path
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
+def test_every_chapter_link_opens_its_chapter_under_make_lab(lab, nb):
+    links = markdown_links(nb.read_text(encoding="utf-8"))
+    chapters = [h for h in links if "/book/" in h or BOOK_ROUTE in h or h.endswith((".html", ".md"))]
+    assert chapters, f"{nb.name} links no chapter"
+    problems = [p for p in (follow(lab, h) for h in links) if p]
+    assert not problems, problems
+    status, body = lab.request(f"/{BOOK_ROUTE}/")
+    assert status == 200 and b"<html" in body.lower()
+
+
+def test_book_is_served_only_to_a_logged_in_user(lab):
+    assert lab.request(f"/{BOOK_ROUTE}/index.html")[0] == 200
+    status, _ = lab.request(f"/{BOOK_ROUTE}/index.html", token=None)
+    assert status in (302, 401, 403), status
+
+
+def _kernel_metadata(model: dict) -> dict:
+    """The notebook as JupyterLab saves it after a kernel started: its language_info filled in."""
+    nb = model["content"]
+    nb["metadata"]["kernelspec"] = {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"}
+    nb["metadata"]["language_info"] = {
+        "codemirror_mode": {"name": "ipython", "version": 3}, "file_extension": ".py", "mimetype": "text/x-python",
+        "name": "python", "nbconvert_exporter": "python", "pygments_lexer": "ipython3",
+        "version": sys.version.split()[0]}
+    return {"type": "notebook", "format": "json", "content": nb}
+
+
+def test_saving_a_notebook_that_was_only_opened_keeps_its_bytes(lab):
+    path = REPO / "exercises" / f"{EXERCISE}.ipynb"
+    before = path.read_bytes()
+    model = lab.json(f"/api/contents/{EXERCISE}.ipynb")
+    t0 = model["last_modified"]
+    saved = lab.json(f"/api/contents/{EXERCISE}.ipynb", "PUT", _kernel_metadata(model))
+    assert saved["last_modified"] != t0 or path.read_bytes() == before, "the save happened"
+    assert path.read_bytes() == before
+    check = subprocess.run([str(REPO / ".venv" / "bin" / "python"), "-m", "irl_lab.grading", "assign", "--check"],
+                           cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stdout + check.stderr
+    # A student's own work is saved as it is: only the kernel's metadata goes.
+    edited = _kernel_metadata(lab.json(f"/api/contents/{EXERCISE}.ipynb"))
+    edited["content"]["cells"][-1]["source"] = "# my answer"
+    try:
+        lab.json(f"/api/contents/{EXERCISE}.ipynb", "PUT", edited)
+        nb = json.loads(path.read_text())
+        assert nb["cells"][-1]["source"] == "# my answer"
+        assert nb["metadata"]["language_info"] == {"name": "python"}
+    finally:
+        path.write_bytes(before)
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +186,7 @@ def _wait(driver, script: str, what: str, timeout: float = TIMEOUT):
 
 
 def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, driver):
-    driver.get(f"{lab['base']}/lab/tree/{EXERCISE}.ipynb?token={lab['token']}&reset")
+    driver.get(f"{lab.base}/lab/tree/{EXERCISE}.ipynb?token={lab.token}&reset")
     _wait(driver, "const a = window.jupyterapp; return a && a.shell && a.shell.currentWidget && "
                   "a.shell.currentWidget.sessionContext && a.shell.currentWidget.sessionContext.session && "
                   "a.shell.currentWidget.sessionContext.session.kernel && "
@@ -132,9 +194,16 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
           "the notebook to open with an idle kernel")
     kernel = driver.execute_script("return window.jupyterapp.shell.currentWidget.sessionContext.session.kernel.name")
     assert kernel == "python3"
-    import json
-
-    specs = json.loads(urllib.request.urlopen(f"{lab['base']}/api/kernelspecs?token={lab['token']}").read())
+    # Saved as JupyterLab saves it once the kernel has filled in its metadata: the same bytes.
+    path = REPO / "exercises" / f"{EXERCISE}.ipynb"
+    before, t0 = path.read_bytes(), path.stat().st_mtime_ns
+    driver.execute_script("window.jupyterapp.commands.execute('docmanager:save')")
+    deadline = time.monotonic() + TIMEOUT
+    while path.stat().st_mtime_ns == t0 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert path.stat().st_mtime_ns != t0, "JupyterLab did not save the notebook"
+    assert path.read_bytes() == before, "opening and saving a notebook changed it"
+    specs = lab.json("/api/kernelspecs")
     argv0 = specs["kernelspecs"]["python3"]["spec"]["argv"][0]
     assert Path(argv0).resolve() == (REPO / ".venv" / "bin" / "python").resolve(), f"the course's kernel, not {argv0}"
     driver.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells')")
@@ -150,7 +219,44 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
     # ... no cell stopped the run with a traceback, and every check() printed its feedback.
     assert "Traceback" not in text
     for gf in C.exercise(EXERCISE).functions:
-        assert f"{gf.name}: 0/" in text, f"no check() feedback for {gf.name} on the page"
+        n = text.count(f"{gf.name}: 0/")
+        assert n == 1, f"check({gf.name})'s feedback is on the page {n} times (once, not printed and displayed)"
     assert "not implemented yet (it raises NotImplementedError)" in text
     assert "⚠ not implemented yet" in text
-    print(f"make lab: JupyterLab answered after {lab['started_in']:.1f} s")
+    print(f"make lab: JupyterLab answered after {lab.started_in:.1f} s")
+
+
+def test_check_reports_once_in_a_kernel():
+    """In IPython, ``check(f)`` as a cell's last line prints its report and shows nothing more
+    (before: the returned report was displayed again as Out[n]); a quiet report shows once."""
+    import nbclient
+    import nbformat
+
+    cells = ["from irl_lab.grading import check\n"
+             "def policy_value(*args, **kwargs):\n    raise NotImplementedError",
+             "check(policy_value)",
+             "r = check(policy_value, quiet=True)\nr",
+             "r"]
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(c) for c in cells])
+    env = {k: v for k, v in os.environ.items() if not k.startswith("IRL_LAB_")}
+    client = nbclient.NotebookClient(nb, timeout=TIMEOUT, kernel_name="python3", resources={"metadata": {"path": str(REPO)}})
+    old = dict(os.environ)
+    os.environ.clear()
+    os.environ.update(env)  # the kernel inherits this process's environment: no sandbox flag
+    try:
+        client.execute()
+    finally:
+        os.environ.clear()
+        os.environ.update(old)
+
+    def shown(cell) -> str:
+        parts = []
+        for o in cell.outputs:
+            assert o.output_type == "stream", f"{cell.source!r}: a {o.output_type} output (Out[n]) besides the print"
+            parts.append(o.text)
+        return "".join(parts)
+
+    for cell in nb.cells[1:3]:
+        assert shown(cell).count("policy_value: 0/") == 1, shown(cell)
+        assert "not implemented yet" in shown(cell)
+    assert shown(nb.cells[3]) == "", "a report is shown once"
