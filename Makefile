@@ -82,7 +82,9 @@ lab: venv book-if-missing
 	@$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (irl-lab)" >/dev/null
 	@echo ">> JupyterLab on exercises/ (kernel: $(PY)); Ctrl-C twice stops it"
 	JUPYTER_PREFER_ENV_PATH=1 $(VENV)/bin/jupyter lab --notebook-dir=exercises --ip=127.0.0.1 --port=$(LAB_PORT) \
-	  --ServerApp.jpserver_extensions=irl_lab.grading.lab=True --IrlLab.book_dir=$(CURDIR)/$(BOOK_HTML) \
+	  --ServerApp.jpserver_extensions=irl_lab.grading.lab=True \
+	  --ContentsManager.pre_save_hook=irl_lab.grading.lab.clean_notebook_metadata \
+	  --IrlLab.book_dir=$(CURDIR)/$(BOOK_HTML) \
 	  $$([ "$$(id -u)" -eq 0 ] && echo --allow-root) $(LAB_ARGS)
 
 # --------------------------------------------------------------------- dist

@@ -31,9 +31,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def server_args(port: int, token: str, work: Path) -> list:
-    """What makes a server private to the test: its port, token and settings folders."""
-    return ["--no-browser", f"--port={port}", "--port-retries=0", f"--IdentityProvider.token={token}",
+def server_args(port: Optional[int], token: str, work: Path) -> list:
+    """What makes a server private to the test: its port (None: given otherwise), token and settings folders."""
+    return ["--no-browser"] + ([f"--port={port}"] if port else []) + ["--port-retries=0", f"--IdentityProvider.token={token}",
             "--LabApp.expose_app_in_browser=True", "--LabApp.news_url=",
             f"--LabApp.user_settings_dir={work / 'settings'}", f"--LabApp.workspaces_dir={work / 'workspaces'}"]
 
@@ -96,7 +96,8 @@ def serve(argv: list, cwd: Path, work: Path, port: int, token: str) -> Iterator[
         server.started_in = time.monotonic() - t0
         yield server
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)
+        with contextlib.suppress(ProcessLookupError):  # already gone (it failed to start)
+            os.killpg(proc.pid, signal.SIGTERM)
         try:
             proc.wait(timeout=15)
         except subprocess.TimeoutExpired:

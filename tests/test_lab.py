@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -51,7 +52,7 @@ def lab(tmp_path_factory):
     checkpoints = REPO / "exercises" / ".ipynb_checkpoints"
     had_checkpoints = checkpoints.exists()
     port, token = free_port(), new_token()
-    args = " ".join(server_args(port, token, work))
+    args = " ".join(server_args(None, token, work))  # the port is LAB_PORT
     argv = ["make", "--no-print-directory", "lab", f"LAB_PORT={port}", f"LAB_ARGS={args}"]
     try:
         with serve(argv, REPO, work, port, token) as server:
@@ -104,7 +105,7 @@ def test_every_chapter_link_opens_its_chapter_under_make_lab(lab, nb):
     problems = [p for p in (follow(lab, h) for h in links) if p]
     assert not problems, problems
     status, body = lab.request(f"/{BOOK_ROUTE}/")
-    assert status == 200 and b"<html" in body.lower()
+    assert status == 200 and body == (REPO / "book" / "_build" / "html" / "index.html").read_bytes()
 
 
 def test_book_is_served_only_to_a_logged_in_user(lab):
@@ -141,7 +142,7 @@ def test_saving_a_notebook_that_was_only_opened_keeps_its_bytes(lab):
     try:
         lab.json(f"/api/contents/{EXERCISE}.ipynb", "PUT", edited)
         nb = json.loads(path.read_text())
-        assert nb["cells"][-1]["source"] == "# my answer"
+        assert "".join(nb["cells"][-1]["source"]) == "# my answer"
         assert nb["metadata"]["language_info"] == {"name": "python"}
     finally:
         path.write_bytes(before)
@@ -219,7 +220,7 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
     # ... no cell stopped the run with a traceback, and every check() printed its feedback.
     assert "Traceback" not in text
     for gf in C.exercise(EXERCISE).functions:
-        n = text.count(f"{gf.name}: 0/")
+        n = len(re.findall(rf"(?<!\w){gf.name}: 0/", text))  # not empirical_feature_expectations for feature_...
         assert n == 1, f"check({gf.name})'s feedback is on the page {n} times (once, not printed and displayed)"
     assert "not implemented yet (it raises NotImplementedError)" in text
     assert "⚠ not implemented yet" in text
@@ -260,3 +261,35 @@ def test_check_reports_once_in_a_kernel():
         assert shown(cell).count("policy_value: 0/") == 1, shown(cell)
         assert "not implemented yet" in shown(cell)
     assert shown(nb.cells[3]) == "", "a report is shown once"
+
+
+def test_make_lab_and_install_py_start_the_course_server_the_same_way():
+    from irl_lab.grading.bundle import INSTALL_PY
+    from irl_lab.grading.lab import SERVER_ARGS
+
+    makefile = (REPO / "Makefile").read_text()
+    recipe = makefile[makefile.index("\nlab:"):makefile.index("# ----", makefile.index("\nlab:"))]
+    for arg in SERVER_ARGS + ("--IrlLab.book_dir=",):
+        assert arg in recipe, f"make lab lacks {arg}"
+        assert arg.split("=", 1)[0] in INSTALL_PY and arg in INSTALL_PY.replace('f"', '"'), f"install.py lacks {arg}"
+    assert "--allow-root" in recipe and "--allow-root" in INSTALL_PY
+
+
+def test_the_pre_save_hook_touches_only_the_kernel_metadata_of_course_notebooks():
+    from irl_lab.grading.assign import KERNELSPEC, LANGUAGE_INFO
+    from irl_lab.grading.lab import clean_notebook_metadata
+
+    li = {"name": "python", "version": "3.11.7", "mimetype": "text/x-python"}
+    other = {"type": "notebook", "content": {"metadata": {"language_info": dict(li)}, "cells": []}}
+    clean_notebook_metadata(model=other, path="mine.ipynb", contents_manager=None)
+    assert other["content"]["metadata"]["language_info"] == li, "not a course notebook: left alone"
+    course = {"type": "notebook", "content": {"cells": [{"source": "x = 1"}], "metadata": {
+        "irl_lab": {"exercise": "02_policy_value"}, "language_info": dict(li),
+        "kernelspec": {"name": "python3", "display_name": "Python 3 (ipykernel)", "language": "python"}}}}
+    clean_notebook_metadata(model=course, path="02_policy_value.ipynb", contents_manager=None)
+    meta = course["content"]["metadata"]
+    assert meta["language_info"] == LANGUAGE_INFO and meta["kernelspec"] == KERNELSPEC
+    assert course["content"]["cells"] == [{"source": "x = 1"}] and meta["irl_lab"] == {"exercise": "02_policy_value"}
+    text = {"type": "file", "content": "hello"}
+    clean_notebook_metadata(model=text, path="a.txt", contents_manager=None)
+    assert text == {"type": "file", "content": "hello"}

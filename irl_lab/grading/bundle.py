@@ -61,6 +61,7 @@ def lab_command(bindir, here=HERE):
     """The command that starts the course's JupyterLab (as root, with --allow-root)."""
     cmd = [str(Path(bindir) / "jupyter"), "lab", f"--notebook-dir={Path(here) / 'notebooks'}",
            "--ServerApp.jpserver_extensions=irl_lab.grading.lab=True",
+           "--ContentsManager.pre_save_hook=irl_lab.grading.lab.clean_notebook_metadata",
            f"--IrlLab.book_dir={Path(here) / 'book'}"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")  # JupyterLab refuses to start as root without it

@@ -1,7 +1,5 @@
-"""The course's JupyterLab: a Jupyter server extension that ``make lab`` and the zip's
-``install.py --lab`` enable with ``--ServerApp.jpserver_extensions={"irl_lab.grading.lab": True}``.
-
-It does two things:
+"""The course's JupyterLab: ``make lab`` and the zip's ``install.py --lab`` start it with
+:data:`SERVER_ARGS`, which enable this server extension and its pre-save hook:
 
 * **Serves the built book** at ``/irl-lab-book/`` (:data:`~irl_lab.grading.assign.BOOK_ROUTE`),
   from ``--IrlLab.book_dir`` (``book/_build/html`` in the repository, ``book/`` in the course
@@ -10,8 +8,11 @@ It does two things:
   tab, on this server, so they work wherever the notebook is opened in the course's JupyterLab.
 * **Keeps the course notebooks clean on save.** Opening a notebook makes the kernel fill in its
   ``language_info`` (version, mimetype, ...) and the kernel's display name, and JupyterLab
-  autosaves that. A pre-save hook puts back the metadata ``assign`` writes, so a notebook that
-  was opened (and not edited) keeps its bytes and ``assign --check`` stays clean.
+  autosaves that. The pre-save hook :func:`clean_notebook_metadata` puts back the metadata
+  ``assign`` writes, so a notebook that was opened (and not edited) keeps its bytes and
+  ``assign --check`` stays clean. It is set as ``ContentsManager.pre_save_hook`` (config, not
+  registered by the extension) because another extension (jupytext's) may replace the
+  contents manager after this one has loaded; a new manager reads the same config.
 """
 from __future__ import annotations
 
@@ -25,10 +26,15 @@ from traitlets.config import Configurable
 
 from .assign import BOOK_ROUTE, KERNELSPEC, LANGUAGE_INFO
 
-__all__ = ["IrlLab", "clean_notebook_metadata", "EXTENSION"]
+__all__ = ["IrlLab", "clean_notebook_metadata", "EXTENSION", "SERVER_ARGS"]
 
 #: The module name to enable in ``ServerApp.jpserver_extensions``.
 EXTENSION = __name__
+#: The options that make a ``jupyter lab`` the course's (plus ``--IrlLab.book_dir=...``);
+#: spelt out again in the Makefile and the zip's install.py (standard library only), and
+#: tests/test_lab.py checks that the three agree.
+SERVER_ARGS = (f"--ServerApp.jpserver_extensions={EXTENSION}=True",
+               f"--ContentsManager.pre_save_hook={EXTENSION}.clean_notebook_metadata")
 
 
 class IrlLab(Configurable):
@@ -66,7 +72,6 @@ def _load_jupyter_server_extension(serverapp) -> None:
     from tornado import web
 
     settings = IrlLab(config=serverapp.config)
-    serverapp.contents_manager.register_pre_save_hook(clean_notebook_metadata)
 
     book = Path(settings.book_dir).expanduser().resolve() if settings.book_dir else None
     if book is not None and not (book / "index.html").is_file():
