@@ -138,3 +138,38 @@ def test_markdown_answers_and_solution_only_cells(tmp_path):
     assert any("*Your answer here.*" in s for s in sources)
     assert not any("Because." in s or "secret_check" in s for s in sources)
     assert "x = 1" in sources
+
+
+def test_solution_sources_live_outside_the_folder_make_lab_serves():
+    from irl_lab.grading.assign import EXERCISES_DIR, SOLUTIONS_DIR, stale_notebooks
+
+    assert SOLUTIONS_DIR == SOLUTIONS and EXERCISES_DIR == EXERCISES
+    assert EXERCISES_DIR.resolve() not in SOLUTIONS_DIR.resolve().parents and SOLUTIONS_DIR != EXERCISES_DIR
+    assert not list(EXERCISES_DIR.rglob("*.solution.md")), "a solution source under exercises/ is served by make lab"
+    assert len(NAMES) == len(list(EXERCISES_DIR.glob("*.ipynb")))
+    assert stale_notebooks() == []
+
+
+def test_stale_notebooks_names_an_opened_and_autosaved_notebook(tmp_path):
+    from irl_lab.grading.assign import stale_notebooks
+
+    (tmp_path / "sol").mkdir()
+    (tmp_path / "ex").mkdir()
+    for n in ("02_policy_value", "04_svm_analogy"):
+        (tmp_path / "sol" / f"{n}.solution.md").write_bytes(solution_path(n).read_bytes())
+    assert assign("02_policy_value", root=tmp_path / "ex", solutions=tmp_path / "sol", book_dir=tmp_path / "none")
+    assert stale_notebooks(tmp_path / "ex", tmp_path / "sol") == ["04_svm_analogy"], "missing"
+    assign("04_svm_analogy", root=tmp_path / "ex", solutions=tmp_path / "sol", book_dir=tmp_path / "none")
+    assert stale_notebooks(tmp_path / "ex", tmp_path / "sol") == []
+    nb = tmp_path / "ex" / "04_svm_analogy.ipynb"
+    nb.write_text(nb.read_text().replace('"name": "python"\n', '"name": "python",\n   "version": "3.11.7"\n'))
+    assert stale_notebooks(tmp_path / "ex", tmp_path / "sol") == ["04_svm_analogy"]
+
+
+def test_without_a_published_address_links_open_on_the_course_server():
+    from irl_lab.grading.assign import BOOK_ROUTE
+
+    assert LOCAL_BOOK == f"/{BOOK_ROUTE}", "server-absolute: JupyterLab opens it on its own server"
+    src = solution_path("02_policy_value").read_text(encoding="utf-8")
+    nb = student_notebook(src, "02_policy_value", links=LOCAL_BOOK)
+    assert f"](/{BOOK_ROUTE}/02_policy_value.html)" in nb and "../book" not in nb
