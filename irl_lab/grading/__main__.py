@@ -6,8 +6,9 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     one folder per student, alice/02_policy_value.ipynb). Prints a table per
     submission, and progress on stderr: a progress line on a terminal, one line
     per finished submission otherwise (piped, or $CI set); --quiet drops it.
-    ``--out`` writes Gradescope's results.json for a single notebook, or
-    {"submissions": {name: results}} for several. ``--csv`` writes one row per
+    ``--out`` writes Gradescope's results.json when the only PATH is one notebook
+    file, else (a folder, even of one notebook, or several paths)
+    {"submissions": {name: results}}. ``--csv`` writes one row per
     student (a column per exercise, optionally per function, and the total);
     ``--feedback`` one HTML feedback page per student (see gradebook.py).
     Needs a secret ($IRL_LAB_GRADING_SECRET or $IRL_LAB_GRADING_SECRET_FILE);
@@ -256,7 +257,8 @@ def main(argv=None) -> int:
     g = sub.add_parser("grade", help="grade notebooks in a sandbox")
     g.add_argument("paths", nargs="+", metavar="PATH")
     g.add_argument("--exercise", help="exercise name (default: from the notebook's metadata or file name)")
-    g.add_argument("--out", help="write results JSON here")
+    g.add_argument("--out", help="write results JSON here: Gradescope's results.json if the only PATH is one "
+                                 "notebook file, else {\"submissions\": {name: results}}")
     g.add_argument("--csv", help="write the gradebook here: one row per student, a column per exercise, total")
     g.add_argument("--per-function", action="store_true", help="also a gradebook column per graded function")
     g.add_argument("--feedback", metavar="DIR", help="write one HTML feedback page per student into DIR")
