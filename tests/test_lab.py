@@ -195,6 +195,10 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
           "the notebook to open with an idle kernel")
     kernel = driver.execute_script("return window.jupyterapp.shell.currentWidget.sessionContext.session.kernel.name")
     assert kernel == "python3"
+    # The chapter link as JupyterLab renders it (a server-absolute link it leaves alone).
+    hrefs = _wait(driver, "const h = [...document.querySelectorAll('.jp-RenderedMarkdown a')].map(a => a.href)"
+                          f".filter(h => h.includes('/{BOOK_ROUTE}/')); return h.length ? h : null",
+                  "the rendered chapter link")
     # Saved as JupyterLab saves it once the kernel has filled in its metadata: the same bytes.
     path = REPO / "exercises" / f"{EXERCISE}.ipynb"
     before, t0 = path.read_bytes(), path.stat().st_mtime_ns
@@ -224,6 +228,11 @@ def test_jupyterlab_runs_a_student_notebook_and_shows_the_check_feedback(lab, dr
         assert n == 1, f"check({gf.name})'s feedback is on the page {n} times (once, not printed and displayed)"
     assert "not implemented yet (it raises NotImplementedError)" in text
     assert "⚠ not implemented yet" in text
+    for href in hrefs:  # clicked, it opens in a new tab of the same browser (same login)
+        assert href.startswith(f"{lab.base}/{BOOK_ROUTE}/"), href
+        driver.get(href)
+        _wait(driver, "return document.readyState === 'complete' && document.querySelector('main h1') "
+                      "&& document.querySelector('main h1').textContent.trim()", f"the chapter page {href}")
     print(f"make lab: JupyterLab answered after {lab.started_in:.1f} s")
 
 
