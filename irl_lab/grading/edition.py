@@ -326,7 +326,9 @@ class SourceGraph:
                 while k is not None:
                     path.append(_show(k))
                     k = parent.get(k)
-                raise EditionError(" <- ".join(path))
+                err = EditionError(" <- ".join(path))
+                err.key = key
+                raise err
             if key[0] == "module":
                 if key[1] in modules:
                     continue
@@ -390,6 +392,11 @@ class Edition:
     public: tuple        # names exported by the edition's irl_lab
     dropped: tuple       # context roots left out because they reach a forbidden definition
     classes: tuple       # wire classes present: "MDP", "Trajectories", "Demonstration"
+    #: Upstream graded functions present as stubs: the grader computes them (see the harness).
+    upstream: tuple = ()
+    #: The forbidden definitions, each with why: (("irl_lab.planning.PolicyEvaluator",
+    #: "reached by irl_lab.occupancy.occupancy_measure"), ...).
+    forbidden: tuple = ()
 
     def has(self, dotted: str) -> bool:
         return dotted in self.included
@@ -428,6 +435,22 @@ class keep_going:
         return False
 '''
 
+_UPSTREAM_HOOK = '''
+
+def _upstream_call(name, args, kwargs):
+    # Replaced by the grading harness before any student code runs: it sends the arguments
+    # to the grader, which computes irl_lab's function in its own process and replies.
+    raise RuntimeError(f"irl_lab.{name} is computed by the grader, and only while a graded function runs")
+'''
+
+_UPSTREAM_STUB = '''
+
+def {name}(*args, **kwargs):
+    """irl_lab.{name}, computed by the grader (its code is not in this sandbox): arguments and
+    results cross as data, and only while {label} runs on one of its cases."""
+    return _upstream_call("{name}", args, kwargs)
+'''
+
 _GETATTR = '''
 
 def __getattr__(name):
@@ -463,7 +486,7 @@ def _segment(mod: _Module, node: ast.stmt, drop_methods: Iterable[str] = ()) -> 
 
 
 def _write_module(graph: SourceGraph, mod: _Module, included: set, modules: set, methods: dict,
-                  label: str, allowed: str) -> str:
+                  label: str, allowed: str, upstream: Sequence[str] = ()) -> str:
     out = []
     body = mod.tree.body
     if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant):
@@ -503,6 +526,11 @@ def _write_module(graph: SourceGraph, mod: _Module, included: set, modules: set,
                 cls = names[0]
                 out.append(_segment(mod, stmt, methods.get((mod.name, cls), ())))
                 exported += [n for n in names if not n.startswith("_")]
+    if upstream:
+        out.append(_UPSTREAM_HOOK.strip("\n"))
+        for name in upstream:
+            out.append(_UPSTREAM_STUB.format(name=name, label=label).strip("\n"))
+        exported += list(upstream)
     if mod.is_package:
         out.append(f"__all__ = {sorted(set(exported))!r}")
     out.append(_GETATTR.format(label=label, allowed=allowed.replace("{", "(").replace("}", ")")
@@ -512,11 +540,21 @@ def _write_module(graph: SourceGraph, mod: _Module, included: set, modules: set,
 
 def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, optional: Sequence[str] = (),
                   label: str = "this function", allowed: str = "", directory: Optional[Path] = None,
-                  graph: Optional[SourceGraph] = None) -> Edition:
+                  graph: Optional[SourceGraph] = None, upstream: Sequence[str] = (),
+                  reasons: Optional[dict] = None) -> Edition:
     """Write an edition holding ``roots`` (required) and each of ``optional`` that stays clear of
-    ``forbidden``; raise :class:`EditionError` if a required root reaches a forbidden definition."""
+    ``forbidden``; raise :class:`EditionError` if a required root reaches a forbidden definition.
+
+    ``upstream`` names become stubs in the package (the grader computes them, see
+    :mod:`irl_lab.grading.sandbox.child`); ``reasons`` (dotted name -> why) is kept
+    in :attr:`Edition.forbidden` for ``python -m irl_lab.grading list``.
+    """
     g = graph or source_graph()
     forb = [g.lookup(f) for f in forbidden]
+    for name in upstream:
+        t = g.resolve(PACKAGE, name)
+        if not name.isidentifier() or name.startswith("_") or (t is not None and t[0] == "module"):
+            raise EditionError(f"{label}: upstream {name!r} is not a public function name of {PACKAGE}")
     methods: dict = {}
     for k in forb:
         if k[0] == "method":
@@ -527,8 +565,13 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
         try:
             g.closure([k], forb)
         except EditionError as exc:
-            raise EditionError(f"{label}: {r} cannot be in the edition, it reaches a forbidden "
-                               f"definition: {exc}") from None
+            hit = getattr(exc, "key", None)
+            helper = _show(hit) if hit is not None else ""
+            why = (reasons or {}).get(helper, "")
+            raise EditionError(f"{label}: {r} cannot be in the edition, it reaches {helper or 'a forbidden definition'}"
+                               + (f" ({why})" if why else "") + f": {exc}"
+                               + ("; list it in the exercise's `shared` if the sandbox may hold it"
+                                  if why and "reference of" not in why else "")) from None
         keys.append(k)
     for r in optional:
         try:
@@ -568,8 +611,9 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
     mods.add(PACKAGE)
     # Whole-module roots count as included modules; others only through their definitions.
     modules = mods
+    upstream = tuple(dict.fromkeys(upstream))
     tag = hashlib.sha256(repr((g.digest, _BUILDER, sorted(included), sorted(modules), sorted(methods.items()), label,
-                               allowed)).encode()).hexdigest()[:16]
+                               allowed, upstream)).encode()).hexdigest()[:16]
     base = Path(directory) if directory is not None else _editions_dir()
     dest = base / f"{label}-{tag}"
     public = []
@@ -579,9 +623,11 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
         t = b if b is not None and b[0] == "module" else (g.resolve(b[1], b[2]) if b else None)
         if t is not None and ((t[0] == "def" and t in included) or (t[0] == "module" and t[1] in modules)):
             public.append(local)
+    public = [p for p in public if p not in upstream] + list(upstream)
     classes = tuple(c for c in ("MDP", "Trajectories", "Demonstration") if c in public)
+    shown = tuple(sorted((reasons or {}).items())) or tuple((_show(k), "forbidden by the registry") for k in forb)
     ed = Edition(str(dest), label, tuple(sorted(f"{k[1]}.{k[2]}" for k in included)), tuple(sorted(public)),
-                 tuple(dropped), classes)
+                 tuple(dropped), classes, upstream, shown)
     if dest.exists():
         return ed
     tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=base))
@@ -591,7 +637,8 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
             mod = g.modules[name]
             target = pkg / mod.rel
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(_write_module(g, mod, included, modules, methods, label, allowed), encoding="utf-8")
+            target.write_text(_write_module(g, mod, included, modules, methods, label, allowed,
+                                            upstream if name == PACKAGE else ()), encoding="utf-8")
         (pkg / "grading").mkdir(exist_ok=True)
         (pkg / "grading" / "__init__.py").write_text(_STUB_GRADING, encoding="utf-8")
         for p in sorted(pkg.rglob("*.py")):
@@ -647,19 +694,65 @@ _CACHE_LOCK = threading.Lock()
 BASE_ROOTS = ("MDP", "Trajectories")
 
 
-def edition_for(ex, gf) -> Edition:
-    """The edition for graded function ``gf`` of exercise ``ex`` (built once per process)."""
+def derived_forbidden(ex, gf, graph: Optional[SourceGraph] = None) -> dict:
+    """What must not be in ``gf``'s edition, and why: ``{"irl_lab.planning.PolicyEvaluator":
+    "reached by irl_lab.occupancy.occupancy_measure", ...}``.
+
+    Deny by default: the reference of every graded function of ``ex`` and every library
+    definition it reaches (its call closure on the source), except what may be shared: the
+    closure of the wire classes (:data:`BASE_ROOTS`) and of the entries the exercise lists in
+    ``Exercise.shared`` and ``GradedFunction.shared``. A shared entry that reaches a graded
+    function's reference is a build error. ``gf.forbidden`` adds names (whole algorithms such
+    as ``dagger``, or ``Class.method`` entries) on top.
+    """
+    g = graph or source_graph()
+    refs: dict = {}
+    for f in ex.functions:
+        refs.setdefault(g.lookup(f.reference_name), f)
+    explicit = [g.lookup(x) for x in gf.forbidden]
+    cut = list(refs) + [k for k in explicit if k[0] == "method"]
+    exempt: set = set()
+    for r in BASE_ROOTS + tuple(ex.shared) + tuple(gf.shared):
+        try:
+            inc, _, _ = g.closure([g.lookup(r)], cut)
+        except EditionError as exc:
+            raise EditionError(f"{ex.name}: {gf.name}: the shared {r} reaches a graded function's reference "
+                               f"({exc}); a reference is never shared") from None
+        exempt |= inc
+    why: dict = {}
+    for k, f in refs.items():
+        why.setdefault(_show(k), {}).setdefault("the reference of", []).append(f.name)
+    for k in refs:
+        inc, _, _ = g.closure([k], [])
+        for d in sorted(inc - exempt - set(refs)):
+            why.setdefault(_show(d), {}).setdefault("reached by", []).append(_show(k))
+    for k in explicit:
+        why.setdefault(_show(k), {}).setdefault("listed in", []).append(f"{gf.name}'s forbidden")
+    return {name: "; ".join(f"{how} {', '.join(who)}" for how, who in parts.items())
+            for name, parts in sorted(why.items())}
+
+
+def edition_for(ex, gf, *, graph: Optional[SourceGraph] = None, directory: Optional[Path] = None) -> Edition:
+    """The edition for graded function ``gf`` of exercise ``ex`` (built once per process).
+
+    Its forbidden set is :func:`derived_forbidden`; the graded functions ``gf`` uses are stubs
+    that the grader answers (their reference code is never in a sandbox). ``graph`` and
+    ``directory`` build from another copy of the library (not cached).
+    """
     key = (ex.name, gf.name)
-    with _CACHE_LOCK:
-        ed = _CACHE.get(key)
-    if ed is not None and Path(ed.path).exists():
-        return ed
-    forbidden = tuple(dict.fromkeys((gf.reference_name,) + tuple(gf.forbidden)))
-    roots = tuple(dict.fromkeys(BASE_ROOTS + tuple(gf.allow) + tuple(gf.uses_references(ex))))
-    ed = build_edition(roots, forbidden, optional=tuple(ex.context), label=gf.name,
-                       allowed=gf.allowed or "numpy, scipy, cvxpy")
-    with _CACHE_LOCK:
-        _CACHE[key] = ed
+    if graph is None and directory is None:
+        with _CACHE_LOCK:
+            ed = _CACHE.get(key)
+        if ed is not None and Path(ed.path).exists():
+            return ed
+    reasons = derived_forbidden(ex, gf, graph)
+    roots = tuple(dict.fromkeys(BASE_ROOTS + tuple(gf.allow)))
+    ed = build_edition(roots, tuple(reasons), optional=tuple(ex.context), label=gf.name,
+                       allowed=gf.allowed or "numpy, scipy, cvxpy", graph=graph, directory=directory,
+                       upstream=tuple(gf.uses), reasons=reasons)
+    if graph is None and directory is None:
+        with _CACHE_LOCK:
+            _CACHE[key] = ed
     return ed
 
 

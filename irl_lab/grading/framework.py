@@ -134,9 +134,13 @@ class GradedFunction:
     #: irl_lab names the sandbox's edition must hold for this function (besides MDP and
     #: Trajectories and the exercise's context): public names, dotted paths or classes.
     allow: tuple = ()
-    #: Graded functions of the same exercise this one builds on: while it is graded,
-    #: their references stand in for the student's versions (one mistake costs once).
+    #: Graded functions of the same exercise this one builds on: while it is graded, the
+    #: grader computes their references for it in its own process (the sandbox holds stubs
+    #: that send the arguments over the wire), so one mistake costs once.
     uses: tuple = ()
+    #: irl_lab names this function's edition may hold although a graded function's reference
+    #: reaches them (what they reach is shared too); see :func:`irl_lab.grading.edition.derived_forbidden`.
+    shared: tuple = ()
 
     @property
     def reference_name(self) -> str:
@@ -179,6 +183,9 @@ class Exercise:
     #: irl_lab names the notebook uses outside its graded functions (worlds, planners): in
     #: every function's edition unless they reach what that function must not see.
     context: tuple = ()
+    #: irl_lab names every edition of this exercise may hold although a graded function's
+    #: reference reaches them (validators, worlds, planners the exercise builds on).
+    shared: tuple = ()
 
     @property
     def points(self) -> float:

@@ -76,6 +76,9 @@ class SubmissionResult:
     copied: list = field(default_factory=list)  # copied-reference findings, for the instructor
     practice: bool = False  # graded with the public practice secret: not a grade
     isolation: list = field(default_factory=list)  # isolation layers the sandboxes had
+    #: {"feature_expectations": {"occupancy_measure": {"answered": n, "refused": m}}}: the grader's
+    #: answers to the upstream stubs (their references are computed here, never in a sandbox).
+    upstream_calls: dict = field(default_factory=dict)
 
     @property
     def score(self) -> float:
@@ -289,6 +292,16 @@ class _Submission:
     lock: threading.Lock = field(default_factory=threading.Lock)
     top_level_timeout: Optional[str] = None
     layers: list = field(default_factory=list)
+    upstream_calls: dict = field(default_factory=dict)
+
+    def log_upstream(self, function: str, log: dict) -> None:
+        """Add one session's upstream call-back counts to ``function``'s."""
+        with self.lock:
+            mine = self.upstream_calls.setdefault(function, {})
+            for name, counts in log.items():
+                tot = mine.setdefault(name, {"answered": 0, "refused": 0})
+                for k in tot:
+                    tot[k] += int(counts.get(k, 0))
 
     def remaining(self) -> float:
         return self.deadline - time.monotonic()
@@ -325,6 +338,13 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
     session: Optional[Session] = None
     blocked: Optional[str] = None  # a reason every remaining check fails
     edition = edition_for(ex, gf)
+    upstream = {name: ex.function(name).reference for name in gf.uses}
+
+    def close(s: Session) -> None:
+        s.close()
+        if upstream:
+            sub.log_upstream(gf.name, s.upstream_log)
+
     try:
         for chk in gf.checks:
             if not blocked and sub.top_level_timeout:
@@ -340,7 +360,7 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
                 left = sub.remaining()
                 lim = dataclasses.replace(limits, startup_timeout=max(0.5, min(limits.startup_timeout, left)),
                                           call_timeout=max(0.5, min(limits.call_timeout, left)))
-                session = Session(cells, edition=edition, upstream=gf.uses, functions=[gf.name], limits=lim,
+                session = Session(cells, edition=edition, upstream=upstream, functions=[gf.name], limits=lim,
                                   pool=pool, grading_for=gf.name)
                 rep = session.start()
                 with sub.lock:
@@ -375,14 +395,14 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
             incidents += n_inc
             if crash:
                 incidents += 1
-                session.close()
+                close(session)
                 session = None
                 results.append(_result(gf, chk, 0.0, crash))
             else:
                 results.append(_result(gf, chk, *_verdict(chk, cases, failures)))
     finally:
         if session is not None:
-            session.close()
+            close(session)
     if replaced:
         mine = ", ".join(replaced)
         suffix = (f" (graded with irl_lab's {mine} in place of yours, so a mistake there "
@@ -547,6 +567,9 @@ def _assemble(st: dict) -> SubmissionResult:
                 res.notes.append(n)
     sub = st.get("sub")
     res.isolation = list(sub.layers) if sub is not None else []
+    if sub is not None:  # in the registry's order, whatever order the jobs finished in
+        res.upstream_calls = {gf.name: sub.upstream_calls[gf.name] for gf in ex.functions
+                              if gf.name in sub.upstream_calls}
     res.execution_time = time.monotonic() - st["t0"] if st["t0"] else 0.0
     return res
 
@@ -597,7 +620,7 @@ def results_json(res: SubmissionResult) -> dict:
             lines.append(f"- ... and {len(res.notes) - _MAX_NOTES} more")
     extra = {"exercise": res.exercise, "grader": GRADER_VERSION, "max_score": _num(res.max_score),
              "practice": bool(res.practice), "copied_code": list(res.copied), "isolation": list(res.isolation),
-             "incidents": int(res.incidents)}
+             "incidents": int(res.incidents), "upstream_calls": res.upstream_calls}
     return {
         "score": _num(res.score),
         "output": "\n".join(lines),

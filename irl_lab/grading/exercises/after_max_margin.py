@@ -178,10 +178,10 @@ _SVI = GradedFunction(
     # Each of these solves the soft Bellman equation (the finite-horizon one with a long horizon too).
     forbidden=("irl_lab.maxent.soft_value_iteration", "irl_lab.maxent.soft_value_iteration_finite",
                "irl_lab.maxent.soft_feature_expectations", "irl_lab.maxent.maxent_irl",
-               "irl_lab.maxent.maxent_gradient", "irl_lab.maxent.maxent_objective", "irl_lab.maxent._soft_backup",
-               "irl_lab.maxent._dual_parts", "irl_lab.maxent._newton"),
+               "irl_lab.maxent.maxent_gradient", "irl_lab.maxent.maxent_objective"),
     allowed="numpy, scipy.special.logsumexp, irl_lab.q_values, irl_lab.SoftPlanningResult to package the answer",
     allow=("q_values", "SoftPlanningResult"),
+    shared=("q_values",),
     output={"attrs": ["values", "q_values", "policy"]},
 )
 
@@ -275,10 +275,11 @@ _GRAD = GradedFunction(
     visible=_grad_visible,
     judge=_judge_gradient,
     # The objective gives the gradient by finite differences; maxent_irl and soft_feature_expectations by one call.
-    forbidden=("irl_lab.maxent.maxent_gradient", "irl_lab.maxent.maxent_objective", "irl_lab.maxent._dual_parts",
+    forbidden=("irl_lab.maxent.maxent_gradient", "irl_lab.maxent.maxent_objective",
                "irl_lab.maxent.maxent_irl", "irl_lab.maxent.soft_feature_expectations"),
     allowed="soft_value_iteration (graded with the reference in place of yours), irl_lab.feature_expectations",
     allow=("feature_expectations",),
+    shared=("feature_expectations",),
     uses=("soft_value_iteration",),
 )
 
@@ -376,4 +377,6 @@ EXERCISE = Exercise(
     chapter="../book/08_after_max_margin.md",
     functions=(_SVI, _GRAD, _ROUND),
     context=("feature_expectations", "q_values", "SoftPlanningResult"),
+    # The result class packages an answer; feature expectations are exercise 2's, graded there.
+    shared=("SoftPlanningResult", "feature_expectations"),
 )

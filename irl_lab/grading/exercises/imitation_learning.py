@@ -332,6 +332,7 @@ _BC = GradedFunction(
                "irl_lab.imitation.dagger", "irl_lab.imitation.dagger_step"),
     allowed="numpy (np.bincount, np.argmax), irl_lab.BCResult to package the answer",
     allow=("BCResult",),
+    shared=("BCResult",),
     output={"attrs": ["policy", "actions"]},
 )
 
@@ -602,8 +603,7 @@ _GAP = GradedFunction(
     forbidden=("irl_lab.metrics.value_gap", "irl_lab.metrics.expected_value_difference",
                "irl_lab.occupancy.policy_value", "irl_lab.occupancy.feature_expectations",
                "irl_lab.occupancy.occupancy_measure", "irl_lab.occupancy.state_occupancy",
-               "irl_lab.planning.state_values", "irl_lab.planning.PolicyEvaluator",
-               "irl_lab.metrics._start_value"),
+               "irl_lab.planning.state_values", "irl_lab.planning.PolicyEvaluator"),
     allowed="mdp.policy_transitions, irl_lab.as_stochastic_policy, np.linalg.solve",
     allow=("as_stochastic_policy",),
 )
@@ -614,4 +614,6 @@ EXERCISE = Exercise(
     chapter="../book/01_imitation_learning.md",
     functions=(_BC, _DAGGER, _GAP),
     context=("optimal_policy", "sample_trajectories", "worlds"),
+    # optimal_policy is not shared: on a one-action MDP it evaluates a policy (value_gap's answer).
+    shared=("irl_lab._validation", "sample_trajectories", "worlds"),
 )

@@ -318,10 +318,10 @@ _MIX = GradedFunction(
     judge=_judge_mix,
     # max_margin_irl ends with mix_policies. (irl_lab.max_margin_step stays allowed: it gives the
     # nearest point's distance, but the weights are the same QP again.)
-    forbidden=("irl_lab.max_margin.mix_policies", "irl_lab.max_margin._polish_mixture",
-               "irl_lab.max_margin.max_margin_irl"),
+    forbidden=("irl_lab.max_margin.mix_policies", "irl_lab.max_margin.max_margin_irl"),
     allowed="numpy, cvxpy, irl_lab.MixtureResult to package the answer",
     allow=("MixtureResult",),
+    shared=("MixtureResult",),
     output={"attrs": ["weights", "mu", "distance"]},
 )
 

@@ -205,8 +205,7 @@ _MM = GradedFunction(
     visible=_mm_visible,
     judge=_judge_mm,
     # mix_policies hands over the nearest hull point, hence theta and t; max_margin_irl runs the QP.
-    forbidden=("irl_lab.max_margin.max_margin_step", "irl_lab.max_margin._max_margin_qp",
-               "irl_lab.max_margin.mix_policies", "irl_lab.max_margin._polish_mixture",
+    forbidden=("irl_lab.max_margin.max_margin_step", "irl_lab.max_margin.mix_policies",
                "irl_lab.max_margin.max_margin_irl"),
     allowed="numpy, cvxpy (cp.Variable, cp.norm, cp.Maximize), irl_lab.optimal_policy and "
             "irl_lab.feature_expectations for the loop",

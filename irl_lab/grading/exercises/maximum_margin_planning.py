@@ -263,12 +263,13 @@ _LAP = GradedFunction(
     ),
     visible=_lap_visible,
     judge=_judge_lap,
-    # _plan_augmented is the planner behind every MMP function.
-    forbidden=("irl_lab.max_margin_planning.loss_augmented_policy", "irl_lab.max_margin_planning.loss_augmented_planning",
-               "irl_lab.max_margin_planning._plan_augmented"),
+    # loss_augmented_planning is the same plan with its occupancy (its helpers are derived).
+    forbidden=("irl_lab.max_margin_planning.loss_augmented_policy", "irl_lab.max_margin_planning.loss_augmented_planning"),
     allowed="irl_lab.optimal_policy, irl_lab.policy_iteration, irl_lab.value_iteration (with a reward= "
             "of shape (S, A))",
     allow=("optimal_policy", "policy_iteration", "value_iteration"),
+    # The exercise is to call a planner on the augmented reward: the planners are shared.
+    shared=("optimal_policy", "policy_iteration", "value_iteration"),
 )
 
 
@@ -403,11 +404,12 @@ _SUB = GradedFunction(
     # The objective would give the subgradient by finite differences, mmp by one step.
     forbidden=("irl_lab.max_margin_planning.mmp_subgradient", "irl_lab.max_margin_planning.mmp_subgradient_step",
                "irl_lab.max_margin_planning.mmp_objective", "irl_lab.max_margin_planning.mmp",
-               "irl_lab.max_margin_planning._subgradient_from", "irl_lab.max_margin_planning._objective_from",
-               "irl_lab.max_margin_planning._mmp_subgradient"),
+               # Demonstration's constructors compute a Hamming loss (hamming_loss's reference).
+               "Demonstration.from_policy", "Demonstration.from_trajectories"),
     allowed="irl_lab.loss_augmented_policy (graded with it in place of yours), irl_lab.occupancy_measure, "
             "and a demonstration's .mdp, .eta, .loss, .weight, .mu",
     allow=("occupancy_measure", "Demonstration"),
+    shared=("occupancy_measure", "Demonstration"),
     uses=("loss_augmented_policy",),
 )
 

@@ -441,6 +441,8 @@ _VALUE = GradedFunction(
             "irl_lab.state_values",
     output="array",
     allow=("state_values",),
+    # With unit rewards state_values hands over occupancies: policy_value's sandbox accepts that.
+    shared=("state_values",),
     uses=("feature_expectations", "occupancy_measure"),
 )
 

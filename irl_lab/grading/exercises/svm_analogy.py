@@ -262,6 +262,7 @@ _SVM = GradedFunction(
     allowed="numpy, cvxpy (cp.Variable, cp.sum_squares, cp.multiply), types.SimpleNamespace or "
             "irl_lab.SVMResult to package the answer",
     allow=("SVMResult",),
+    shared=("SVMResult",),
     output={"attrs": ["w", "b", "xi", "objective"]},
 )
 
@@ -271,4 +272,7 @@ EXERCISE = Exercise(
     chapter="../book/04_svm_analogy.md",
     functions=(_SVM,),
     context=("feature_expectations", "optimal_policy", "max_margin_step", "mix_policies", "worlds"),
+    # The cvxpy wrapper and the validators: soft_svm's reference reaches them, and so does the
+    # notebook's max-margin comparison (exercises 3 and 5, graded there).
+    shared=("irl_lab._cvx", "irl_lab._validation"),
 )

@@ -15,7 +15,7 @@ from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, ANCHOR_FD_BASE, 
                         enter_namespaces)
 from .traps import _short_module
 from .wire import (_FRAME, _MAGIC, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays,
-                   bind_classes, decode_value)
+                   bind_classes, decode_value, encode_value)
 
 
 def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - runs in the sandbox
@@ -150,6 +150,37 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
     program, _ = recv()
     cells = [(int(i), str(src)) for i, src in program["cells"]]
     upstream = [str(n) for n in program.get("upstream", [])]
+    upstream_lock = threading.Lock()
+
+    def upstream_call(name: str, args: tuple, kwargs: dict):
+        """The edition's stub for an upstream graded function: the grader computes irl_lab's
+        version in its own process, for the hidden case being graded, and replies with data.
+        The grader enforces every rule; the checks here only give a clear message early."""
+        if _getpid() != harness_pid:
+            raise RuntimeError(f"irl_lab.{name} cannot be called from a forked process while grading")
+        if state["call"] is None:
+            raise RuntimeError(f"irl_lab.{name} is computed by the grader, and only while "
+                               f"{', '.join(program.get('functions', [])) or 'a graded function'} runs on a "
+                               "hidden case, not at the top level of the notebook")
+        try:
+            tree, arrays = encode_value({"args": tuple(args), "kwargs": dict(kwargs)})
+        except TypeError as exc:
+            raise TypeError(f"irl_lab.{name} is computed by the grader here, so its arguments must be "
+                            f"data (numbers, arrays, MDPs, Trajectories): {exc}") from None
+        with upstream_lock:
+            cid = state["call"]
+            send({"kind": "upstream", "id": cid, "function": name, "tree": tree}, _pack_arrays(arrays))
+            head, payload = recv()
+        if head.get("kind") != "upstream_result" or head.get("id") != cid:
+            _exit(_EXIT_CHANNEL)
+        err = head.get("error")
+        if err is not None:
+            exc_type = ValueError if err.get("type") == "ValueError" else RuntimeError
+            raise exc_type(str(err.get("message", "")))
+        return decode_value(head.get("value"), _unpack_arrays(payload))
+
+    if upstream:
+        edition._upstream_call = upstream_call  # the stubs in the edition look it up at call time
 
     def student_location(tb_or_frame) -> Optional[dict]:
         loc = None
@@ -193,7 +224,6 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
             "location": student_location(tb),
             "raised_in": raised_in,
             "not_implemented": isinstance(exc, NotImplementedError),
-            "trap": False,
         }
 
     # -- the notebook's top level ----------------------------------------------
@@ -225,8 +255,8 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
     for name in program.get("functions", []):
         obj = ns.get(name, None)
         defined[name] = "missing" if name not in ns else ("function" if callable(obj) else type(obj).__name__)
-    # Upstream graded functions are graded elsewhere: here the reference stands in for them,
-    # so one mistake costs once. Bound after the top level, looked up at call time.
+    # Upstream graded functions are graded elsewhere: here the grader's reference stands in for
+    # them (through the edition's stubs), so one mistake costs once. Bound after the top level.
     replaced = []
     for name in upstream:
         ref = getattr(edition, name, None)
@@ -234,8 +264,7 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
             if name in ns:
                 replaced.append(name)
             ns[name] = ref
-    send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers,
-          "marks": cfg.get("marks", [])})
+    send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers})
 
     # -- graded calls ------------------------------------------------------------
     while True:

@@ -13,12 +13,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _clean_env, _is_root, _slot_lock_dir, _tree_rss, _uid_pids,
                         _uid_rss, _user_name, confinement_roots, ensure_user, scrub_user_files)
 from .wire import (_FRAME, _MAGIC, _MAX_HEADER, _NUMERIC_KINDS, GiB, MiB, Cell, _decode_output, _frame,
                    _pack_arrays, _unpack_arrays, encode_value)
+from .upstream import Upstream
 
 
 @dataclass(frozen=True)
@@ -277,7 +278,6 @@ class StartReport:
     ok: bool
     notes: list = field(default_factory=list)  # top-level errors: {"cell": n, "error": {...}}
     defined: dict = field(default_factory=dict)  # name -> "function" | "missing" | type name
-    traps: list = field(default_factory=list)
     failure: Optional[str] = None  # why the process died before it was ready
     replaced: list = field(default_factory=list)  # upstream functions the reference stood in for
     layers: list = field(default_factory=list)  # isolation layers in force ("uid", "netns", "landlock6", ...)
@@ -300,7 +300,6 @@ class CallResult:
     returned_type: Optional[str] = None
     error: Optional[dict] = None
     failure: Optional[str] = None
-    traps: list = field(default_factory=list)
 
 
 def _signal_name(sig: int) -> str:
@@ -326,13 +325,18 @@ class _Dead(Exception):
 
 
 class Session:
-    """One sandbox process running one submission with one set of traps.
+    """One sandbox process running one submission.
 
     Use as a context manager::
 
         with Session(cells, edition=edition, functions=["f"], pool=pool) as s:
             report = s.start()
             result = s.call("f", (mdp, policy), {})
+
+    ``upstream`` lists the graded functions the ``functions`` build on: a mapping of name to
+    irl_lab's function (or just names, looked up in irl_lab). The sandbox calls them through
+    stubs and this process computes them (:class:`~.upstream.Upstream`); what it answered and
+    refused is in :attr:`upstream_log`.
     """
 
     def __init__(
@@ -348,7 +352,15 @@ class Session:
     ):
         self.cells = list(cells)
         self.edition = edition
+        if not isinstance(upstream, Mapping):
+            if upstream:
+                import irl_lab
+
+                upstream = {str(n): getattr(irl_lab, str(n)) for n in upstream}
+            else:
+                upstream = {}
         self.upstream = list(upstream)
+        self._upstream = Upstream(upstream, functions)
         self.layers: list = []
         self.functions = list(functions)
         self.limits = limits
@@ -366,7 +378,6 @@ class Session:
         self._buf = bytearray()
         self._poller = None
         self._call_id = 0
-        self._pending_traps: list = []
         self._startup_timed_out = False
         self.running_cell: Optional[int] = None  # the top-level cell the child last said it started
 
@@ -441,27 +452,24 @@ class Session:
         try:
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
                         "upstream": self.upstream, "functions": self.functions})
-            header, _ = self._recv(deadline, phase="startup")
-            while header.get("kind") in ("trap", "cell"):
+            header, payload = self._recv(deadline, phase="startup")
+            while header.get("kind") in ("cell", "upstream"):
                 if header["kind"] == "cell":
                     self._note_cell(header.get("index"))
-                else:
-                    self._pending_traps.append(_clean_trap(header))
-                header, _ = self._recv(deadline, phase="startup")
+                else:  # only a forged frame gets here (the stub refuses by itself): refused
+                    self._send(*self._upstream.answer(header, payload))
+                header, payload = self._recv(deadline, phase="startup")
             if header.get("kind") != "ready":
                 raise _Dead("the sandbox broke the grading protocol during start-up "
                             "(did your code write to the grader's file descriptors?)")
         except _Dead as exc:
             self._die(str(exc))
-            return StartReport(ok=False, failure=self.dead, traps=self._take_traps(),
-                               timed_out=self._startup_timed_out)
+            return StartReport(ok=False, failure=self.dead, timed_out=self._startup_timed_out)
         notes = [_clean_note(n) for n in header.get("notes", [])][:50]
         defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
         replaced = [str(n)[:100] for n in list(header.get("replaced", []))[:20] if str(n) in self.upstream]
         self.layers = [str(x)[:20] for x in list(header.get("layers", []))[:10]]
-        self.marks = header.get("marks", [])
-        return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps(), replaced=replaced,
-                           layers=list(self.layers))
+        return StartReport(ok=True, notes=notes, defined=defined, replaced=replaced, layers=list(self.layers))
 
     def call(self, function: str, args: tuple, kwargs: dict, output: Any = "array") -> CallResult:
         """Run ``function(*args, **kwargs)`` in the child and bring back its output as data.
@@ -474,29 +482,30 @@ class Session:
         self._call_id += 1
         tree, arrays = encode_value({"args": tuple(args), "kwargs": dict(kwargs)})
         deadline = time.monotonic() + self.limits.call_timeout
+        self._upstream.begin(function, self._call_id, tuple(args), dict(kwargs))
         try:
             self._send({"kind": "call", "id": self._call_id, "function": function,
                         "tree": tree, "output": output}, _pack_arrays(arrays))
             while True:
                 header, payload = self._recv(deadline, phase="call")
-                if header.get("kind") == "trap":
-                    self._pending_traps.append(_clean_trap(header))
-                    continue
-                break
+                if header.get("kind") != "upstream":
+                    break
+                self._send(*self._upstream.answer(header, payload))
             if header.get("id") != self._call_id or header.get("kind") not in ("result", "error", "bad_output"):
                 raise _Dead("the sandbox broke the grading protocol "
                             "(did your code write to the grader's file descriptors or fork?)")
         except _Dead as exc:
             self._die(str(exc))
-            return CallResult("crash", failure=self.dead, traps=self._take_traps())
-        traps = self._take_traps()
+            return CallResult("crash", failure=self.dead)
+        finally:
+            self._upstream.end()
         kind = header["kind"]
         rtype = _clean_text(header.get("returned_type", ""), 80) or None
         if kind == "error":
-            return CallResult("error", error=_clean_error(header.get("error", {})), traps=traps)
+            return CallResult("error", error=_clean_error(header.get("error", {})))
         if kind == "bad_output":
             return CallResult("bad_output", returned_type=rtype,
-                              error={"message": _clean_text(header.get("message", ""), 400)}, traps=traps)
+                              error={"message": _clean_text(header.get("message", ""), 400)})
         try:
             arrays_in = _unpack_arrays(payload)
             for a in arrays_in.values():
@@ -505,9 +514,8 @@ class Session:
             value = _decode_output(header.get("value"), arrays_in)
         except Exception as exc:  # malformed data from the child: refuse it
             return CallResult("bad_output", returned_type=rtype,
-                              error={"message": f"the returned data could not be read ({type(exc).__name__})"},
-                              traps=traps)
-        return CallResult("ok", value=value, returned_type=rtype, traps=traps)
+                              error={"message": f"the returned data could not be read ({type(exc).__name__})"})
+        return CallResult("ok", value=value, returned_type=rtype)
 
     def close(self) -> None:
         """Stop the child (politely if alive), kill what it left, clean up."""
@@ -537,6 +545,11 @@ class Session:
             self.slot.release()
             self.slot = None
 
+    @property
+    def upstream_log(self) -> dict:
+        """``{"occupancy_measure": {"answered": n, "refused": m}}``: the upstream call-backs so far."""
+        return {k: dict(v) for k, v in self._upstream.log.items()}
+
     # -- internals ---------------------------------------------------------
     def _note_cell(self, index: Any) -> None:
         if isinstance(index, int) and any(c.index == index for c in self.cells):
@@ -550,10 +563,6 @@ class Session:
         first = next((ln.strip() for ln in src.split("\n") if ln.strip() and not ln.strip().startswith("#")), "")
         first = first if len(first) <= 60 else first[:57] + "..."
         return f" while running code cell {self.running_cell}" + (f" (which begins `{first}`)" if first else "")
-
-    def _take_traps(self) -> list:
-        t, self._pending_traps = self._pending_traps, []
-        return t
 
     def _kill(self) -> None:
         if self.pid is None:
@@ -720,7 +729,6 @@ def _clean_error(e: Any) -> dict:
         "location": _clean_loc(e.get("location")),
         "raised_in": _clean_text(e.get("raised_in", ""), 120),
         "not_implemented": bool(e.get("not_implemented", False)),
-        "trap": bool(e.get("trap", False)),
     }
 
 
@@ -731,12 +739,3 @@ def _clean_note(n: Any) -> dict:
     except (TypeError, ValueError):
         cell = 0
     return {"cell": cell, "error": _clean_error(n.get("error", {}))}
-
-
-def _clean_trap(h: dict) -> dict:
-    return {
-        "target": _clean_text(h.get("target", ""), 120),
-        "during_call": bool(h.get("during_call", False)),
-        "evasion": _clean_text(h.get("evasion", ""), 200),
-        "location": _clean_loc(h.get("location")),
-    }

@@ -133,6 +133,8 @@ def encode_value(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
                               "weight": float(v.weight)}}
         if isinstance(v, RngSeed):
             return {"$rng": int(v.seed)}
+        if isinstance(v, _Fields):
+            return {"$fields": {"class": v.cls, "fields": {str(k): enc(x) for k, x in v.fields.items()}}}
         if isinstance(v, tuple):
             return {"$tuple": [enc(x) for x in v]}
         if isinstance(v, list):
@@ -166,6 +168,9 @@ def decode_value(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             return {k: dec(x) for k, x in v["$dict"].items()}
         if "$rng" in v:
             return np.random.default_rng(int(v["$rng"]))
+        if "$fields" in v:
+            f = v["$fields"]
+            return _result_class(str(f["class"]))(**{str(k): dec(x) for k, x in f["fields"].items()})
         if "$traj" in v:
             t = v["$traj"]
             return _cls("Trajectories")(dec(t["states"]), dec(t["actions"]))
@@ -179,6 +184,57 @@ def decode_value(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
         raise ValueError(f"unknown encoded value {sorted(v)}")
 
     return dec(tree)
+
+
+def _result_class(name: str) -> type:
+    """A plain record class named like the grader's result class (``BCResult``): fields, no code."""
+    import types
+
+    cls = _RESULT_CLASSES.get(name)
+    if cls is None:
+        cls = _RESULT_CLASSES[name] = type(name if name.isidentifier() else "Result", (types.SimpleNamespace,),
+                                           {"__module__": "irl_lab"})
+    return cls
+
+
+_RESULT_CLASSES: dict = {}
+
+
+def encode_result(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
+    """A reference's return value as data for the sandbox (the upstream call-back's reply).
+
+    Numbers, numeric arrays, and tuples and lists of them, as :func:`encode_value`; a result
+    object (a dataclass such as ``BCResult``) as its fields that are numbers, strings or
+    numeric arrays (the others, an evaluator or a history, stay in the grader), rebuilt in the
+    sandbox as a plain record of the same class name.
+    """
+    import dataclasses
+
+    def plain(v):
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            fields = {}
+            for f in dataclasses.fields(v):
+                x = getattr(v, f.name)
+                if x is None or isinstance(x, (bool, int, float, str, np.integer, np.floating)) or (
+                        isinstance(x, np.ndarray) and x.dtype.kind in _NUMERIC_KINDS):
+                    fields[f.name] = x
+            return _Fields(type(v).__name__, fields)
+        if isinstance(v, tuple):
+            return tuple(plain(x) for x in v)
+        if isinstance(v, list):
+            return [plain(x) for x in v]
+        return v
+
+    tree, arrays = encode_value(plain(value))
+    return tree, arrays
+
+
+@dataclass(frozen=True)
+class _Fields:
+    """A result object's data fields on their way to the sandbox."""
+
+    cls: str
+    fields: dict
 
 
 def _pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
