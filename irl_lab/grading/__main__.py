@@ -1,4 +1,4 @@
-"""Command line: ``python -m irl_lab.grading {grade,gradescope,assign,list,bench,run-autograder}``.
+"""Command line: ``python -m irl_lab.grading {grade,gradescope,assign,list,clean,bench,run-autograder}``.
 
 grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per-function]]
       [--feedback DIR] [--jobs N] [--quiet]
@@ -19,8 +19,13 @@ gradescope EXERCISE -o autograder.zip [--secret S] [--config exercises/course.to
 assign [EXERCISE...] [--check]
     Generate student notebooks from solution sources; --check only reports
     (exit 1) which are out of date.
-list
-    The exercises, their graded functions and checks.
+list [--editions]
+    The exercises, their graded functions and checks; with --editions, each
+    function's edition too: the upstream stubs, the derived forbidden set and
+    why each name is in it (which reference reaches it), what is shared.
+clean
+    Remove the editions (in /run/irl_lab_editions, or the temporary directory
+    when not root) of every library version no running grader uses.
 bundle --wheel dist/irl_lab-*.whl [-o dist/irl-lab-course.zip]
     The course zip for students outside the repository: the wheel, the six
     notebooks, install.py (the one-command install) and the pinned runtime.
@@ -191,6 +196,33 @@ def _cmd_list(args) -> int:
             print(f"  {f.name}  ({f.points:g} points; its irl_lab holds: {', '.join(ed.public)})")
             for c in f.checks:
                 print(f"    - {c.title} ({c.points:g})")
+            if getattr(args, "editions", False):
+                _print_edition(ex, f, ed)
+    return 0
+
+
+# -- editions: list --editions and clean (issue 20 item 3, issue 18 item 5) ---------------------
+def _print_edition(ex, f, ed) -> None:
+    print(f"    edition {ed.path}")
+    if ed.upstream:
+        print(f"      upstream stubs (computed by the grader): {', '.join(ed.upstream)}")
+    shared = tuple(ex.shared) + tuple(f.shared)
+    print(f"      shared: {', '.join(shared) if shared else '(none)'}")
+    if ed.dropped:
+        print(f"      context left out: {', '.join(ed.dropped)}")
+    print(f"      forbidden ({len(ed.forbidden)}):")
+    for dotted, why in ed.forbidden:
+        print(f"        {dotted}: {why}")
+
+
+def _cmd_clean(args) -> int:
+    from .edition import editions_dir, prune_editions, source_graph
+    from .edition import _version
+
+    base = editions_dir()
+    removed, freed, busy = prune_editions(base, keep=() if args.all else (_version(source_graph()),), legacy=True)
+    print(f"{base}: removed {len(removed)} editions ({freed / 1e6:.1f} MB)"
+          + (f"; kept {len(busy)} library versions in use by a running grader" if busy else ""))
     return 0
 
 
@@ -280,7 +312,12 @@ def main(argv=None) -> int:
     a.add_argument("exercises", nargs="*")
     a.add_argument("--check", action="store_true", help="only report out-of-date notebooks")
     a.set_defaults(func=_cmd_assign)
-    sub.add_parser("list", help="list exercises and checks").set_defaults(func=_cmd_list)
+    li = sub.add_parser("list", help="list exercises and checks")
+    li.add_argument("--editions", action="store_true", help="and each edition's derived forbidden set")
+    li.set_defaults(func=_cmd_list)
+    cl = sub.add_parser("clean", help="remove editions of library versions no running grader uses")
+    cl.add_argument("--all", action="store_true", help="this library version's too (rebuilt on next use)")
+    cl.set_defaults(func=_cmd_clean)
     b = sub.add_parser("bench", help="time grading one notebook and a batch")
     b.add_argument("--exercise", default="02_policy_value")
     b.add_argument("--copies", type=int, default=50)

@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
-__all__ = ["Edition", "EditionError", "SourceGraph", "edition_for", "build_edition", "source_graph"]
+__all__ = ["Edition", "EditionError", "SourceGraph", "edition_for", "build_edition", "source_graph",
+           "derived_forbidden", "prune_editions", "editions_dir"]
 
 PACKAGE = "irl_lab"
 #: Subpackages never copied into an edition (the grader itself).
@@ -632,6 +633,7 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
         return ed
     tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=base))
     try:
+        (tmp / _VERSION_FILE).write_text(_version(g) + "\n", encoding="utf-8")
         pkg = tmp / PACKAGE
         for name in sorted(modules):
             mod = g.modules[name]
@@ -658,6 +660,85 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
 
 _DIR: list = []
 _DIR_LOCK = threading.Lock()
+#: In each edition: the library version (source digest and builder) it was built from.
+_VERSION_FILE = ".version"
+#: Shared-locked by every process using editions of one version (never readable by a sandbox user).
+_LOCK_PREFIX = ".lock-"
+_HELD: dict = {}  # (directory, version) -> the open lock file, held for the process's lifetime
+
+
+def _version(g: SourceGraph) -> str:
+    return f"{g.digest}-{_BUILDER}"
+
+
+def _hold_version(base: Path, version: str) -> None:
+    """Say (a shared flock for this process's lifetime) that editions of ``version`` are in use."""
+    import fcntl
+
+    key = (str(base), version)
+    if key in _HELD:
+        return
+    fd = os.open(base / f"{_LOCK_PREFIX}{version}", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    fcntl.flock(fd, fcntl.LOCK_SH)
+    _HELD[key] = fd
+
+
+def prune_editions(base: Path, keep: Sequence[str] = (), *, legacy: bool = False) -> tuple:
+    """Remove the editions in ``base`` of every library version but ``keep`` that no process uses.
+
+    A version is in use while some process holds its lock file (:func:`_hold_version`); the whole
+    pass runs under ``base/.prune`` (an exclusive flock), so two graders never prune at once.
+    Editions without a version file (built before versions were recorded) go only with
+    ``legacy`` (``python -m irl_lab.grading clean``): their users cannot be told apart.
+    Returns (removed paths, bytes freed, versions kept because in use).
+    """
+    import fcntl
+
+    base = Path(base)
+    removed, freed, busy = [], 0, set()
+    guard = os.open(base / ".prune", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    try:
+        fcntl.flock(guard, fcntl.LOCK_EX)
+        by_version: dict = {}
+        for entry in sorted(base.iterdir()):
+            if entry.name.startswith("."):
+                continue
+            try:
+                version = (entry / _VERSION_FILE).read_text(encoding="utf-8").strip()
+            except OSError:
+                version = ""
+            if version in keep or (not version and not legacy) or entry.is_symlink() or not entry.is_dir():
+                continue
+            by_version.setdefault(version, []).append(entry)
+        for version, entries in sorted(by_version.items()):
+            lock = base / f"{_LOCK_PREFIX}{version}" if version else None
+            fd = None
+            if lock is not None and lock.exists():
+                fd = os.open(lock, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    os.close(fd)
+                    busy.add(version)
+                    continue
+            try:
+                for entry in entries:
+                    freed += sum(f.stat().st_size for f in entry.rglob("*") if f.is_file() and not f.is_symlink())
+                    shutil.rmtree(entry, ignore_errors=True)
+                    removed.append(str(entry))
+                if lock is not None and lock.exists():
+                    lock.unlink()
+            finally:
+                if fd is not None:
+                    os.close(fd)
+    finally:
+        os.close(guard)
+    return removed, freed, sorted(busy)
+
+
+def editions_dir() -> Path:
+    """Where this process's editions are kept (see :func:`_editions_dir`)."""
+    return _editions_dir()
 
 
 def _editions_dir() -> Path:
@@ -682,6 +763,10 @@ def _editions_dir() -> Path:
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o022:
             raise RuntimeError(f"{d} exists but is not a directory that only uid {os.geteuid()} can write")
         os.chmod(d, 0o755)
+        # On first use: say which version this process uses, then drop the unused others'.
+        version = _version(source_graph())
+        _hold_version(d, version)
+        prune_editions(d, keep=(version,))
         _DIR.append(d)
         return d
 
