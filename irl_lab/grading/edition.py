@@ -8,22 +8,30 @@ time the grader runs, so it cannot drift from either:
 
 1. The *roots* are the ``MDP`` and ``Trajectories`` classes (the inputs are
    built from them), the exercise's ``context`` (what its notebook uses
-   outside the graded functions), the function's ``allow`` list and the
-   references of the graded functions it ``uses`` (upstream of it: they are
-   graded with the reference in their place).
+   outside the graded functions) and the function's ``allow`` list.
 2. Each root's *closure* is computed on the source: every top-level
    definition its code refers to, across modules, following ``from .x import
    y`` and ``module.attr``.
-3. A root whose closure reaches something in the function's ``forbidden``
-   list (its reference, always, and whatever else computes the answer) is
-   left out; for a root from ``allow`` or ``uses`` that is a registry error
-   raised at build time, naming the path to the forbidden definition.
-   ``Class.method`` entries drop that method and refuse any included code
-   that mentions its name.
-4. The edition's modules hold the included definitions verbatim, in source
+3. The *forbidden* set is derived, deny by default (:func:`derived_forbidden`):
+   the reference of every graded function of the exercise and everything its
+   closure reaches, except the closures of the wire classes and of what the
+   exercise lists as ``shared``. A context root that reaches it is left out;
+   an ``allow`` root is a registry error raised at build time, naming the
+   helper, which reference reaches it, and the path. ``Class.method`` entries
+   of ``forbidden`` drop that method and refuse any included code that
+   mentions its name.
+4. The graded functions the function ``uses`` (upstream of it) are stubs in
+   the package: the grader computes their references in its own process
+   (:mod:`irl_lab.grading.sandbox.upstream`), so no sandbox holds the code of
+   any graded function.
+5. The edition's modules hold the included definitions verbatim, in source
    order, with their external imports; a module-level ``__getattr__`` says
    what is missing and why. ``irl_lab.grading`` is a stub whose ``check()``
    does nothing.
+
+Editions are kept per library version (a ``.version`` file); on first use a
+grader drops those of versions no running grader holds (:func:`prune_editions`,
+``python -m irl_lab.grading clean``).
 
 Module names are derived from the package on disk, never listed here.
 """
