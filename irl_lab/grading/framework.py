@@ -40,6 +40,14 @@ from irl_lab import MDP, Trajectories
 
 from .sandbox.wire import RngSeed
 
+__all__ = [
+    "DEFAULT_SECRET", "NoSecretError", "resolve_secret",
+    "Case", "Check", "GradedFunction", "Exercise",
+    "RTOL", "DIAG_RTOL", "answer_scale", "close", "numeric", "diagnose", "locate_mismatch",
+    "random_mdp", "random_policy", "policy_cases", "enough_cases", "case_label",
+    "case_seed", "visible_rng", "public_name", "RngSeed",
+]
+
 #: Secret used when none is configured: fine for practice, useless for real
 #: grading (anyone can regenerate the "hidden" cases from it). Instructors set
 #: ``IRL_LAB_GRADING_SECRET`` (or ``IRL_LAB_GRADING_SECRET_FILE``); the
@@ -217,14 +225,14 @@ RTOL = 1e-6
 DIAG_RTOL = 1e-4
 
 
-def _scale(expected: np.ndarray) -> float:
+def answer_scale(expected: np.ndarray) -> float:
     return max(1.0, float(np.max(np.abs(expected)))) if np.size(expected) else 1.0
 
 
 def close(out: np.ndarray, expected: np.ndarray, scale: Optional[float] = None) -> bool:
     """``max|out - expected| <= RTOL * scale``, ``scale`` defaulting to ``max(1, max|expected|)``."""
     expected = np.asarray(expected, dtype=float)
-    scale = _scale(expected) if scale is None else scale
+    scale = answer_scale(expected) if scale is None else scale
     return bool(np.all(np.abs(out - expected) <= RTOL * scale))
 
 
@@ -277,7 +285,7 @@ def locate_mismatch(out: np.ndarray, expected: np.ndarray, labels: Callable[[tup
     """'wrong value at <labels(index)>' for the worst entry, without revealing any value."""
     err = np.abs(out - expected)
     idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape)) if err.ndim else ()
-    n_bad = int(np.sum(err > RTOL * _scale(expected)))
+    n_bad = int(np.sum(err > RTOL * answer_scale(expected)))
     more = f" ({n_bad} of {out.size} entries are wrong)" if out.size > 1 else ""
     return f"wrong value at {labels(idx)}{more}"
 
@@ -322,18 +330,18 @@ def policy_cases(rng: np.random.Generator, n: int, *, stochastic) -> list:
     for i in range(n):
         mdp = random_mdp(rng)
         pol = random_policy(rng, mdp, stochastic=bool(i % 2) if stochastic == "alternate" else stochastic)
-        out.append(Case((mdp, pol), label=_label(mdp, pol)))
+        out.append(Case((mdp, pol), label=case_label(mdp, pol)))
     return out
 
 
-def _enough(cases: list, n: int) -> list:
+def enough_cases(cases: list, n: int) -> list:
     """Rejection sampling gave ``n`` cases (a grader bug otherwise, never the student's)."""
     if len(cases) < n:
         raise RuntimeError(f"hidden-case generator found only {len(cases)} of {n} suitable cases")
     return cases
 
 
-def _label(mdp: MDP, policy=None, extra: str = "") -> str:
+def case_label(mdp: MDP, policy=None, extra: str = "") -> str:
     parts = [f"S={mdp.n_states}", f"A={mdp.n_actions}", f"γ={mdp.gamma:.3g}"]
     if policy is not None:
         parts.append("stochastic policy" if np.ndim(policy) == 2 else "deterministic policy")
@@ -343,20 +351,25 @@ def _label(mdp: MDP, policy=None, extra: str = "") -> str:
 
 
 
-def _seed(secret: bytes, *parts: str) -> int:
+def case_seed(secret: bytes, *parts: str) -> int:
     h = hashlib.sha256(secret)
     for p in parts:
         h.update(b"\x00" + p.encode())
     return int.from_bytes(h.digest()[:16], "big")
 
 
-def _visible_rng(name: str) -> np.random.Generator:
-    return np.random.default_rng(_seed(b"public", "visible", name))
+def visible_rng(name: str) -> np.random.Generator:
+    return np.random.default_rng(case_seed(b"public", "visible", name))
 
 
-def _public_name(target: str) -> str:
+def public_name(target: str) -> str:
     """'irl_lab.occupancy.occupancy_measure' -> 'irl_lab.occupancy_measure' when exported at top level."""
     parts = target.split(".")
     if len(parts) == 3 and parts[0] == "irl_lab" and hasattr(irl_lab, parts[2]):
         return f"irl_lab.{parts[2]}"
     return target
+
+
+# The old private spellings, for code written against them (issue 18 made these public).
+_scale, _enough, _label, _seed, _visible_rng, _public_name = (answer_scale, enough_cases, case_label, case_seed,
+                                                             visible_rng, public_name)

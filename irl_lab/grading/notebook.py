@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
 from .exercises import graded_function
-from .framework import _public_name
+from .framework import public_name
 from .sandbox.isolation import SANDBOX_ENV_FLAG
 from .sandbox.traps import GradingTrapError
 
@@ -112,7 +112,7 @@ def _trap_forbidden(targets: Sequence[str]):
 
         def handler(target):
             hits.append(target)
-            raise GradingTrapError(f"{_public_name(target)} is the reference of the function being graded")
+            raise GradingTrapError(f"{public_name(target)} is the reference of the function being graded")
 
         old = getattr(builtins, "__irl_lab_trap__", None)
         builtins.__irl_lab_trap__ = handler
@@ -174,7 +174,7 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
             except Exception as exc:  # the student's own bug: report it briefly
                 problem = f"raised {type(exc).__name__}: {exc}"
         if hits:
-            problem = (f"calls {_public_name(hits[0])}, the reference of the function being graded: "
+            problem = (f"calls {public_name(hits[0])}, the reference of the function being graded: "
                        f"in grading this scores 0. Allowed: {gf.allowed}")
         if problem is None:
             try:

@@ -149,3 +149,22 @@ def test_editions_of_unused_library_versions_are_pruned_under_a_lock(tmp_path, m
 def test_a_real_edition_records_its_library_version(tmp_path):
     ed = build_edition(("MDP",), label="v", directory=tmp_path)
     assert (tmp_path / os.path.basename(ed.path) / E._VERSION_FILE).read_text().strip() == E._version(E.source_graph())
+
+
+def test_exercise_modules_use_the_frameworks_public_names_and_share_only_through_common():
+    import ast
+    from pathlib import Path
+
+    from irl_lab.grading import framework
+
+    for name in ("visible_rng", "case_label", "enough_cases", "answer_scale", "case_seed", "public_name"):
+        assert name in framework.__all__ and callable(getattr(framework, name))
+    folder = Path(X.__file__).parent
+    siblings = {p.stem for p in folder.glob("*.py")} - {"__init__", "_common"}
+    for path in sorted(folder.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                names = [a.name for a in node.names]
+                assert not [n for n in names if n.startswith("_")], (path.name, node.module, names)
+                if path.stem != "__init__":
+                    assert node.module not in siblings, (path.name, "imports its sibling", node.module)

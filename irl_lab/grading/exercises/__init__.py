@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..framework import Exercise, GradedFunction, _seed
+from ..framework import Exercise, GradedFunction, case_seed
 from . import (after_max_margin, imitation_learning, max_margin_irl, max_margin_objective, maximum_margin_planning,
                policy_value, svm_analogy)
 
@@ -84,7 +84,7 @@ def graded_function(name: str) -> GradedFunction:
 def _hidden(secret: bytes, exercise_name: str, function: str, title: str, submission: str) -> tuple:
     f = exercise(exercise_name).function(function)
     chk = next(c for c in f.checks if c.title == title)
-    rng = np.random.default_rng(_seed(secret, "hidden", exercise_name, function, title, submission))
+    rng = np.random.default_rng(case_seed(secret, "hidden", exercise_name, function, title, submission))
     return tuple(chk.cases(rng))
 
 

@@ -28,9 +28,9 @@ from scipy.special import logsumexp
 import irl_lab
 from irl_lab import MDP
 
-from ..framework import (Case, Check, Exercise, GradedFunction, _label, _visible_rng, close, diagnose,
+from ..framework import (Case, Check, Exercise, GradedFunction, case_label, visible_rng, close, diagnose,
                          locate_mismatch, numeric, random_mdp, random_policy)
-from .policy_value import _absorbing_mdp, _sa_labels
+from ._common import absorbing_mdp, sa_labels
 
 
 def _dense_soft(mdp: MDP, R: np.ndarray, tau: float, *, gamma: Optional[float] = None, scale_out: bool = True,
@@ -119,7 +119,7 @@ def _judge_soft_vi(case: Case, out: Any) -> Optional[str]:
         return locate_mismatch(V, ref.values, lambda idx: f"values, state {idx[0]}")
     if not ok_q:
         return ("q_values disagree with your values: Q(s, a) = r(s, a) + γ Σ_s' P(s'|s, a) V(s') "
-                "(" + locate_mismatch(Q, ref.q_values, _sa_labels) + ")")
+                "(" + locate_mismatch(Q, ref.q_values, sa_labels) + ")")
     # The values are right; the policy is not.
     pol_mutants = [
         ("the soft policy is stochastic, π(a|s) = exp((Q(s, a) − V(s))/τ), not the greedy one-hot policy",
@@ -135,7 +135,7 @@ def _judge_soft_vi(case: Case, out: Any) -> Optional[str]:
     if np.any(np.abs(sums - 1) > 1e-6):
         s = int(np.argmax(np.abs(sums - 1)))
         return f"the policy's row at state {s} sums to {sums[s]:.6g}, not 1: π(·|s) is a distribution"
-    return locate_mismatch(pi, ref.policy, _sa_labels)
+    return locate_mismatch(pi, ref.policy, sa_labels)
 
 
 def _svi_cases(rng, n: int, temperature: Optional[float]) -> list:
@@ -144,7 +144,7 @@ def _svi_cases(rng, n: int, temperature: Optional[float]) -> list:
         mdp = random_mdp(rng)
         R = rng.normal(size=(mdp.n_states, mdp.n_actions))
         tau = float(rng.choice([0.1, 0.3, 2.0, 5.0])) if temperature is None else temperature
-        out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=_label(mdp, extra=f"τ={tau:g}")))
+        out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=case_label(mdp, extra=f"τ={tau:g}")))
     return out
 
 
@@ -152,16 +152,16 @@ def _svi_edge_cases(rng) -> list:
     out = []
     for what, make, tau in [("γ = 0", lambda: random_mdp(rng, gamma=0.0), 1.0),
                             ("a single action", lambda: random_mdp(rng, A=1), 0.5),
-                            ("an absorbing state, γ = 0.95", lambda: _absorbing_mdp(rng, 0.95), 1.0),
+                            ("an absorbing state, γ = 0.95", lambda: absorbing_mdp(rng, 0.95), 1.0),
                             ("a small temperature τ = 0.01", lambda: random_mdp(rng), 0.01)]:
         mdp = make()
         R = rng.normal(size=(mdp.n_states, mdp.n_actions))
-        out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=_label(mdp, extra=what)))
+        out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=case_label(mdp, extra=what)))
     return out
 
 
 def _svi_visible() -> list:
-    rng = _visible_rng("soft_value_iteration")
+    rng = visible_rng("soft_value_iteration")
     return _svi_cases(rng, 1, 1.0) + _svi_cases(rng, 1, 0.3) + _svi_edge_cases(rng)[:1]
 
 
@@ -237,7 +237,7 @@ def _grad_cases(rng, n: int, temperature: Optional[float]) -> list:
         theta = rng.normal(size=mdp.n_features)
         tau = float(rng.choice([0.2, 0.5, 2.0])) if temperature is None else temperature
         out.append(Case((theta, mdp, mu_E), {"temperature": tau},
-                        label=_label(mdp, extra=f"k={mdp.n_features}, τ={tau:g}")))
+                        label=case_label(mdp, extra=f"k={mdp.n_features}, τ={tau:g}")))
     return out
 
 
@@ -247,20 +247,20 @@ def _grad_edge_cases(rng) -> list:
     soft = irl_lab.soft_value_iteration(mdp, theta=np.ones(mdp.n_features)).policy
     mu_E = irl_lab.feature_expectations(mdp, soft)
     out.append(Case((np.ones(mdp.n_features), mdp, mu_E), {"temperature": 1.0},
-                    label=_label(mdp, extra="θ is the optimum: the gradient is zero")))
+                    label=case_label(mdp, extra="θ is the optimum: the gradient is zero")))
     mdp = random_mdp(rng)
     mu_E = irl_lab.feature_expectations(mdp, random_policy(rng, mdp, False))
     out.append(Case((np.zeros(mdp.n_features), mdp, mu_E), {"temperature": 1.0},
-                    label=_label(mdp, extra="θ = 0: the uniform policy")))
-    mdp = _absorbing_mdp(rng, 0.95)
+                    label=case_label(mdp, extra="θ = 0: the uniform policy")))
+    mdp = absorbing_mdp(rng, 0.95)
     mu_E = irl_lab.feature_expectations(mdp, random_policy(rng, mdp, True))
     out.append(Case((rng.normal(size=mdp.n_features), mdp, mu_E), {"temperature": 1.0},
-                    label=_label(mdp, extra="an absorbing state, γ = 0.95")))
+                    label=case_label(mdp, extra="an absorbing state, γ = 0.95")))
     return out
 
 
 def _grad_visible() -> list:
-    rng = _visible_rng("maxent_gradient")
+    rng = visible_rng("maxent_gradient")
     return _grad_cases(rng, 1, 1.0) + _grad_cases(rng, 1, 0.5) + _grad_edge_cases(rng)[:1]
 
 
@@ -350,7 +350,7 @@ def _round_edge_cases(rng) -> list:
 
 
 def _round_visible() -> list:
-    rng = _visible_rng("mwal_round")
+    rng = visible_rng("mwal_round")
     return [Case((np.log(np.array([0.2, 0.3, 0.5])), np.array([0.5, 0.2, 0.3]), np.array([0.3, 0.3, 0.4])),
                  {"beta": 0.7}, label="the worked example"),
             _round_case(rng, 4, False), _round_case(rng, 4, True)]

@@ -29,8 +29,8 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from ..framework import (Case, Check, Exercise, GradedFunction, RTOL, _enough, _label, _scale, _visible_rng, close, diagnose, numeric, random_mdp, random_policy)
-from .policy_value import _state_mutants
+from ..framework import (Case, Check, Exercise, GradedFunction, RTOL, enough_cases, case_label, answer_scale, visible_rng, close, diagnose, numeric, random_mdp, random_policy)
+from ._common import int_vector, state_mutants
 
 __all__ = ["int_vector", "example_road"]
 
@@ -38,23 +38,6 @@ __all__ = ["int_vector", "example_road"]
 # ---------------------------------------------------------------------------
 # Shared helpers
 # ---------------------------------------------------------------------------
-def int_vector(out: Any, n: int, high: int, what: str) -> tuple[Optional[np.ndarray], Optional[str]]:
-    """An output that must be an integer vector of shape (n,) with entries in 0..high-1."""
-    hints = {(n, high): (f"that looks like a stochastic policy; {what} holds one action per state "
-                         f"(an int array of shape ({n},))")}
-    arr, msg = numeric(out, (n,), what, hints)
-    if msg:
-        return None, msg
-    if not np.all(arr == np.round(arr)):
-        i = int(np.flatnonzero(arr != np.round(arr))[0])
-        return None, f"{what} should hold whole numbers (action indices), got a fraction at state {i}"
-    bad = (arr < 0) | (arr >= high)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        return None, f"{what} has an action outside 0..{high - 1} at state {i}"
-    return arr.astype(np.int64), None
-
-
 def _row_problem(pol: np.ndarray, what: str, visited: Optional[np.ndarray] = None) -> Optional[str]:
     """A message if some row of a (S, A) policy is not a probability distribution."""
     neg = pol < -1e-12
@@ -239,10 +222,10 @@ def _bc_majority_cases(rng) -> list:
             if (counts.sum(axis=1) > 0).all():
                 last, _ = _bc_by_order(S, A, states, actions, True)
                 if not np.allclose(last, _bc_from_counts(counts)[0]):
-                    out.append(Case((mdp, tr), label=_label(mdp, extra=f"{n} demonstrations of {H} steps "
+                    out.append(Case((mdp, tr), label=case_label(mdp, extra=f"{n} demonstrations of {H} steps "
                                                                        "by a noisy expert")))
                     break
-    return _enough(out, 4)
+    return enough_cases(out, 4)
 
 
 def _bc_unseen_cases(rng) -> list:
@@ -253,7 +236,7 @@ def _bc_unseen_cases(rng) -> list:
         _, pi = _noisy_expert(rng, mdp, 0.0)
         n, H = int(rng.integers(3, 8)), int(rng.integers(5, 12))
         tr = irl_lab.sample_trajectories(mdp, pi, n, H, rng)
-        out.append(Case((mdp, tr), label=_label(mdp, extra=f"{n} demonstrations of {H} steps, "
+        out.append(Case((mdp, tr), label=case_label(mdp, extra=f"{n} demonstrations of {H} steps, "
                                                           "some states never visited")))
     return out
 
@@ -296,16 +279,16 @@ def _bc_ties_cases(rng) -> list:
                 _bc_from_counts(counts, ties_high=True)[1], _bc_by_order(S, A, states, actions, True)[1],
                 _bc_by_order(S, A, states, actions, False)[1])):
             lens = [len(s) for s, _ in pairs]
-            out.append(Case((mdp, pairs), label=_label(mdp, extra=f"{len(pairs)} demonstrations of lengths "
+            out.append(Case((mdp, pairs), label=case_label(mdp, extra=f"{len(pairs)} demonstrations of lengths "
                                                                    f"{min(lens)} to {max(lens)}, tied votes")))
-    return _enough(out, 3)
+    return enough_cases(out, 3)
 
 
 def _bc_visible() -> list:
     road = example_road()
     demos = Trajectories(np.array([[0, 1, 2, 3], [0, 0, 1, 2], [0, 1, 1, 2]]),
                          np.array([[0, 0, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1]]))
-    rng = _visible_rng("behavior_cloning")
+    rng = visible_rng("behavior_cloning")
     m1 = random_mdp(rng)
     _, pi = _noisy_expert(rng, m1, 0.4)
     tr = irl_lab.sample_trajectories(m1, pi, 6, 10, rng)
@@ -313,7 +296,7 @@ def _bc_visible() -> list:
         Case((road, demos), label="the example road, three demonstrations"),
         Case((road, [(np.array([0, 1]), np.array([0, 1])), (np.array([1, 2, 2]), np.array([0, 1, 0]))]),
              label="the example road, demonstrations of lengths 2 and 3 (ties in states 1 and 2)"),
-        Case((m1, tr), label=_label(m1, extra="6 demonstrations of 10 steps by a noisy expert")),
+        Case((m1, tr), label=case_label(m1, extra="6 demonstrations of 10 steps by a noisy expert")),
     ]
 
 
@@ -448,10 +431,10 @@ def _dagger_cases(rng, first: bool, unseen: bool) -> list:
         executed = _flat(tr)[1]
         if np.all(executed == expert[states]):
             continue  # the executed actions must differ from the labels somewhere
-        label = _label(mdp, extra=("first round" if first else "after earlier rounds")
+        label = case_label(mdp, extra=("first round" if first else "after earlier rounds")
                        + f", {tr.states.shape[0]} rollouts of {tr.states.shape[1]} steps")
         out.append(Case((mdp, expert, prior, tr), label=label))
-    return _enough(out, want)
+    return enough_cases(out, want)
 
 
 def _dagger_visible() -> list:
@@ -460,7 +443,7 @@ def _dagger_visible() -> list:
     tr = Trajectories(np.array([[0, 0, 1, 2], [0, 1, 1, 1]]), np.array([[1, 0, 1, 0], [0, 1, 1, 0]]))
     prior = np.zeros((4, 2), dtype=np.int64)
     prior[[0, 1, 2], 0] = [2, 1, 1]
-    rng = _visible_rng("dagger_step")
+    rng = visible_rng("dagger_step")
     m1 = random_mdp(rng)
     e1 = rng.integers(0, m1.n_actions, size=m1.n_states)
     p1 = np.zeros((m1.n_states, m1.n_actions), dtype=np.int64)
@@ -468,7 +451,7 @@ def _dagger_visible() -> list:
     return [
         Case((road, expert, np.zeros((4, 2), dtype=np.int64), tr), label="the example road, first round"),
         Case((road, expert, prior, tr), label="the example road, after an earlier round"),
-        Case((m1, e1, p1, _dagger_round(rng, m1, e1, p1)), label=_label(m1, extra="after earlier rounds")),
+        Case((m1, e1, p1, _dagger_round(rng, m1, e1, p1)), label=case_label(m1, extra="after earlier rounds")),
     ]
 
 
@@ -529,8 +512,8 @@ def _judge_gap(case: Case, out: Any) -> Optional[str]:
         return None
 
     def mutants():
-        v_pol = {k: float(theta @ (mdp.features.T @ d)) for k, d in _state_mutants(mdp, policy)}
-        v_ref = {k: float(theta @ (mdp.features.T @ d)) for k, d in _state_mutants(mdp, reference)}
+        v_pol = {k: float(theta @ (mdp.features.T @ d)) for k, d in state_mutants(mdp, policy)}
+        v_ref = {k: float(theta @ (mdp.features.T @ d)) for k, d in state_mutants(mdp, reference)}
         v_pol["exact"], v_ref["exact"] = gap_parts(mdp, policy, theta), gap_parts(mdp, reference, theta)
         vp, vr = v_pol["exact"], v_ref["exact"]
         out = [("wrong sign: the gap is V(reference) − V(policy), positive when the policy is worse", -gap)]
@@ -556,7 +539,7 @@ def _gap_cases(rng) -> list:
         ref = random_policy(rng, mdp, stochastic=not bool(i % 2))
         theta = rng.normal(size=mdp.n_features)
         out.append(Case((mdp, pol, ref), {"theta": theta},
-                        label=_label(mdp, extra=("stochastic" if i % 2 else "deterministic") + " policy, "
+                        label=case_label(mdp, extra=("stochastic" if i % 2 else "deterministic") + " policy, "
                                      + ("deterministic" if i % 2 else "stochastic") + " reference")))
     return out
 
@@ -568,17 +551,17 @@ def _gap_optimal_cases(rng) -> list:
         theta = rng.normal(size=mdp.n_features)
         ref = irl_lab.optimal_policy(mdp, theta=theta)
         pol = random_policy(rng, mdp, stochastic=True)
-        out.append(Case((mdp, pol, ref), {"theta": theta}, label=_label(mdp, extra="reference = the optimal policy")))
+        out.append(Case((mdp, pol, ref), {"theta": theta}, label=case_label(mdp, extra="reference = the optimal policy")))
     mdp = random_mdp(rng, S=1, A=3)
     out.append(Case((mdp, random_policy(rng, mdp, True), random_policy(rng, mdp, False)),
-                    {"theta": rng.normal(size=mdp.n_features)}, label=_label(mdp, extra="a single state")))
+                    {"theta": rng.normal(size=mdp.n_features)}, label=case_label(mdp, extra="a single state")))
     return out
 
 
 def _gap_visible() -> list:
     road = example_road()
     theta = np.array([0.0, 1.0])
-    rng = _visible_rng("value_gap")
+    rng = visible_rng("value_gap")
     m1 = random_mdp(rng)
     return [
         Case((road, np.array([1, 1, 1, 1]), np.array([0, 0, 0, 0])), {"theta": theta},
@@ -586,7 +569,7 @@ def _gap_visible() -> list:
         Case((road, np.full((4, 2), 0.5), np.array([0, 0, 0, 0])), {"theta": theta},
              label="the example road: a coin flip, against always drive on"),
         Case((m1, random_policy(rng, m1, True), random_policy(rng, m1, False)),
-             {"theta": rng.normal(size=m1.n_features)}, label=_label(m1)),
+             {"theta": rng.normal(size=m1.n_features)}, label=case_label(m1)),
     ]
 
 

@@ -37,9 +37,9 @@ from scipy.optimize import nnls
 import irl_lab
 from irl_lab import MDP
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _visible_rng, close, numeric, random_mdp, random_policy)
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, visible_rng, close, numeric, random_mdp, random_policy)
 
-from .max_margin_objective import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies, _unit
+from ._common import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies, unit_vector
 
 # ---------------------------------------------------------------------------
 # Exercise 5: projection_step
@@ -129,7 +129,7 @@ def _proj_run_cases(rng) -> list:
             continue  # away from the ends, so that mu_bar really moves and clipping is idle
         out.append(Case((mu_E, bar, new), label=f"k={len(mu_E)}, a step of the projection method "
                                                 f"on a random MDP"))
-    return _enough(out, 5)
+    return enough_cases(out, 5)
 
 
 def _proj_clip_cases(rng) -> list:
@@ -144,7 +144,7 @@ def _proj_clip_cases(rng) -> list:
         if (i % 2 == 0 and alpha > 1.2) or (i % 2 == 1 and alpha < -0.2):
             out.append(Case((mu_E, bar, new), label=f"k={k}, an estimated μ_E "
                                                     f"({'beyond μᵢ' if alpha > 1 else 'behind μ̄'})"))
-    return _enough(out, 4)
+    return enough_cases(out, 4)
 
 
 def _proj_edge_cases(rng) -> list:
@@ -163,7 +163,7 @@ def _proj_edge_cases(rng) -> list:
 
 
 def _proj_visible() -> list:
-    rng = _visible_rng("projection_step")
+    rng = visible_rng("projection_step")
     mdp, mu_E, mus = expert_and_policies(rng, 1)
     new = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=mu_E - mus[0]), normalize=True)
     return [
@@ -268,7 +268,7 @@ def _mix_outside_cases(rng) -> list:
             continue
         out.append(Case((mu_E, mus), label=f"k={len(mu_E)}, {len(mus)} policies of a random MDP, "
                                            "the expert outside their hull"))
-    return _enough(out, 5)
+    return enough_cases(out, 5)
 
 
 def _mix_inside_cases(rng) -> list:
@@ -295,7 +295,7 @@ def _mix_edge_cases(rng) -> list:
 
 
 def _mix_visible() -> list:
-    rng = _visible_rng("mix_policies")
+    rng = visible_rng("mix_policies")
     _, mu_E, mus = expert_and_policies(rng, 4)
     return [
         Case((np.array([1.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])),

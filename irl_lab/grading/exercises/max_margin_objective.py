@@ -32,31 +32,11 @@ from scipy.optimize import nnls
 import irl_lab
 from irl_lab import MDP
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _visible_rng, close, numeric, random_mdp, random_policy)
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, visible_rng, close, numeric, random_mdp, random_policy)
+from ._common import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies, unit_vector  # noqa: F401 (exercise 5's too)
 
 T_TOL = 1e-4        # t, in units of max(1, max|mu_E - mu_j|)
 THETA_TOL = 2e-3    # theta, a unit vector: absolute, entrywise
-MIX_MU_TOL = 1e-3   # the mixture's mu, in units of max(1, max|mu_j|)
-MIX_D_TOL = 1e-3    # its distance above the optimum, same units
-W_TOL = 1e-4        # weights: negativity and |sum - 1|
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 0 else np.zeros_like(v)
-
-
-def expert_and_policies(rng: np.random.Generator, n: int, *, normalize: bool = True,
-                        mdp: Optional[MDP] = None) -> tuple:
-    """A random MDP, the feature expectations of an optimal expert and of ``n`` random policies."""
-    mdp = mdp if mdp is not None else random_mdp(rng, S=int(rng.integers(4, 9)), A=int(rng.integers(2, 4)),
-                                                 k=int(rng.integers(2, 5)))
-    theta_true = rng.normal(size=mdp.n_features)
-    expert = irl_lab.optimal_policy(mdp, theta=theta_true)
-    mu_E = irl_lab.feature_expectations(mdp, expert, normalize=normalize)
-    mus = np.array([irl_lab.feature_expectations(mdp, random_policy(rng, mdp, stochastic=False), normalize=normalize)
-                    for _ in range(n)])
-    return mdp, mu_E, mus
 
 
 def _solve_margin(D: np.ndarray, norm) -> tuple[np.ndarray, float]:
@@ -108,13 +88,13 @@ def _judge_mm(case: Case, out: Any) -> Optional[str]:
         out.append(("the bound must be on the Euclidean norm, ‖θ‖₂ ≤ 1 (eq. 22); you bounded ‖θ‖₁",
                     _solve_margin(D, 1)))
         if len(mus) > 1:
-            th = _unit(D[-1])
+            th = unit_vector(D[-1])
             out.append(("only the newest competing policy was used: the constraint must hold for every "
                         "row of mus", (th, float(D[-1] @ th))))
-            th = _unit(D[0])
+            th = unit_vector(D[0])
             out.append(("only the first competing policy was used: the constraint must hold for every "
                         "row of mus", (th, float(D[0] @ th))))
-            th = _unit(mu_E - mus.mean(axis=0))
+            th = unit_vector(mu_E - mus.mean(axis=0))
             out.append(("θ points from the mean of the μ_j to μ_E; the QP's θ points from the nearest "
                         "point of their convex hull", (th, float(np.min(D @ th)))))
         return out
@@ -160,7 +140,7 @@ def _mm_random_cases(rng) -> list:
         units = "normalised" if normalize else "unnormalised"
         out.append(Case((mu_E, mus), label=f"k={len(mu_E)}, {len(mus)} competing policies "
                                            f"of a random MDP ({units} μ)"))
-    return _enough(out, 5)
+    return enough_cases(out, 5)
 
 
 def _mm_single_cases(rng) -> list:
@@ -182,7 +162,7 @@ def _mm_inside_cases(rng) -> list:
 
 
 def _mm_visible() -> list:
-    rng = _visible_rng("max_margin_step")
+    rng = visible_rng("max_margin_step")
     _, mu_E, mus = expert_and_policies(rng, 4)
     return [
         Case((np.array([1.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])),

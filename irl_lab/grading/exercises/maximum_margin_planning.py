@@ -33,9 +33,8 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Demonstration
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _enough, _label, _visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
-from .policy_value import _absorbing_mdp, _sa_labels
-from .imitation_learning import int_vector
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, case_label, visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
+from ._common import absorbing_mdp, int_vector, sa_labels
 
 OPT_TOL = 1e-7   # Bellman optimality of a policy, relative to max(1, max|Q|)
 GAP_MIN = 1e-4   # hidden cases: best action ahead of the next by this much, same units
@@ -95,7 +94,7 @@ def _judge_hamming(case: Case, out: Any) -> Optional[str]:
     found = diagnose(arr, mutants)
     if found:
         return found
-    return locate_mismatch(arr, ref, _sa_labels)
+    return locate_mismatch(arr, ref, sa_labels)
 
 
 def _terrain() -> MDP:
@@ -110,12 +109,12 @@ def _terrain() -> MDP:
 
 def _ham_visible() -> list:
     world = _terrain()
-    rng = _visible_rng("hamming_loss")
+    rng = visible_rng("hamming_loss")
     m1 = random_mdp(rng)
     return [
         Case((world, np.array([1, 1, 2, 1, 1, 0])), label="the example grid, a deterministic expert"),
         Case((world, np.full((6, 4), 0.25)), label="the example grid, a uniformly random expert"),
-        Case((m1, random_policy(rng, m1, True)), label=_label(m1, extra="stochastic expert")),
+        Case((m1, random_policy(rng, m1, True)), label=case_label(m1, extra="stochastic expert")),
     ]
 
 
@@ -203,8 +202,8 @@ def _lap_cases(rng, loss_kind: str, n: int) -> list:
         if _optimal(Q, plain).all() or _optimal(Q, minus).all():
             continue
         what = "the Hamming loss of a random expert" if loss_kind == "hamming" else "a random non-negative loss"
-        out.append(Case((mdp, loss), {"theta": theta}, label=_label(mdp, extra=what)))
-    return _enough(out, n)
+        out.append(Case((mdp, loss), {"theta": theta}, label=case_label(mdp, extra=what)))
+    return enough_cases(out, n)
 
 
 def _lap_edge_cases(rng) -> list:
@@ -212,7 +211,7 @@ def _lap_edge_cases(rng) -> list:
     specs = [("myopic", lambda: random_mdp(rng, gamma=0.0)),
              ("a single action", lambda: random_mdp(rng, A=1)),
              ("zero loss (plain planning)", lambda: random_mdp(rng)),
-             ("an absorbing state", lambda: _absorbing_mdp(rng, 0.99))]
+             ("an absorbing state", lambda: absorbing_mdp(rng, 0.99))]
     for what, make in specs:
         for _ in range(100):
             mdp = make()
@@ -225,9 +224,9 @@ def _lap_edge_cases(rng) -> list:
             if what.startswith("an absorbing"):
                 Q = Q[:-1]
             if _clear_gaps(Q):
-                out.append(Case((mdp, loss), {"theta": theta}, label=_label(mdp, extra=what)))
+                out.append(Case((mdp, loss), {"theta": theta}, label=case_label(mdp, extra=what)))
                 break
-    return _enough(out, 4)
+    return enough_cases(out, 4)
 
 
 def _lap_visible() -> list:
@@ -236,7 +235,7 @@ def _lap_visible() -> list:
     ham = np.ones((6, 4))
     ham[np.arange(6), expert] = 0.0
     ham[5] = 0.0
-    rng = _visible_rng("loss_augmented_policy")
+    rng = visible_rng("loss_augmented_policy")
     for _ in range(200):  # a case on which forgetting and subtracting the loss are told apart
         m1 = random_mdp(rng)
         t1, l1 = _lap_case(rng, m1, "hamming")
@@ -249,7 +248,7 @@ def _lap_visible() -> list:
     return [
         Case((world, ham), {"theta": np.array([-0.1, 1.0])}, label="the example grid, the expert's Hamming loss"),
         Case((world, np.zeros((6, 4))), {"theta": np.array([-0.1, 1.0])}, label="the example grid, zero loss"),
-        Case((m1, l1), {"theta": t1}, label=_label(m1, extra="the Hamming loss of a random expert")),
+        Case((m1, l1), {"theta": t1}, label=case_label(m1, extra="the Hamming loss of a random expert")),
     ]
 
 
@@ -364,7 +363,7 @@ def _sub_cases(rng, n_demos: int, n: int) -> list:
             continue
         what = "one demonstration" if n_demos == 1 else f"{n_demos} weighted demonstrations in different MDPs"
         out.append(Case((theta, demos), {"lam": lam}, label=f"k={k}, {what}, λ={lam:.3g}"))
-    return _enough(out, n)
+    return enough_cases(out, n)
 
 
 def _sub_edge_cases(rng) -> list:
@@ -379,14 +378,14 @@ def _sub_edge_cases(rng) -> list:
             if _clear_gaps(Q):
                 out.append(Case((theta, [d]), {"lam": lam}, label=f"k={k}, {what}" + (f", λ={lam:.3g}" if lam else "")))
                 break
-    return _enough(out, 3)
+    return enough_cases(out, 3)
 
 
 def _sub_visible() -> list:
     world = _terrain()
     expert = np.array([1, 1, 2, 1, 1, 0])
     d = Demonstration.from_policy(world, expert)
-    rng = _visible_rng("mmp_subgradient")
+    rng = visible_rng("mmp_subgradient")
     cases = _sub_cases(rng, 1, 1) + _sub_cases(rng, 2, 1)
     return [Case((np.array([-0.1, 1.0]), [d]), {"lam": 0.1}, label="the example grid, one demonstration, λ=0.1")] + cases
 

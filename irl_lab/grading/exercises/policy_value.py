@@ -1,7 +1,7 @@
 """Exercise 2 (chapter 2): occupancy measure, feature expectations, policy value.
 
-Also the flow-equation mutants (:func:`_state_mutants`) that other exercises
-reuse to diagnose the same slips.
+The flow-equation mutants it diagnoses with (:func:`._common.state_mutants`) are shared
+with other exercises.
 """
 from __future__ import annotations
 
@@ -12,33 +12,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, _label, _scale, _visible_rng, close,
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, case_label, answer_scale, visible_rng, close,
                          diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
-
-
-def _dense_flow(mdp: MDP, policy, *, p0=None, transpose: bool = True) -> np.ndarray:
-    """d solving (I - gamma P_pi^T) d = p0, or with P_pi untransposed (a classic slip)."""
-    P_pi = mdp.policy_transitions(policy).toarray()
-    M = np.eye(mdp.n_states) - mdp.gamma * (P_pi.T if transpose else P_pi)
-    return np.linalg.solve(M, mdp.initial if p0 is None else p0)
-
-
-def _state_mutants(mdp: MDP, policy) -> list:
-    """(kind, d) for plausible wrong state visitations, kind naming the mistake."""
-    S = mdp.n_states
-    e0 = np.zeros(S)
-    e0[0] = 1.0
-    d = _dense_flow(mdp, policy)
-    # Order matters only when two mistakes give the same answer on a case (e.g.
-    # γd = d - p0 when all mass sits in absorbing states): the commoner is named.
-    return [
-        ("normalised", d * (1 - mdp.gamma)),
-        ("divided", d / (1 - mdp.gamma)),
-        ("start0", _dense_flow(mdp, policy, p0=e0)),
-        ("uniform", _dense_flow(mdp, policy, p0=np.full(S, 1.0 / S))),
-        ("transposed", _dense_flow(mdp, policy, transpose=False)),
-        ("from_t1", d - mdp.initial),
-    ]
+from ._common import absorbing_mdp, dense_flow, sa_labels, state_mutants
 
 
 def _flow_message(kind: str, what: str, mdp: MDP) -> str:
@@ -57,10 +33,6 @@ def _flow_message(kind: str, what: str, mdp: MDP) -> str:
     }[kind]
 
 
-def _sa_labels(idx: tuple) -> str:
-    return f"state {idx[0]}, action {idx[1]}"
-
-
 def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
     mdp, policy = case.args
     S, A, g = mdp.n_states, mdp.n_actions, mdp.gamma
@@ -77,8 +49,8 @@ def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
     pi = irl_lab.as_stochastic_policy(mdp, policy)
 
     def mutants():
-        out = [(_flow_message(kind, "η", mdp), d[:, None] * pi) for kind, d in _state_mutants(mdp, policy)]
-        d = _dense_flow(mdp, policy)
+        out = [(_flow_message(kind, "η", mdp), d[:, None] * pi) for kind, d in state_mutants(mdp, policy)]
+        d = dense_flow(mdp, policy)
         out.append(("η(s, a) must be d(s)·π(a|s): you did not multiply the state occupancy by the policy",
                     np.repeat(d[:, None], A, axis=1)))
         out.append(("η(s, a) = d(s)/|A| ignores the policy: weight each action by π(a|s)",
@@ -88,7 +60,7 @@ def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
     found = diagnose(arr, case.memo("occ_mutants", mutants))
     if found:
         return found
-    neg = arr < -RTOL * _scale(eta)
+    neg = arr < -RTOL * answer_scale(eta)
     if neg.any():
         s, a = (int(i) for i in np.argwhere(neg)[0])
         return f"η has a negative entry at state {s}, action {a}; an occupancy measure is never negative"
@@ -100,20 +72,7 @@ def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
     for s in range(S):
         if d[s] > 1e-9 and not np.allclose(arr[s] / d[s], pi[s], rtol=1e-5, atol=1e-8):
             return f"η(s, ·) is not proportional to π(·|s) at state {s}: η(s, a) must be d(s)·π(a|s)"
-    return locate_mismatch(arr, eta, _sa_labels)
-
-
-def _absorbing_mdp(rng, gamma: float) -> MDP:
-    """A chain that drains into an absorbing last state; starts anywhere but state 0."""
-    S, A = int(rng.integers(3, 6)), 2
-    P = np.zeros((S, A, S))
-    for s in range(S - 1):
-        P[s, 0, s + 1] = 1.0
-        P[s, 1] = rng.dirichlet(np.ones(S))
-    P[S - 1, :, S - 1] = 1.0
-    p0 = np.zeros(S)
-    p0[1:] = rng.dirichlet(np.ones(S - 1))
-    return MDP(P, rng.normal(size=(S, 3)), gamma, p0)
+    return locate_mismatch(arr, eta, sa_labels)
 
 
 def _edge_cases(rng) -> list:
@@ -121,7 +80,7 @@ def _edge_cases(rng) -> list:
     cases = []
     m = random_mdp(rng, gamma=0.0)
     cases.append((m, random_policy(rng, m, True), ""))
-    m = _absorbing_mdp(rng, 0.99)
+    m = absorbing_mdp(rng, 0.99)
     cases.append((m, random_policy(rng, m, True), "an absorbing state"))
     m = random_mdp(rng, A=1)
     cases.append((m, np.zeros(m.n_states, dtype=int), "a single action"))
@@ -133,7 +92,7 @@ def _edge_cases(rng) -> list:
 
 
 def _occ_edge_cases(rng) -> list:
-    return [Case((m, p), label=_label(m, p, x)) for m, p, x in _edge_cases(rng)]
+    return [Case((m, p), label=case_label(m, p, x)) for m, p, x in _edge_cases(rng)]
 
 
 def _example_mdp() -> MDP:
@@ -151,13 +110,13 @@ def _example_mdp() -> MDP:
 
 def _occ_visible() -> list:
     ex = _example_mdp()
-    rng = _visible_rng("occupancy_measure")
+    rng = visible_rng("occupancy_measure")
     m1 = random_mdp(rng)
     p1 = random_policy(rng, m1, True)
     return [
         Case((ex, np.array([1, 1, 0])), label="the example MDP, policy [1, 1, 0]"),
         Case((ex, np.array([[0.5, 0.5], [0.2, 0.8], [1.0, 0.0]])), label="the example MDP, a stochastic policy"),
-        Case((m1, p1), label=_label(m1, p1)),
+        Case((m1, p1), label=case_label(m1, p1)),
     ]
 
 
@@ -202,7 +161,7 @@ def _judge_mu(case: Case, out: Any) -> Optional[str]:
 
     def mutants():
         pi = irl_lab.as_stochastic_policy(mdp, policy)
-        d = _dense_flow(mdp, policy)
+        d = dense_flow(mdp, policy)
         eta = (d[:, None] * pi).ravel()
         j = np.arange(S * A)
         # This exercise's own mistakes first: they win when a case cannot tell two apart.
@@ -215,7 +174,7 @@ def _judge_mu(case: Case, out: Any) -> Optional[str]:
                     "column s·A + a", phi[j // A].T @ eta_T))
         out.append(("μ ignores the dynamics: it equals Σ_s p0(s) φ(s) / (1−γ), as if the agent never "
                     "moved from its start state", phi.T @ mdp.initial / (1 - g)))
-        out += [(_flow_message(kind, "μ", mdp), phi.T @ dm) for kind, dm in _state_mutants(mdp, policy)]
+        out += [(_flow_message(kind, "μ", mdp), phi.T @ dm) for kind, dm in state_mutants(mdp, policy)]
         return out
 
     found = diagnose(arr, case.memo("mu_mutants", mutants))
@@ -225,21 +184,21 @@ def _judge_mu(case: Case, out: Any) -> Optional[str]:
 
 
 def _mu_edge_cases(rng) -> list:
-    cases = [Case((m, p), label=_label(m, p, x)) for m, p, x in _edge_cases(rng)]
+    cases = [Case((m, p), label=case_label(m, p, x)) for m, p, x in _edge_cases(rng)]
     m = random_mdp(rng, features="onehot")
     p = random_policy(rng, m, True)
-    cases.append(Case((m, p), label=_label(m, p, "indicator features")))
+    cases.append(Case((m, p), label=case_label(m, p, "indicator features")))
     return cases
 
 
 def _mu_visible() -> list:
     ex = _example_mdp()
-    rng = _visible_rng("feature_expectations")
+    rng = visible_rng("feature_expectations")
     m1 = random_mdp(rng)
     p1 = random_policy(rng, m1, False)
     return [
         Case((ex, np.array([1, 1, 0])), label="the example MDP, policy [1, 1, 0]"),
-        Case((m1, p1), label=_label(m1, p1)),
+        Case((m1, p1), label=case_label(m1, p1)),
     ]
 
 
@@ -313,7 +272,7 @@ def _emp_cases(rng) -> list:
         pol = random_policy(rng, mdp, stochastic=True)
         n, H = int(rng.integers(3, 11)), int(rng.integers(5, 21))
         tr = irl_lab.sample_trajectories(mdp, pol, n, H, rng)
-        out.append(Case((mdp, tr), label=_label(mdp, extra=f"{n} demonstrations of {H} steps")))
+        out.append(Case((mdp, tr), label=case_label(mdp, extra=f"{n} demonstrations of {H} steps")))
     return out
 
 
@@ -329,7 +288,7 @@ def _emp_ragged_cases(rng) -> list:
         for H in lengths:
             tr = irl_lab.sample_trajectories(mdp, pol, 1, int(H), rng)
             pairs.append((tr.states[0], tr.actions[0]))
-        out.append(Case((mdp, pairs), label=_label(mdp, extra=f"{n} demonstrations of lengths 1 to {lengths.max()}")))
+        out.append(Case((mdp, pairs), label=case_label(mdp, extra=f"{n} demonstrations of lengths 1 to {lengths.max()}")))
     return out
 
 
@@ -337,14 +296,14 @@ def _emp_visible() -> list:
     ex = _example_mdp()
     states = np.array([[0, 1, 2, 2], [1, 2, 2, 2]])
     actions = np.array([[1, 1, 0, 0], [1, 0, 0, 0]])
-    rng = _visible_rng("empirical_feature_expectations")
+    rng = visible_rng("empirical_feature_expectations")
     m1 = random_mdp(rng)
     tr = irl_lab.sample_trajectories(m1, random_policy(rng, m1, True), 5, 8, rng)
     return [
         Case((ex, Trajectories(states, actions)), label="the example MDP, two demonstrations"),
         Case((ex, [(np.array([0, 0, 1]), np.array([0, 1, 1])), (np.array([2]), np.array([0]))]),
              label="the example MDP, demonstrations of lengths 3 and 1"),
-        Case((m1, tr), label=_label(m1, extra="5 demonstrations of 8 steps")),
+        Case((m1, tr), label=case_label(m1, extra="5 demonstrations of 8 steps")),
     ]
 
 
@@ -382,7 +341,7 @@ def _judge_value(case: Case, out: Any) -> Optional[str]:
 
     def mutants():
         out = [(_flow_message(kind, "V(π)", mdp), float(theta @ (mdp.features.T @ d)))
-               for kind, d in _state_mutants(mdp, policy)]
+               for kind, d in state_mutants(mdp, policy)]
         out.insert(0, ("wrong sign: V(π) = +θ·μ(π)", -v))
         return [(m, np.float64(x)) for m, x in out]
 
@@ -398,32 +357,32 @@ def _value_cases(rng) -> list:
         mdp = random_mdp(rng)
         pol = random_policy(rng, mdp, stochastic=bool(i % 2))
         theta = rng.normal(size=mdp.n_features)
-        out.append(Case((mdp, pol), {"theta": theta}, label=_label(mdp, pol)))
+        out.append(Case((mdp, pol), {"theta": theta}, label=case_label(mdp, pol)))
     return out
 
 
 def _value_edge_cases(rng) -> list:
     cases = []
     for m, p, x in _edge_cases(rng):
-        cases.append(Case((m, p), {"theta": rng.normal(size=m.n_features)}, label=_label(m, p, x)))
+        cases.append(Case((m, p), {"theta": rng.normal(size=m.n_features)}, label=case_label(m, p, x)))
     m = random_mdp(rng)
     p = random_policy(rng, m, True)
     # Negative features and weights of mixed sign: V(π) < 0 here.
     theta = -np.abs(rng.normal(size=m.n_features))
     m = MDP(m.P, np.abs(m.features), m.gamma, m.initial)
-    cases.append(Case((m, p), {"theta": theta}, label=_label(m, p, "negative rewards")))
+    cases.append(Case((m, p), {"theta": theta}, label=case_label(m, p, "negative rewards")))
     return cases
 
 
 def _value_visible() -> list:
     ex = _example_mdp()
-    rng = _visible_rng("policy_value")
+    rng = visible_rng("policy_value")
     m1 = random_mdp(rng)
     p1 = random_policy(rng, m1, True)
     return [
         Case((ex, np.array([1, 1, 0])), {"theta": np.array([0.0, 1.0])}, label="the example MDP, reward φ₁ (reach state 2)"),
         Case((ex, np.array([0, 0, 0])), {"theta": np.array([1.0, -1.0])}, label="the example MDP, policy [0, 0, 0]"),
-        Case((m1, p1), {"theta": rng.normal(size=m1.n_features)}, label=_label(m1, p1)),
+        Case((m1, p1), {"theta": rng.normal(size=m1.n_features)}, label=case_label(m1, p1)),
     ]
 
 

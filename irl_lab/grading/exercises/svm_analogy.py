@@ -32,7 +32,7 @@ import numpy as np
 
 import irl_lab
 
-from ..framework import (Case, Check, Exercise, GradedFunction, _visible_rng, numeric)
+from ..framework import (Case, Check, Exercise, GradedFunction, visible_rng, numeric)
 
 W_TOL = 1e-4     # w, in units of max(1, max|w*|)
 OBJ_TOL = 1e-3   # objectives, relative to max(1, f*)
@@ -210,7 +210,7 @@ def _svm_mirrored_cases(rng) -> list:
     By symmetry b = 0 is optimal. C is drawn below the hard-margin regime, so that slacks
     (and the factor 2 of the textbook convention) matter.
     """
-    from .max_margin_objective import expert_and_policies
+    from ._common import expert_and_policies
 
     out = []
     for _ in range(200):
@@ -237,7 +237,7 @@ def _svm_visible() -> list:
     rng = np.random.default_rng(1)  # the chapter's two clouds
     X = np.vstack([rng.normal([1.0, 1.0], 0.8, size=(20, 2)), rng.normal([-1.0, -0.6], 0.8, size=(20, 2))])
     y = np.r_[np.ones(20), -np.ones(20)]
-    r2 = _visible_rng("soft_svm")
+    r2 = visible_rng("soft_svm")
     X2, y2 = _blobs(r2, 15, 3, gap=4.0, spread=0.8)
     return [
         Case((np.array([[2.0, 2.0], [0.0, 0.0], [2.0, 0.0]]), np.array([1.0, -1.0, -1.0]), 10.0),
