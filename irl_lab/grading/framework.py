@@ -156,6 +156,7 @@ class GradedFunction:
         return f"{self.reference.__module__}.{self.reference.__qualname__}"
 
     def uses_references(self, ex: "Exercise") -> tuple:
+        """Where the references of the functions this one uses are defined (computed by the grader)."""
         return tuple(ex.function(n).reference_name for n in self.uses)
 
     @property
@@ -226,6 +227,7 @@ DIAG_RTOL = 1e-4
 
 
 def answer_scale(expected: np.ndarray) -> float:
+    """``max(1, max|expected|)``: the unit outputs are compared in (1 for an empty array)."""
     return max(1.0, float(np.max(np.abs(expected)))) if np.size(expected) else 1.0
 
 
@@ -342,6 +344,7 @@ def enough_cases(cases: list, n: int) -> list:
 
 
 def case_label(mdp: MDP, policy=None, extra: str = "") -> str:
+    """A case's public label: ``"S=4, A=2, γ=0.9, stochastic policy, <extra>"`` (sizes, never values)."""
     parts = [f"S={mdp.n_states}", f"A={mdp.n_actions}", f"γ={mdp.gamma:.3g}"]
     if policy is not None:
         parts.append("stochastic policy" if np.ndim(policy) == 2 else "deterministic policy")
@@ -350,8 +353,8 @@ def case_label(mdp: MDP, policy=None, extra: str = "") -> str:
     return ", ".join(parts)
 
 
-
 def case_seed(secret: bytes, *parts: str) -> int:
+    """A 128-bit seed from ``secret`` and ``parts`` (exercise, function, check, submission digest)."""
     h = hashlib.sha256(secret)
     for p in parts:
         h.update(b"\x00" + p.encode())
@@ -359,6 +362,7 @@ def case_seed(secret: bytes, *parts: str) -> int:
 
 
 def visible_rng(name: str) -> np.random.Generator:
+    """The generator of ``name``'s visible examples: public, the same everywhere."""
     return np.random.default_rng(case_seed(b"public", "visible", name))
 
 

@@ -236,3 +236,23 @@ def test_a_forwarder_scores_zero_in_every_exercise_with_an_upstream(tmp_path, ex
     (res,) = grade([path], exercise=exercise, jobs=2)
     assert res.score == 0 and res.grader_error is None, runner.format_table(res)
     assert upstream in runner.results_json(res)["extra_data"]["upstream_calls"][function]
+
+
+def test_solver_settings_cannot_make_the_grader_solve_for_long():
+    ex7 = X.exercise("07_after_max_margin")
+    grad = ex7.function("maxent_gradient")
+    theta = np.array([0.3, -0.2])
+    src = """
+def maxent_gradient(theta, mdp, mu_expert):
+    import time
+    t = time.monotonic()
+    sol = soft_value_iteration(mdp, theta=theta, tol=0.0, max_iter=10**9, method="sweeps")
+    return np.array([time.monotonic() - t, float(sol.values[0])])
+import numpy as np
+"""
+    with session(src, functions=("maxent_gradient",), ex=ex7, gf=grad) as s:
+        assert s.start().ok
+        res = s.call("maxent_gradient", (theta, MDP, np.zeros(2)), {})
+        assert res.status == "ok", res.error
+        assert res.value[0] < 1.0
+        np.testing.assert_allclose(res.value[1], irl_lab.soft_value_iteration(MDP, theta=theta).values[0])

@@ -15,7 +15,8 @@ answers only
 * for an MDP the case handed to the sandbox (every MDP in the arguments must equal one of the
   case's: an upstream function's hidden cases have MDPs of their own);
 * at most :data:`MAX_CALLS_PER_CASE` times per case (arguments and replies are bounded by the
-  frame size, ``Limits.message_bytes``).
+  frame size, ``Limits.message_bytes``), with the reference's own solver settings (the keywords
+  in :data:`SOLVER_KEYWORDS` are dropped: the grader's time is not the student's to spend).
 
 Answers and refusals are counted per upstream name in :attr:`Upstream.log` (results.json's
 ``extra_data.upstream_calls``). Replies are data: numbers, numeric arrays, and a result object's
@@ -32,6 +33,10 @@ from .wire import _NUMERIC_KINDS, _pack_arrays, _unpack_arrays, decode_value, en
 
 #: Call-backs answered per graded call (a correct downstream function makes one or a few).
 MAX_CALLS_PER_CASE = 64
+#: Keywords that only steer how a reference converges (or hand it an object): the grader drops
+#: them and computes with its defaults, so a call-back cannot ask the grader for a long solve.
+SOLVER_KEYWORDS = frozenset({"tol", "max_iter", "n_iter", "initial_values", "initial_policy", "method",
+                             "evaluator", "warm_start"})
 
 
 def _mdps(value: Any, out: list) -> list:
@@ -136,6 +141,7 @@ class Upstream:
         except Exception as exc:
             return self._refuse(name, f"the arguments of irl_lab.{name} could not be read "
                                       f"({type(exc).__name__}: {str(exc)[:200]})")
+        kwargs = {k: v for k, v in kwargs.items() if k not in SOLVER_KEYWORDS}
         found = _mdps((args, kwargs), [])
         if not found or any(mdp_key(m) not in self._mdps for m in found):
             return self._refuse(name, f"irl_lab.{name} is computed by the grader only for the MDP of the "
