@@ -2,6 +2,7 @@
 
 * :mod:`.wire`: the frame format and values as data (both sides);
 * :mod:`.grader`: slots, the zygote handle, :class:`Session` (the grader's side);
+* :mod:`.upstream`: the grader's answers to the upstream stubs (references computed here);
 * :mod:`.zygote`: the clean process that forks sandboxes (never holds irl_lab);
 * :mod:`.child`: confinement and the harness inside a sandbox;
 * :mod:`.isolation`: users, limits, namespaces, Landlock, seccomp, clean-up;
