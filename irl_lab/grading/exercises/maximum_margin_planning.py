@@ -408,7 +408,9 @@ _SUB = GradedFunction(
     allowed="irl_lab.loss_augmented_policy (graded with it in place of yours), irl_lab.occupancy_measure, "
             "and a demonstration's .mdp, .eta, .loss, .weight, .mu",
     allow=("occupancy_measure", "Demonstration"),
-    shared=("occupancy_measure", "Demonstration"),
+    # A subgradient is naturally written with a planner on the augmented reward (the context's
+    # optimal_policy) rather than through loss_augmented_policy: the planners are shared here too.
+    shared=("occupancy_measure", "Demonstration", "optimal_policy", "policy_iteration", "value_iteration"),
     uses=("loss_augmented_policy",),
 )
 

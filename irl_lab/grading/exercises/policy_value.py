@@ -401,7 +401,7 @@ _VALUE = GradedFunction(
     output="array",
     allow=("state_values",),
     # With unit rewards state_values hands over occupancies: policy_value's sandbox accepts that.
-    shared=("state_values",),
+    shared=("state_values", "state_occupancy"),
     uses=("feature_expectations", "occupancy_measure"),
 )
 
