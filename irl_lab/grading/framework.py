@@ -40,6 +40,14 @@ from irl_lab import MDP, Trajectories
 
 from .sandbox.wire import RngSeed
 
+__all__ = [
+    "DEFAULT_SECRET", "NoSecretError", "resolve_secret",
+    "Case", "Check", "GradedFunction", "Exercise",
+    "RTOL", "DIAG_RTOL", "answer_scale", "close", "numeric", "diagnose", "locate_mismatch",
+    "random_mdp", "random_policy", "policy_cases", "enough_cases", "case_label",
+    "case_seed", "visible_rng", "public_name", "RngSeed",
+]
+
 #: Secret used when none is configured: fine for practice, useless for real
 #: grading (anyone can regenerate the "hidden" cases from it). Instructors set
 #: ``IRL_LAB_GRADING_SECRET`` (or ``IRL_LAB_GRADING_SECRET_FILE``); the
@@ -134,9 +142,13 @@ class GradedFunction:
     #: irl_lab names the sandbox's edition must hold for this function (besides MDP and
     #: Trajectories and the exercise's context): public names, dotted paths or classes.
     allow: tuple = ()
-    #: Graded functions of the same exercise this one builds on: while it is graded,
-    #: their references stand in for the student's versions (one mistake costs once).
+    #: Graded functions of the same exercise this one builds on: while it is graded, the
+    #: grader computes their references for it in its own process (the sandbox holds stubs
+    #: that send the arguments over the wire), so one mistake costs once.
     uses: tuple = ()
+    #: irl_lab names this function's edition may hold although a graded function's reference
+    #: reaches them (what they reach is shared too); see :func:`irl_lab.grading.edition.derived_forbidden`.
+    shared: tuple = ()
 
     @property
     def reference_name(self) -> str:
@@ -144,6 +156,7 @@ class GradedFunction:
         return f"{self.reference.__module__}.{self.reference.__qualname__}"
 
     def uses_references(self, ex: "Exercise") -> tuple:
+        """Where the references of the functions this one uses are defined (computed by the grader)."""
         return tuple(ex.function(n).reference_name for n in self.uses)
 
     @property
@@ -179,6 +192,9 @@ class Exercise:
     #: irl_lab names the notebook uses outside its graded functions (worlds, planners): in
     #: every function's edition unless they reach what that function must not see.
     context: tuple = ()
+    #: irl_lab names every edition of this exercise may hold although a graded function's
+    #: reference reaches them (validators, worlds, planners the exercise builds on).
+    shared: tuple = ()
 
     @property
     def points(self) -> float:
@@ -210,14 +226,15 @@ RTOL = 1e-6
 DIAG_RTOL = 1e-4
 
 
-def _scale(expected: np.ndarray) -> float:
+def answer_scale(expected: np.ndarray) -> float:
+    """``max(1, max|expected|)``: the unit outputs are compared in (1 for an empty array)."""
     return max(1.0, float(np.max(np.abs(expected)))) if np.size(expected) else 1.0
 
 
 def close(out: np.ndarray, expected: np.ndarray, scale: Optional[float] = None) -> bool:
     """``max|out - expected| <= RTOL * scale``, ``scale`` defaulting to ``max(1, max|expected|)``."""
     expected = np.asarray(expected, dtype=float)
-    scale = _scale(expected) if scale is None else scale
+    scale = answer_scale(expected) if scale is None else scale
     return bool(np.all(np.abs(out - expected) <= RTOL * scale))
 
 
@@ -270,7 +287,7 @@ def locate_mismatch(out: np.ndarray, expected: np.ndarray, labels: Callable[[tup
     """'wrong value at <labels(index)>' for the worst entry, without revealing any value."""
     err = np.abs(out - expected)
     idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape)) if err.ndim else ()
-    n_bad = int(np.sum(err > RTOL * _scale(expected)))
+    n_bad = int(np.sum(err > RTOL * answer_scale(expected)))
     more = f" ({n_bad} of {out.size} entries are wrong)" if out.size > 1 else ""
     return f"wrong value at {labels(idx)}{more}"
 
@@ -315,18 +332,19 @@ def policy_cases(rng: np.random.Generator, n: int, *, stochastic) -> list:
     for i in range(n):
         mdp = random_mdp(rng)
         pol = random_policy(rng, mdp, stochastic=bool(i % 2) if stochastic == "alternate" else stochastic)
-        out.append(Case((mdp, pol), label=_label(mdp, pol)))
+        out.append(Case((mdp, pol), label=case_label(mdp, pol)))
     return out
 
 
-def _enough(cases: list, n: int) -> list:
+def enough_cases(cases: list, n: int) -> list:
     """Rejection sampling gave ``n`` cases (a grader bug otherwise, never the student's)."""
     if len(cases) < n:
         raise RuntimeError(f"hidden-case generator found only {len(cases)} of {n} suitable cases")
     return cases
 
 
-def _label(mdp: MDP, policy=None, extra: str = "") -> str:
+def case_label(mdp: MDP, policy=None, extra: str = "") -> str:
+    """A case's public label: ``"S=4, A=2, γ=0.9, stochastic policy, <extra>"`` (sizes, never values)."""
     parts = [f"S={mdp.n_states}", f"A={mdp.n_actions}", f"γ={mdp.gamma:.3g}"]
     if policy is not None:
         parts.append("stochastic policy" if np.ndim(policy) == 2 else "deterministic policy")
@@ -335,21 +353,27 @@ def _label(mdp: MDP, policy=None, extra: str = "") -> str:
     return ", ".join(parts)
 
 
-
-def _seed(secret: bytes, *parts: str) -> int:
+def case_seed(secret: bytes, *parts: str) -> int:
+    """A 128-bit seed from ``secret`` and ``parts`` (exercise, function, check, submission digest)."""
     h = hashlib.sha256(secret)
     for p in parts:
         h.update(b"\x00" + p.encode())
     return int.from_bytes(h.digest()[:16], "big")
 
 
-def _visible_rng(name: str) -> np.random.Generator:
-    return np.random.default_rng(_seed(b"public", "visible", name))
+def visible_rng(name: str) -> np.random.Generator:
+    """The generator of ``name``'s visible examples: public, the same everywhere."""
+    return np.random.default_rng(case_seed(b"public", "visible", name))
 
 
-def _public_name(target: str) -> str:
+def public_name(target: str) -> str:
     """'irl_lab.occupancy.occupancy_measure' -> 'irl_lab.occupancy_measure' when exported at top level."""
     parts = target.split(".")
     if len(parts) == 3 and parts[0] == "irl_lab" and hasattr(irl_lab, parts[2]):
         return f"irl_lab.{parts[2]}"
     return target
+
+
+# The old private spellings, for code written against them (issue 18 made these public).
+_scale, _enough, _label, _seed, _visible_rng, _public_name = (answer_scale, enough_cases, case_label, case_seed,
+                                                             visible_rng, public_name)
