@@ -104,6 +104,7 @@ def test_hamming_judge(seed, stochastic):
 
 @FAST
 @given(seed=st.integers(0, 2**31))
+@example(seed=27367)  # plain planning ties exactly there (once a flaky failure)
 def test_loss_augmented_judge(seed):
     rng = np.random.default_rng(seed)
     mdp = C.random_mdp(rng, gamma=0.8)
@@ -118,7 +119,11 @@ def test_loss_augmented_judge(seed):
         return  # a near-tie: either action may be right
     assert judge(case, pol) is None
     plain, Qp = dense_plan(mdp, R - loss)
-    if (Q[np.arange(len(plain)), plain] < Q.max(axis=1) - 1e-6).any():
+    top2p = np.sort(Qp, axis=1)[:, -2:]
+    # The plain-planning mistake is named only when plain planning has one answer: with a
+    # near-tie there, the judge's mutant and this test's argmax may pick different actions.
+    clear_plain = np.min(top2p[:, 1] - top2p[:, 0]) >= 1e-6
+    if clear_plain and (Q[np.arange(len(plain)), plain] < Q.max(axis=1) - 1e-6).any():
         assert "plain planning" in judge(case, plain)
     if mdp.n_states != mdp.n_actions:
         assert "one action per state" in judge(case, np.eye(mdp.n_actions)[pol])
