@@ -1,113 +1,128 @@
-"""The full bake-off: every method of the course on the Abbeel & Ng world and on terrain maps.
+"""The full bake-off: every method of the course over many random worlds, with confidence intervals.
 
 ``irl_lab.bakeoff`` runs each method on m expert trajectories and scores it
 by its value under the true reward as a fraction of the expert's (exact
 evaluation), plus its value on held-out terrain maps when it learns a
-reward, plus wall time. The book's chapter "After max-margin" runs a small
-version at build time; this is the full one.
+reward, plus wall time. The book's chapter "After max-margin" reads the
+committed output of this script (``book/data/bakeoff.json``) and plots it;
+``tests/test_bakeoff_data.py`` recomputes a few of its cells with the
+library and checks the chapter's ranking sentences against it.
 
-* Abbeel & Ng world: ``--size`` x ``--size`` (default 32, 16 features of 8 x 8
-  macrocells), slip 0.3, gamma 0.99, uniform p0.
-* Terrain: a ``--terrain`` x ``--terrain`` training map (default 32), slip 0.2,
-  gamma 0.99, and ``--held-out`` held-out maps (default 4) for transfer.
-* m in ``--ms`` (default 1 2 5 10 20 50), ``--repeats`` draws each (default 3),
-  a fresh random world per repeat for Abbeel & Ng.
+Every cell (world family, world index ``w``, m) is reproducible on its own
+(``irl_lab.comparison.bakeoff_cell``, ``bakeoff_world``):
+
+* ``abbeel_ng``: ``abbeel_ng(32, 8, rng=default_rng([1, w]))`` (16 macrocell
+  features), slip 0.3, gamma 0.99, uniform p0, m = 1, 5, 50;
+* ``terrain``: ``terrain(32, 32, rng=default_rng([2, w]), slip=0.2)``, with
+  ``--held-out`` (3) held-out maps ``terrain(32, 32, rng=default_rng([3, w, j]), slip=0.2)``, m = 1, 5, 50;
+* ``abbeel_ng_64``: ``abbeel_ng(64, 16, rng=default_rng([4, w]))`` (16
+  features, 4096 states) for the methods in ``SCALING_METHODS``, m = 5;
+* the demonstrations and interactive rollouts draw from
+  ``default_rng([seed, family id, w, m])``.
+
+One random world per repeat, so the interval of a cell covers the spread over
+worlds as well as over demonstrations. Cells run in ``--jobs`` worker
+processes (one BLAS thread each) and are appended to ``<out>/bakeoff_cells.jsonl``
+as they finish, so an interrupted run resumes where it stopped.
 
 Usage::
 
-    python benchmarks/bakeoff.py --out benchmarks/figures
-    python benchmarks/bakeoff.py --ms 1 5 --repeats 1 --size 16 --terrain 16   # quick
+    nice -n 10 python benchmarks/bakeoff.py --out book/data            # the book's data (~1 h, 2 cores)
+    python benchmarks/bakeoff.py --worlds 2 --ms 1 5 --families abbeel_ng --out /tmp/b  # quick
+    python benchmarks/bakeoff.py --out book/data --collect             # only rebuild the JSON/CSV
 
-Outputs in ``--out`` (default ``benchmarks/out``): ``bakeoff_abbeel_ng.png``,
-``bakeoff_terrain.png``, ``bakeoff_table.md``, ``bakeoff_results.json``.
+Outputs in ``--out``: ``bakeoff.json`` (every row, plus the settings),
+``bakeoff_summary.csv`` (mean and 95% t-interval per family, method, m, key),
+``bakeoff_cells.jsonl`` (the raw cells, for resuming).
 """
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import time
 from pathlib import Path
 
-import numpy as np
-
-import irl_lab
-from irl_lab.worlds import abbeel_ng, terrain
-
-
-def figures(results: dict, out: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    for name, res in results.items():
-        keys = ("fraction", "transfer", "seconds") if name == "terrain" else ("fraction", "seconds")
-        fig, axes = plt.subplots(1, len(keys), figsize=(5.2 * len(keys), 3.8), constrained_layout=True)
-        for ax, key in zip(axes, keys):
-            irl_lab.plot.plot_bakeoff(res, key, ax=ax, title=f"{name}: {key}")
-            if ax is not axes[-1]:
-                ax.get_legend().remove()
-        fig.savefig(out / f"bakeoff_{name}.png", dpi=110)
-        plt.close(fig)
+# One BLAS/OpenMP thread per worker: the machine has two cores and ``--jobs`` workers.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
-def replot(out: Path) -> None:
-    """Redraw the figures from ``bakeoff_results.json`` without rerunning anything."""
-    raw = json.loads((out / "bakeoff_results.json").read_text())
-    results = {name: irl_lab.BakeoffResult(d["rows"], tuple(irl_lab.METHODS), tuple(d["ms"]), float("nan"), name)
-               for name, d in raw.items()}
-    figures(results, out)
+import irl_lab  # noqa: E402
+
+from irl_lab.comparison import BAKEOFF_FAMILIES as FAMILIES, SCALING_METHODS, bakeoff_cell  # noqa: E402
 
 
-def run(args):
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.replot:
-        return replot(out)
-    rng = np.random.default_rng(args.seed)
-    load0 = os.getloadavg()
+def _job(args):
+    family, w, m, seed, held_out = args
     t0 = time.perf_counter()
-    results = {}
-    # Abbeel & Ng: one fresh world per repeat (the world's theta is random).
-    rows = []
-    for rep in range(args.repeats):
-        w = abbeel_ng(args.size, args.macro, rng=np.random.default_rng(1000 + rep))
-        r = irl_lab.bakeoff(w, args.ms, rng, repeats=1)
-        for row in r.rows:
-            row["repeat"] = rep
-        rows += r.rows
-        print(f"abbeel_ng repeat {rep} done at {time.perf_counter() - t0:.0f} s", flush=True)
-    results["abbeel_ng"] = irl_lab.BakeoffResult(rows, r.methods, r.ms, float("nan"), w.name)
-    maps = [terrain(args.terrain, args.terrain, rng=np.random.default_rng(i), slip=0.2) for i in range(args.held_out + 1)]
-    results["terrain"] = irl_lab.bakeoff(maps[0], args.ms, rng, test_worlds=maps[1:], repeats=args.repeats)
-    print(f"terrain done at {time.perf_counter() - t0:.0f} s", flush=True)
-    total = time.perf_counter() - t0
+    rows = bakeoff_cell(family, w, m, seed=seed, held_out=held_out)
+    return {"family": family, "world": w, "m": m, "rows": rows, "cell_seconds": time.perf_counter() - t0,
+            "load": os.getloadavg()[0]}
 
-    figures(results, out)
-    lines = [f"Bake-off: Abbeel & Ng {args.size}x{args.size} ({(args.size // args.macro) ** 2} features, "
-             f"{args.repeats} worlds) and terrain {args.terrain}x{args.terrain} ({args.held_out} held-out maps, "
-             f"{args.repeats} draws); median over repeats; total {total:.0f} s; "
-             f"load average {load0[0]:.1f} at start, {os.getloadavg()[0]:.1f} at end.", ""]
-    for name, res in results.items():
-        lines += [f"### {name}", "", res.table(), ""]
-    (out / "bakeoff_table.md").write_text("\n".join(lines))
-    (out / "bakeoff_results.json").write_text(json.dumps(
-        {name: {"ms": list(res.ms), "rows": res.rows} for name, res in results.items()}, indent=1))
-    print("\n".join(lines))
+
+def _read_cells(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def collect(out: Path, settings: dict) -> None:
+    """Write ``bakeoff.json`` and ``bakeoff_summary.csv`` from the cells run so far."""
+    cells = _read_cells(out / "bakeoff_cells.jsonl")
+    rows = [r for c in cells for r in c["rows"]]
+    rows.sort(key=lambda r: (list(FAMILIES).index(r["family"]), r["m"], r["world"], irl_lab.METHODS.index(r["method"])))
+    data = {"settings": settings, "rows": rows}
+    (out / "bakeoff.json").write_text(json.dumps(data, indent=0, allow_nan=True) + "\n")
+    results = irl_lab.comparison.bakeoff_results_from_rows(rows)
+    with open(out / "bakeoff_summary.csv", "w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["family", "method", "m", "key", "n", "mean", "lo95", "hi95"])
+        for family, res in results.items():
+            for key in ("fraction", "transfer", "seconds"):
+                iv = res.interval(key)
+                for meth in res.methods:
+                    for i, m in enumerate(res.ms):
+                        mean, lo, hi, n = (iv[meth][j][i] for j in range(4))
+                        if n:
+                            wr.writerow([family, meth, m, key, int(n), f"{mean:.6g}", f"{lo:.6g}", f"{hi:.6g}"])
+    for family, res in results.items():
+        print(f"### {family}\n\n{res.table()}\n")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", type=int, default=32)
-    ap.add_argument("--macro", type=int, default=8)
-    ap.add_argument("--terrain", type=int, default=32)
-    ap.add_argument("--held-out", type=int, default=4)
-    ap.add_argument("--ms", type=int, nargs="+", default=[1, 2, 5, 10, 20, 50])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
+    ap.add_argument("--worlds", type=int, default=20, help="random worlds per cell")
+    ap.add_argument("--ms", type=int, nargs="+", default=None, help="override every family's ms")
+    ap.add_argument("--held-out", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="benchmarks/out")
-    ap.add_argument("--replot", action="store_true", help="only redraw the figures from --out's JSON")
-    run(ap.parse_args())
+    ap.add_argument("--collect", action="store_true", help="only rebuild bakeoff.json/csv from the cells")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"worlds": args.worlds, "held_out": args.held_out, "seed": args.seed,
+                "ms": {f: list(args.ms or FAMILIES[f][1]) for f in args.families},
+                "scaling_methods": list(SCALING_METHODS)}
+    if not args.collect:
+        done = {(c["family"], c["world"], c["m"]) for c in _read_cells(out / "bakeoff_cells.jsonl")}
+        # World-major order: a run stopped early still has whole worlds.
+        todo = [(f, w, m, args.seed, args.held_out) for w in range(args.worlds) for f in args.families
+                for m in (args.ms or FAMILIES[f][1]) if (f, w, m) not in done]
+        print(f"{len(todo)} cells to run ({len(done)} done) with {args.jobs} workers", flush=True)
+        t0 = time.perf_counter()
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(args.jobs) as pool, open(out / "bakeoff_cells.jsonl", "a") as fh:
+            for k, cell in enumerate(pool.imap_unordered(_job, todo), 1):
+                fh.write(json.dumps(cell, allow_nan=True) + "\n")
+                fh.flush()
+                print(f"[{k}/{len(todo)}] {cell['family']} w={cell['world']} m={cell['m']}: "
+                      f"{cell['cell_seconds']:.0f} s (load {cell['load']:.1f}), total "
+                      f"{time.perf_counter() - t0:.0f} s", flush=True)
+    collect(out, settings)
 
 
 if __name__ == "__main__":

@@ -45,7 +45,8 @@ from .mdp import MDP
 from .occupancy import feature_expectations
 from .planning import optimal_policy
 
-__all__ = ["METHODS", "BakeoffResult", "bakeoff", "value_fraction"]
+__all__ = ["METHODS", "BakeoffResult", "bakeoff", "BAKEOFF_FAMILIES", "SCALING_METHODS", "bakeoff_cell", "bakeoff_results_from_rows",
+           "bakeoff_world", "interval_table", "mean_interval", "value_fraction"]
 
 #: Every method of the course, in the order of the chapters.
 METHODS: tuple[str, ...] = (
@@ -70,6 +71,30 @@ def value_fraction(value: float, expert_value: float) -> float:
     if expert_value < 0:
         return float(expert_value / value) if value < 0 else float("nan")
     return float("nan")
+
+
+def mean_interval(xs, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Mean of the finite values of ``xs`` and its two-sided Student-t confidence interval.
+
+    Returns ``(mean, lo, hi, n)``; ``lo = hi = mean`` when ``n = 1`` and all
+    three are NaN when ``n = 0``. The interval is ``mean +- t_{n-1} s / sqrt(n)``
+    with ``s`` the sample standard deviation: the bake-off's repeats are
+    independent random worlds, so this is the interval of the mean over worlds.
+    """
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    xs = np.asarray(xs, dtype=float).ravel()
+    xs = xs[np.isfinite(xs)]
+    n = int(xs.size)
+    if n == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    mean = float(xs.mean())
+    if n == 1:
+        return mean, mean, mean, 1
+    from scipy.stats import t as _student_t
+
+    half = float(_student_t.ppf(0.5 + level / 2, n - 1) * xs.std(ddof=1) / np.sqrt(n))
+    return mean, mean - half, mean + half, n
 
 
 @dataclass
@@ -215,6 +240,35 @@ class BakeoffResult:
             out[meth] = np.array(vals)
         return out
 
+    def values(self, method: str, m: int, key: str = "fraction") -> dict:
+        """``{repeat: value}`` of ``key`` for one method at one m (finite values only)."""
+        if method not in self.methods:
+            raise ValueError(f"method {method!r} is not in this result; it has {self.methods}")
+        if m not in self.ms:
+            raise ValueError(f"m={m!r} is not in this result; it has {self.ms}")
+        return {r["repeat"]: float(r[key]) for r in self.rows
+                if r["method"] == method and r["m"] == m and np.isfinite(r[key])}
+
+    def interval(self, key: str = "fraction", level: float = 0.95) -> dict:
+        """``{method: (mean, lo, hi, n)}``, each an array over ``ms``: :func:`mean_interval` over repeats."""
+        out = {}
+        for meth in self.methods:
+            cols = [mean_interval(list(self.values(meth, m, key).values()), level) for m in self.ms]
+            out[meth] = tuple(np.array(c, dtype=float) for c in zip(*cols))
+        return out
+
+    def paired_difference(self, a: str, b: str, m: int, key: str = "fraction",
+                          level: float = 0.95) -> tuple[float, float, float, int]:
+        """Mean of ``a - b`` over the repeats both have, with its t-interval (:func:`mean_interval`).
+
+        Every method of a repeat sees the same world and the same
+        demonstrations, so the paired difference removes the spread the two
+        share; ``lo > 0`` says that ``a`` beats ``b`` at this level.
+        """
+        va, vb = self.values(a, m, key), self.values(b, m, key)
+        common = sorted(set(va) & set(vb))
+        return mean_interval([va[r] - vb[r] for r in common], level)
+
     def table(self) -> str:
         """A Markdown table: median fraction at each m, transfer at the largest m, median seconds."""
         frac = self.summary("fraction")
@@ -322,6 +376,127 @@ def bakeoff(
                 rows.append({"method": meth, "m": m, "repeat": rep, "fraction": value_fraction(v, v_e),
                              "transfer": transfer, "seconds": secs})
     return BakeoffResult(rows, methods, ms, v_e, getattr(world, "name", ""))
+
+
+def bakeoff_results_from_rows(rows: Sequence[dict]) -> dict:
+    """``{family: BakeoffResult}`` from the flat rows that ``benchmarks/bakeoff.py`` writes.
+
+    Each row has ``family``, ``world``, ``m``, ``method``, ``fraction``,
+    ``transfer`` and ``seconds``; the world index becomes the result's
+    ``repeat``, and methods keep the order of :data:`METHODS`.
+    """
+    out = {}
+    need = ("family", "world", "m", "method", "fraction", "transfer", "seconds")
+    fams: dict = {}
+    for i, r in enumerate(rows):
+        missing = [k for k in need if k not in r]
+        if missing:
+            raise ValueError(f"rows[{i}] lacks {missing}")
+        if r["method"] not in METHODS:
+            raise ValueError(f"rows[{i}] has unknown method {r['method']!r}")
+        fams.setdefault(r["family"], []).append(
+            {"method": r["method"], "m": int(r["m"]), "repeat": int(r["world"]),
+             "fraction": float(r["fraction"]), "transfer": float(r["transfer"]), "seconds": float(r["seconds"])})
+    for fam, rs in fams.items():
+        methods = tuple(mt for mt in METHODS if any(r["method"] == mt for r in rs))
+        ms = tuple(sorted({r["m"] for r in rs}))
+        out[fam] = BakeoffResult(rs, methods, ms, float("nan"), fam)
+    return out
+
+
+def interval_table(columns: Sequence[tuple], methods: Sequence[str] = METHODS, *, level: float = 0.95,
+                   digits: int = 3) -> str:
+    """A Markdown table of means with the half-widths of their t-intervals, ``0.953 ± 0.012``.
+
+    Parameters
+    ----------
+    columns : sequence of (header, BakeoffResult, key, m)
+        One column each: ``key`` (``"fraction"``, ``"transfer"``, ``"seconds"``)
+        of the result at ``m``. A method missing from a result, or without a
+        finite value there, gets "–".
+    methods : sequence of str
+        The rows, in order.
+    """
+    digits = _check_int(digits, "digits", 0)
+    if not columns:
+        raise ValueError("columns must name at least one column")
+    cells = {}
+    for j, (header, res, key, m) in enumerate(columns):
+        iv = res.interval(key, level)
+        for meth in methods:
+            if meth not in iv:
+                cells[meth, j] = "–"
+                continue
+            mean, lo, hi, n = (a[res.ms.index(m)] for a in iv[meth])
+            cells[meth, j] = "–" if n == 0 else f"{mean:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
+    lines = ["| method | " + " | ".join(c[0] for c in columns) + " |", "|---|" + "---|" * len(columns)]
+    for meth in methods:
+        lines.append(f"| {meth} | " + " | ".join(cells[meth, j] for j in range(len(columns))) + " |")
+    return "\n".join(lines)
+
+
+#: The bake-off's world families (``benchmarks/bakeoff.py``, chapter 8): family -> (id in the seeds, ms).
+BAKEOFF_FAMILIES: dict = {
+    "abbeel_ng": (1, (1, 5, 50)),
+    "terrain": (2, (1, 5, 50)),
+    "abbeel_ng_64": (4, (5,)),
+}
+
+#: The methods run on the 64 x 64 world: those that take a few seconds per call there
+#: (LP-IRL, MaxEnt and MWAL take 9-13 s and LPAL longer on a shared machine; max-margin
+#: returns what projection returns, at 1.6 times the cost).
+SCALING_METHODS: tuple = ("BC (uniform)", "BC (nearest)", "DAgger", "SMILe", "projection", "MMP")
+
+
+def bakeoff_world(family: str, w: int, held_out: int = 3):
+    """The training world and held-out worlds of the bake-off's world ``w`` of ``family``.
+
+    * ``"abbeel_ng"``: ``abbeel_ng(32, 8, rng=default_rng([1, w]))`` (16
+      macrocell features, slip 0.3, gamma 0.99), no held-out worlds;
+    * ``"terrain"``: ``terrain(32, 32, rng=default_rng([2, w]), slip=0.2)`` and
+      ``held_out`` maps ``terrain(32, 32, rng=default_rng([3, w, j]), slip=0.2)``;
+    * ``"abbeel_ng_64"``: ``abbeel_ng(64, 16, rng=default_rng([4, w]))`` (16
+      features, 4096 states), no held-out worlds.
+
+    Returns ``(world, list of held-out worlds)``.
+    """
+    from .worlds import abbeel_ng, terrain
+
+    w = _check_int(w, "w", 0)
+    held_out = _check_int(held_out, "held_out", 0)
+    if family == "abbeel_ng":
+        return abbeel_ng(32, 8, rng=np.random.default_rng([1, w])), []
+    if family == "terrain":
+        train = terrain(32, 32, rng=np.random.default_rng([2, w]), slip=0.2)
+        return train, [terrain(32, 32, rng=np.random.default_rng([3, w, j]), slip=0.2) for j in range(held_out)]
+    if family == "abbeel_ng_64":
+        return abbeel_ng(64, 16, rng=np.random.default_rng([4, w])), []
+    raise ValueError(f"unknown family {family!r}; choose from {tuple(BAKEOFF_FAMILIES)}")
+
+
+def bakeoff_cell(family: str, w: int, m: int, *, seed: int = 0, held_out: int = 3,
+                 methods: Optional[Sequence[str]] = None) -> list:
+    """The rows of one bake-off cell: world ``w`` of ``family`` (:func:`bakeoff_world`) and ``m`` trajectories.
+
+    The demonstrations and interactive rollouts draw from
+    ``default_rng([seed, family id, w, m])``, so each cell is reproducible on
+    its own. ``methods`` defaults to all of :data:`METHODS` (to
+    :data:`SCALING_METHODS` for ``"abbeel_ng_64"``); a subset reproduces the
+    full run's rows only if it keeps every method that draws from the
+    generator before the ones wanted (DAgger, then SMILe). Each row is a dict
+    with ``family``, ``world``, ``m``, ``method``, ``fraction``, ``transfer``
+    and ``seconds``.
+    """
+    if family not in BAKEOFF_FAMILIES:
+        raise ValueError(f"unknown family {family!r}; choose from {tuple(BAKEOFF_FAMILIES)}")
+    if methods is None:
+        methods = SCALING_METHODS if family == "abbeel_ng_64" else METHODS
+    world, tests = bakeoff_world(family, w, held_out)
+    m = _check_int(m, "m", 1)
+    rng = np.random.default_rng([_check_int(seed, "seed", 0), BAKEOFF_FAMILIES[family][0], int(w), m])
+    res = bakeoff(world, [m], rng, methods=methods, test_worlds=tests)
+    return [{"family": family, "world": int(w), "m": m, "method": r["method"], "fraction": r["fraction"],
+             "transfer": r["transfer"], "seconds": r["seconds"]} for r in res.rows]
 
 
 def _plan(mdp, theta, soft: bool):

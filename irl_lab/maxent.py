@@ -3,7 +3,7 @@
 Beyond the lecture, after max-margin: Ziebart, Maas, Bagnell & Dey (2008),
 "Maximum entropy inverse reinforcement learning", AAAI; Ziebart, Bagnell & Dey
 (2010), "Modeling interaction via the principle of maximum causal entropy",
-ICML. The discounted, infinite-horizon form follows the latter.
+ICML. The discounted, infinite-horizon form: Bloem & Bambos (CDC 2014), Zhou, Bloem & Bambos (IEEE TAC 2018), and Ziebart's 2010 CMU thesis.
 
 Among all policies whose feature expectations equal the expert's,
 ``mu(pi) = mu_E`` (eq. 8), the maximum causal entropy principle picks the one

@@ -44,6 +44,7 @@ __all__ = [
     "plot_labels",
     "label_colors",
     "plot_bakeoff",
+    "plot_bakeoff_intervals",
 ]
 
 # ------------------------------------------------------------ book-wide style
@@ -634,4 +635,65 @@ def plot_bakeoff(result, key: str = "fraction", *, ax: Optional["Axes"] = None,
         ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+    return ax
+
+
+#: Okabe-Ito colours and markers of the numbers m in :func:`plot_bakeoff_intervals`.
+_INTERVAL_STYLES = (("#0072b2", "o"), ("#e69f00", "s"), ("#009e73", "D"), ("#d55e00", "^"), ("#cc79a7", "v"))
+
+
+def plot_bakeoff_intervals(result, key: str = "fraction", *, ms: Optional[Sequence[int]] = None,
+                           ax: Optional["Axes"] = None, title: Optional[str] = None,
+                           methods: Optional[Sequence[str]] = None, level: float = 0.95,
+                           control_m: Optional[int] = 1) -> "Axes":
+    """Mean ``key`` with its confidence interval, one row per method and one marker per m.
+
+    ``result`` is an :class:`irl_lab.BakeoffResult` whose repeats are
+    independent worlds; the bars are :meth:`~irl_lab.BakeoffResult.interval`
+    (Student-t, ``level``). Methods are listed top to bottom in the order of
+    ``result.methods``; methods without a finite value of ``key`` are left out.
+    ``control_m`` (default 1) is marked "control" in the legend: at m = 1
+    DAgger and SMILe run one round, i.e. behaviour cloning on a fresh draw.
+    """
+    import matplotlib.pyplot as plt
+
+    if key not in ("fraction", "transfer", "seconds"):
+        raise ValueError(f"key must be 'fraction', 'transfer' or 'seconds', got {key!r}")
+    ms = tuple(result.ms if ms is None else ms)
+    for m in ms:
+        if m not in result.ms:
+            raise ValueError(f"m={m!r} is not in the result; it has {tuple(result.ms)}")
+    if len(ms) > len(_INTERVAL_STYLES):
+        raise ValueError(f"at most {len(_INTERVAL_STYLES)} values of m, got {len(ms)}")
+    iv = result.interval(key, level)
+    names = [mt for mt in (result.methods if methods is None else methods)
+             if np.isfinite(iv[mt][0][[result.ms.index(m) for m in ms]]).any()]
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 0.32 * len(names) + 1.2))
+    offsets = (np.arange(len(ms)) - (len(ms) - 1) / 2) * 0.22
+    n_max = 0
+    for j, m in enumerate(ms):
+        i = result.ms.index(m)
+        color, marker = _INTERVAL_STYLES[j]
+        mean = np.array([iv[mt][0][i] for mt in names])
+        lo = np.array([iv[mt][1][i] for mt in names])
+        hi = np.array([iv[mt][2][i] for mt in names])
+        n_max = max([n_max] + [int(iv[mt][3][i]) for mt in names])
+        y = np.arange(len(names)) + offsets[j]
+        label = f"m = {m}" + (" (control)" if control_m is not None and m == control_m else "")
+        ax.errorbar(mean, y, xerr=np.vstack([mean - lo, hi - mean]), fmt=marker, color=color, ms=4.5,
+                    capsize=2.5, elinewidth=1.2, label=label)
+    ax.set_yticks(np.arange(len(names)), names)
+    ax.set_ylim(len(names) - 0.5, -0.5)
+    if key == "seconds":
+        ax.set_xscale("log")
+    ax.set_xlabel({"fraction": "value / expert's value", "transfer": "value / expert's value, held-out maps",
+                   "seconds": "wall time per call (s)"}[key]
+                  + f"\n(mean and {level:.0%} interval over {n_max} worlds)")
+    if title:
+        ax.set_title(title, loc="left")
+    ax.grid(True, axis="x", alpha=0.3)
+    # Above the axes, right-aligned: the rows' markers can reach any part of the plot.
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=len(ms), fontsize=8, frameon=False,
+              handletextpad=0.3, columnspacing=1.0, borderaxespad=0.2)
     return ax
