@@ -32,7 +32,7 @@ JB_FLAGS := -W -n --keep-going --builder html
 
 # What the built book depends on: its sources, the library it executes, the venv.
 BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
-                  \( -name '*.md' -o -name '*.ipynb' -o -name '*.yml' -o -name '*.bib' \
+                  \( -name '*.md' -o -name '*.ipynb' -o -name '*.yml' -o -name '*.bib' -o -name '*.json' \
                      -o -name '*.py' -o -path 'book/_static/*' \) -print 2>/dev/null) \
                 $(shell find irl_lab -name '*.py' 2>/dev/null) \
                 $(shell find exercises -type f \( -name '*.ipynb' -o -name '*.md' \) 2>/dev/null)

@@ -103,7 +103,7 @@ from .maxent import (
     soft_value_iteration_finite,
 )
 from .apprenticeship_game import FlowConstraints, LPALResult, MWALResult, bellman_flow_constraints, lpal, mwal, mwal_round
-from .comparison import METHODS, BakeoffResult, bakeoff, value_fraction
+from .comparison import METHODS, BakeoffResult, bakeoff, bakeoff_results_from_rows, mean_interval, value_fraction
 # Submodules: worlds (gridworlds), plot (figures; imports matplotlib only when drawing)
 # and compounding (behaviour cloning against DAgger over the horizon, chapter 1).
 from . import compounding, plot, worlds
@@ -198,6 +198,8 @@ __all__ = [
     "METHODS",
     "BakeoffResult",
     "bakeoff",
+    "bakeoff_results_from_rows",
+    "mean_interval",
     "value_fraction",
     "compounding",
     "worlds",

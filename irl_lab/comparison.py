@@ -405,7 +405,7 @@ def bakeoff_results_from_rows(rows: Sequence[dict]) -> dict:
 
 
 def interval_table(columns: Sequence[tuple], methods: Sequence[str] = METHODS, *, level: float = 0.95,
-                   digits: int = 3) -> str:
+                   digits: int = 3, fmt: str = "markdown") -> str:
     """A Markdown table of means with the half-widths of their t-intervals, ``0.953 ± 0.012``.
 
     Parameters
@@ -416,8 +416,13 @@ def interval_table(columns: Sequence[tuple], methods: Sequence[str] = METHODS, *
         finite value there, gets "–".
     methods : sequence of str
         The rows, in order.
+    fmt : {"markdown", "html"}
+        A Markdown table, or an HTML ``<table>`` with header cells (for
+        notebook output, where Markdown tables are not rendered).
     """
     digits = _check_int(digits, "digits", 0)
+    if fmt not in ("markdown", "html"):
+        raise ValueError(f"fmt must be 'markdown' or 'html', got {fmt!r}")
     if not columns:
         raise ValueError("columns must name at least one column")
     cells = {}
@@ -429,6 +434,15 @@ def interval_table(columns: Sequence[tuple], methods: Sequence[str] = METHODS, *
                 continue
             mean, lo, hi, n = (a[res.ms.index(m)] for a in iv[meth])
             cells[meth, j] = "–" if n == 0 else f"{mean:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
+    if fmt == "html":
+        import html
+
+        head = "".join(f'<th scope="col">{html.escape(c[0])}</th>' for c in columns)
+        body = "".join(f'<tr><th scope="row">{html.escape(meth)}</th>'
+                       + "".join(f"<td>{cells[meth, j]}</td>" for j in range(len(columns))) + "</tr>"
+                       for meth in methods)
+        return (f'<table class="table"><thead><tr><th scope="col">method</th>{head}</tr></thead>'
+                f"<tbody>{body}</tbody></table>")
     lines = ["| method | " + " | ".join(c[0] for c in columns) + " |", "|---|" + "---|" * len(columns)]
     for meth in methods:
         lines.append(f"| {meth} | " + " | ".join(cells[meth, j] for j in range(len(columns))) + " |")

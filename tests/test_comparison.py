@@ -47,3 +47,87 @@ def test_bakeoff_bad_input(rng):
         irl_lab.bakeoff(w, [0], rng)
     with pytest.raises(ValueError, match="rng"):
         irl_lab.bakeoff(w, [1], 0)
+
+
+def _fake_result(values: dict, ms=(1, 5)):
+    """A BakeoffResult from {(method, m): [value per repeat]}."""
+    rows = [{"method": meth, "m": m, "repeat": r, "fraction": v, "transfer": float("nan"), "seconds": 0.1}
+            for (meth, m), vs in values.items() for r, v in enumerate(vs)]
+    methods = tuple(mt for mt in irl_lab.METHODS if any(k[0] == mt for k in values))
+    return irl_lab.BakeoffResult(rows, methods, tuple(ms), float("nan"))
+
+
+def test_mean_interval_is_the_student_t_interval():
+    from scipy import stats
+
+    xs = np.array([0.9, 0.95, 1.0, 0.85, 0.97])
+    mean, lo, hi, n = irl_lab.mean_interval(xs)
+    ref = stats.t.interval(0.95, len(xs) - 1, loc=xs.mean(), scale=stats.sem(xs))
+    assert n == 5 and np.isclose(mean, xs.mean()) and np.allclose((lo, hi), ref)
+    assert irl_lab.mean_interval([np.nan, 2.0]) == (2.0, 2.0, 2.0, 1)
+    assert irl_lab.mean_interval([])[3] == 0 and np.isnan(irl_lab.mean_interval([])[0])
+    # A wider level gives a wider interval.
+    assert irl_lab.mean_interval(xs, 0.99)[1] < lo
+    with pytest.raises(ValueError, match="level"):
+        irl_lab.mean_interval(xs, 1.5)
+
+
+def test_paired_difference_removes_the_shared_spread():
+    # Two methods that differ by exactly 0.01 on worlds whose values spread widely.
+    base = [0.2, 0.9, 0.5, 0.7, 0.4]
+    res = _fake_result({("BC (nearest)", 1): base, ("DAgger", 1): [b + 0.01 for b in base],
+                        ("BC (nearest)", 5): base, ("DAgger", 5): base})
+    d, lo, hi, n = res.paired_difference("DAgger", "BC (nearest)", 1)
+    assert n == 5 and np.isclose(d, 0.01) and np.isclose(lo, 0.01) and np.isclose(hi, 0.01)
+    # Their unpaired intervals overlap almost entirely.
+    iv = res.interval()
+    assert iv["DAgger"][1][0] < iv["BC (nearest)"][0][0]
+    with pytest.raises(ValueError, match="method"):
+        res.paired_difference("MWAL", "DAgger", 1)
+    with pytest.raises(ValueError, match="m=7"):
+        res.values("DAgger", 7)
+
+
+def test_interval_table_and_rows_round_trip():
+    rows = [{"family": "f", "world": w, "m": 1, "method": meth, "fraction": 0.5 + 0.1 * w,
+             "transfer": float("nan"), "seconds": 1.0} for w in range(3) for meth in ("LPAL", "BC (uniform)")]
+    res = irl_lab.bakeoff_results_from_rows(rows)["f"]
+    assert res.methods == ("BC (uniform)", "LPAL") and res.ms == (1,)
+    assert sorted(res.values("LPAL", 1)) == [0, 1, 2]
+    table = irl_lab.comparison.interval_table([("m=1", res, "fraction", 1), ("tr", res, "transfer", 1)],
+                                              methods=("BC (uniform)", "MWAL"))
+    half = (irl_lab.mean_interval([0.5, 0.6, 0.7])[2] - irl_lab.mean_interval([0.5, 0.6, 0.7])[1]) / 2
+    assert f"| BC (uniform) | 0.600 ± {half:.3f} | – |" in table
+    assert "| MWAL | – | – |" in table
+    with pytest.raises(ValueError, match="lacks"):
+        irl_lab.bakeoff_results_from_rows([{"family": "f"}])
+    with pytest.raises(ValueError, match="unknown method"):
+        irl_lab.bakeoff_results_from_rows([dict(rows[0], method="GAIL")])
+    with pytest.raises(ValueError, match="columns"):
+        irl_lab.comparison.interval_table([])
+
+
+def test_bakeoff_cell_is_reproducible_and_validated():
+    a = irl_lab.comparison.bakeoff_cell("abbeel_ng", 3, 1, methods=("BC (uniform)", "BC (nearest)"))
+    b = irl_lab.comparison.bakeoff_cell("abbeel_ng", 3, 1, methods=("BC (uniform)", "BC (nearest)"))
+    assert [r["fraction"] for r in a] == [r["fraction"] for r in b]
+    assert {r["world"] for r in a} == {3} and {r["family"] for r in a} == {"abbeel_ng"}
+    c = irl_lab.comparison.bakeoff_cell("abbeel_ng", 4, 1, methods=("BC (uniform)",))
+    assert c[0]["fraction"] != a[0]["fraction"]            # another world, another value
+    with pytest.raises(ValueError, match="family"):
+        irl_lab.comparison.bakeoff_cell("mars", 0, 1)
+    with pytest.raises(ValueError, match="w"):
+        irl_lab.comparison.bakeoff_world("terrain", -1)
+    world, tests = irl_lab.comparison.bakeoff_world("terrain", 0, held_out=2)
+    assert world.mdp.n_states == 32 * 32 and len(tests) == 2
+
+
+def test_interval_table_as_html():
+    rows = [{"family": "f", "world": w, "m": 1, "method": "LPAL", "fraction": 0.5 + 0.1 * w,
+             "transfer": float("nan"), "seconds": 1.0} for w in range(3)]
+    res = irl_lab.bakeoff_results_from_rows(rows)["f"]
+    out = irl_lab.comparison.interval_table([("A&N <1>", res, "fraction", 1)], methods=("LPAL",), fmt="html")
+    assert out.startswith("<table") and '<th scope="col">A&amp;N &lt;1&gt;</th>' in out
+    assert '<tr><th scope="row">LPAL</th><td>0.600 ± ' in out
+    with pytest.raises(ValueError, match="fmt"):
+        irl_lab.comparison.interval_table([("a", res, "fraction", 1)], fmt="latex")

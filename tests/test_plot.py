@@ -326,3 +326,26 @@ def test_given_axes_are_returned_and_rendering_works(world, tmp_path):
 def test_import_does_not_load_pyplot():
     code = "import sys, irl_lab, irl_lab.plot; assert 'matplotlib.pyplot' not in sys.modules, 'pyplot loaded'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_plot_bakeoff_intervals_draws_mean_and_interval_per_m():
+    rows = [{"method": meth, "m": m, "repeat": r, "fraction": v + 0.01 * r, "transfer": float("nan"),
+             "seconds": 0.5} for meth, v in (("BC (uniform)", 0.3), ("LPAL", 0.9)) for m in (1, 5)
+            for r in range(4)]
+    res = irl_lab.BakeoffResult(rows, ("BC (uniform)", "LPAL"), (1, 5), float("nan"))
+    fig, ax = plt.subplots()
+    irl_lab.plot.plot_bakeoff_intervals(res, "fraction", ax=ax, title="t")
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["m = 1 (control)", "m = 5"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["BC (uniform)", "LPAL"]
+    # Each errorbar container's marker sits at the mean, its bar spans the t-interval.
+    mean, lo, hi, _ = irl_lab.mean_interval([0.3, 0.31, 0.32, 0.33])
+    line = ax.containers[0].lines[0]
+    assert np.isclose(line.get_xdata()[0], mean)
+    seg = ax.containers[0].lines[2][0].get_segments()[0]
+    assert np.allclose(sorted(seg[:, 0]), [lo, hi])
+    with pytest.raises(ValueError, match="key"):
+        irl_lab.plot.plot_bakeoff_intervals(res, "value")
+    with pytest.raises(ValueError, match="m=2"):
+        irl_lab.plot.plot_bakeoff_intervals(res, ms=(2,))
+    plt.close("all")
