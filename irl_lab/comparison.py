@@ -456,8 +456,8 @@ BAKEOFF_FAMILIES: dict = {
     "abbeel_ng_64": (4, (5,)),
 }
 
-#: The methods run on the 64 x 64 world: those that take a few seconds per call there
-#: (LP-IRL, MaxEnt and MWAL take 9-13 s and LPAL longer on a shared machine; max-margin
+#: The methods run on the 64 x 64 world: the cheapest per call there in a trial run (0.2-4 s;
+#: LP-IRL, MaxEnt and MWAL took 9-13 s and LPAL longer on a shared machine; max-margin
 #: returns what projection returns, at 1.6 times the cost).
 SCALING_METHODS: tuple = ("BC (uniform)", "BC (nearest)", "DAgger", "SMILe", "projection", "MMP")
 
