@@ -8,7 +8,7 @@
 #                cell error or Sphinx warning) and print the build time
 #   make test    run the whole test suite with pytest, including the headless-browser
 #                check of every page; builds the book first if it is missing or stale,
-#                and installs Debian's chromium + chromium-driver if they are missing
+#                and installs Debian's chromium + chromium-driver and poppler-utils if missing
 #   make pdf     render the built book as one PDF (book/_build/pdf/irl-lab.pdf) offline
 #                with headless Chromium: math typeset by the local MathJax, figures included
 #   make bench   run the benchmark scripts benchmarks/bench_*.py (each prints a table)
@@ -40,7 +40,7 @@ BOOK_SOURCES := $(shell find book -path book/_build -prune -o -type f \
 CHROMIUM := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 
-.PHONY: help venv lock lab dist book book-if-stale pdf pdf-if-stale test bench clean distclean browser
+.PHONY: help venv lock lab dist book book-if-stale pdf pdf-if-stale test bench clean distclean browser poppler axe
 
 help:
 	@sed -n '2,16p' Makefile | sed 's/^# \{0,1\}//'
@@ -132,13 +132,38 @@ browser:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends chromium chromium-driver; \
 	fi
 
+# tests/book/test_pdf.py reads the PDF with poppler's pdftotext, pdfinfo, pdftoppm, pdfimages.
+poppler:
+	@if ! command -v pdftotext >/dev/null || ! command -v pdfinfo >/dev/null \
+	    || ! command -v pdftoppm >/dev/null || ! command -v pdfimages >/dev/null; then \
+	  echo ">> installing Debian poppler-utils"; \
+	  SUDO=; [ "$$(id -u)" -eq 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends poppler-utils; \
+	fi
+
+# axe-core (pinned in tests/book/axe/package-lock.json) for tests/book/test_accessibility.py;
+# Debian's npm when there is none.
+AXE_DIR := tests/book/axe
+AXE_JS := $(AXE_DIR)/node_modules/axe-core/axe.min.js
+axe: $(AXE_JS)
+$(AXE_JS): $(AXE_DIR)/package-lock.json
+	@if ! command -v npm >/dev/null; then \
+	  echo ">> installing Debian npm"; \
+	  SUDO=; [ "$$(id -u)" -eq 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends npm; \
+	fi
+	npm ci --prefix $(AXE_DIR) --no-audit --no-fund --loglevel=error
+	@touch $@
+
 # pytest's own exit code is returned unchanged (1 failures, 5 no tests collected, ...).
 # Two pytest-xdist workers (the CI machine has two cores), whole files per worker so
 # that each browser, JupyterLab and sandbox fixture starts once. Serial: PYTEST_JOBS=0.
 # Extra pytest options: make test PYTEST_ARGS="-x"
 PYTEST_JOBS ?= 2
 PYTEST_ARGS ?=
-test: venv book-if-stale browser pdf-if-stale
+test: venv book-if-stale browser poppler axe pdf-if-stale
 	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS) tests/
 
 # --------------------------------------------------------------------- bench

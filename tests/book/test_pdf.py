@@ -28,7 +28,10 @@ CODE_STRING = re.compile(r"""\b(?:r|rf|fr)["']""")
 def _need_pdf() -> None:
     missing = [t for t in TOOLS if shutil.which(t) is None]
     if missing:
-        pytest.skip(f"poppler-utils missing: {missing}")
+        reason = f"poppler-utils missing: {missing} (`make test` installs Debian's poppler-utils)"
+        if REQUIRED:
+            pytest.fail(reason)
+        pytest.skip(reason)
     if not PDF.exists():
         reason = f"{PDF} is missing: run `make pdf` (make test builds it)"
         if REQUIRED:
@@ -105,3 +108,16 @@ def test_pdf_has_the_figures():
         for p in Path(BUILD).glob("intro.html"))
     assert html_figures > 20
     assert n_images >= html_figures, f"{n_images} images in the PDF, {html_figures} figures in the HTML book"
+
+
+def test_missing_poppler_fails_when_required(monkeypatch):
+    """With IRL_LAB_BOOK_REQUIRED=1 (make test, .ci/run) a missing tool is a failure, never a skip."""
+    import tests.book.test_pdf as mod
+
+    monkeypatch.setattr(mod.shutil, "which", lambda name: None)
+    monkeypatch.setattr(mod, "REQUIRED", True)
+    with pytest.raises(pytest.fail.Exception, match="poppler-utils missing"):
+        mod._need_pdf()
+    monkeypatch.setattr(mod, "REQUIRED", False)
+    with pytest.raises(pytest.skip.Exception, match="poppler-utils missing"):
+        mod._need_pdf()
