@@ -18,6 +18,8 @@ that maps every name to NOTFOUND except loopback. On each page we assert that
 * nothing is cut off at a 1280 px wide window: the page does not scroll
   sideways, and no display equation, table or line of code is wider than the
   text column (cell output wraps, see book/_static/irl-lab.css).
+* axe-core (pinned in tests/book/axe/package-lock.json, installed by
+  ``make axe``) finds no serious or critical accessibility violation.
 
 A full-page screenshot of each page is saved in ``book/_build/screenshots/``.
 
@@ -49,6 +51,10 @@ from tests.book._support import (
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
+#: axe-core, installed from tests/book/axe/package-lock.json by `make axe` (part of `make test`).
+AXE_JS = Path(__file__).resolve().parent / "axe" / "node_modules" / "axe-core" / "axe.min.js"
+#: The impacts that fail a page (axe's scale: minor, moderate, serious, critical).
+AXE_FAILING = ("serious", "critical")
 WIDTH = 1280
 PAGES = html_pages()
 
@@ -125,6 +131,35 @@ def driver():
 def screenshots():
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     return SCREENSHOTS
+
+
+@pytest.fixture(scope="module")
+def axe_source() -> str:
+    if not AXE_JS.exists():
+        _fail_or_skip(f"{AXE_JS} is missing; `make axe` (part of `make test`) installs axe-core with npm ci")
+    return AXE_JS.read_text(encoding="utf-8")
+
+
+#: Runs axe-core on the page; resolves to its violations, or to an error string.
+RUN_AXE = """
+const done = arguments[arguments.length - 1];
+if (!window.axe) { done('axe-core did not load'); return; }
+window.axe.run(document, {resultTypes: ['violations']})
+  .then(r => done(r.violations.map(v => ({
+      id: v.id, impact: v.impact, help: v.help,
+      nodes: v.nodes.slice(0, 3).map(n => n.target.join(' ') + ': ' + (n.failureSummary || '').split('\\n').slice(1, 2).join(''))
+  }))))
+  .catch(e => done('axe-core failed: ' + e));
+"""
+
+
+def axe_violations(driver, source: str) -> list[dict]:
+    """The serious and critical axe-core violations of the page open in ``driver``."""
+    driver.execute_script(source)
+    found = driver.execute_async_script(RUN_AXE)
+    if isinstance(found, str):
+        raise AssertionError(found)
+    return [v for v in found if v["impact"] in AXE_FAILING]
 
 
 # ------------------------------------------------------------ in-page JavaScript
@@ -369,7 +404,7 @@ if not PAGES:
 
 else:
     @pytest.mark.parametrize("page", PAGES)
-    def test_page_in_browser(page: str, server: BookServer, driver, screenshots: Path):
+    def test_page_in_browser(page: str, server: BookServer, driver, screenshots: Path, axe_source: str):
         driver.get_log("browser")  # drop what earlier pages logged
         driver.get(server.url(page))
         if REFRESH.search((BUILD / page).read_text(encoding="utf-8", errors="replace")):
@@ -442,6 +477,10 @@ else:
         if info["wideCode"]:
             problems.append(f"layout: code lines cut off at the column edge: {info['wideCode'][:5]}")
 
+        # Accessible by measurement: no serious or critical axe-core violation.
+        for v in axe_violations(driver, axe_source):
+            problems.append(f"accessibility ({v['impact']}): {v['id']}: {v['help']}; e.g. {v['nodes']}")
+
         _screenshot(driver, screenshots / (page.replace("/", "__").removesuffix(".html") + ".png"), info["height"])
         assert not problems, f"{page}:\n  " + "\n  ".join(problems)
 
@@ -465,3 +504,16 @@ if "search.html" in PAGES:
         assert all(h.startswith(server.origin + "/") for h in hits), hits
         errors = [e["message"] for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
         assert not errors, errors
+
+
+def test_axe_finds_a_known_violation(driver, axe_source: str):
+    """The accessibility check can fail: axe-core flags an image without alt text
+    (critical) and a button without a name (critical) on a page built to have them."""
+    import base64
+
+    page = ("<!doctype html><html lang='en'><head><title>bad</title></head><body><main>"
+            "<h1>A page with two faults</h1><img src='data:image/gif;base64,R0lGODlhAQABAAAAACw='>"
+            "<button></button></main></body></html>")
+    driver.get("data:text/html;base64," + base64.b64encode(page.encode()).decode())
+    ids = {v["id"] for v in axe_violations(driver, axe_source)}
+    assert {"image-alt", "button-name"} <= ids, ids
