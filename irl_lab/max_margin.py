@@ -70,9 +70,9 @@ class MixtureResult:
     Attributes
     ----------
     weights : ndarray (n,)
-        ``lambda_i >= 0`` with ``sum_i lambda_i = 1``.
+        ``omega_i >= 0`` with ``sum_i omega_i = 1``.
     mu : ndarray (k,)
-        ``sum_i lambda_i mu_i``.
+        ``sum_i omega_i mu_i``.
     distance : float
         ``||mu_E - mu||_2``.
     status : str
@@ -249,7 +249,7 @@ def _max_margin_qp(D: np.ndarray, solver: str):
     th /= nrm
     t_val = float(np.min(D @ th))
     # Polish: the margin constraints' multipliers are the weights of the hull
-    # point p* nearest mu_E, and theta* = (mu_E - p*) / ||mu_E - p*|| (KKT).
+    # point p* nearest mu_E, and theta_hat = (mu_E - p*) / ||mu_E - p*|| (KKT).
     # The margin is flat at its maximum, so the solver's theta is accurate only
     # to ~sqrt(tolerance); the exact projection on the solver's active set is
     # kept when it gives a larger margin.
@@ -730,8 +730,8 @@ def mix_policies(mu_expert, mus, *, solver: str = "CLARABEL") -> MixtureResult:
     """The convex combination of policies closest to the expert in feature space.
 
     Solves the paper's last step (Abbeel & Ng 2004, §3):
-    ``min_lambda ||mu_E - sum_i lambda_i mu_i||_2  s.t.  lambda >= 0,
-    sum_i lambda_i = 1``, a QP, with cvxpy. The solver's answer (accurate to
+    ``min_omega ||mu_E - sum_i omega_i mu_i||_2  s.t.  omega >= 0,
+    sum_i omega_i = 1``, a QP, with cvxpy. The solver's answer (accurate to
     ~1e-4 in ``mu`` at default tolerances, the square root of the objective's
     tolerance) is then finished exactly by Wolfe's (1976) min-norm-point
     active-set iterations started from it, which stop when the optimality
@@ -866,12 +866,12 @@ def _check_weights(weights, n: int) -> np.ndarray:
 def mixture_policy(mdp: MDP, policies, weights) -> np.ndarray:
     """A stationary stochastic policy with the same occupancy measure as a mixture.
 
-    The mixture "run policy ``i`` with probability ``lambda_i`` for the whole
-    episode" has occupancy ``eta = sum_i lambda_i eta_i``. The stationary policy
+    The mixture "run policy ``i`` with probability ``omega_i`` for the whole
+    episode" has occupancy ``eta = sum_i omega_i eta_i``. The stationary policy
     ``pi(a|s) = eta(s, a) / sum_a' eta(s, a')`` has exactly this occupancy
     (the Bellman flow constraints are linear), hence the same ``mu = F eta``
     (eq. 38) and value. Averaging the policies' action probabilities with
-    weights ``lambda_i`` would not: the weights must be ``lambda_i d_i(s)``.
+    weights ``omega_i`` would not: the weights must be ``omega_i d_i(s)``.
 
     Parameters
     ----------

@@ -729,7 +729,7 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, initi
         zero = np.zeros(k)
         zero_feasible = proj is None or np.array_equal(_apply_projection(proj, zero), zero)
         if lam > 0 and zero_feasible and all(d.is_occupancy for d in demos):
-            # Pegasos bound: hinge >= 0 on G_d, so lam/2 ||theta*||^2 <= c(theta*) <= c(0).
+            # Pegasos bound: hinge >= 0 on G_d, so lam/2 ||theta_hat||^2 <= c(theta_hat) <= c(0).
             c0 = _objective_from(zero, demos, lam, _evaluate(zero, demos, lam, planner=planner))
             radius = float(np.sqrt(2.0 * c0 / lam)) if c0 > 0 else None
         else:

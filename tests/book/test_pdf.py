@@ -121,3 +121,185 @@ def test_missing_poppler_fails_when_required(monkeypatch):
     monkeypatch.setattr(mod, "REQUIRED", False)
     with pytest.raises(pytest.skip.Exception, match="poppler-utils missing"):
         mod._need_pdf()
+
+
+# ------------------------------------------------------------------ the book's apparatus
+#: Margins of the printed page (tools/build_pdf.py prints A4 with 0.6 in on every side), in points.
+MARGIN_PT = 0.6 * 72
+#: The documents of the book, in the order of book/_toc.yml.
+TOC_FILES = re.findall(r"(?m)^\s*(?:root|- file):\s*(\S+)", (Path(__file__).resolve().parents[2] / "book" / "_toc.yml")
+                       .read_text(encoding="utf-8"))
+
+
+def _doc_titles() -> list[str]:
+    """The title of every document of the book, from the HTML build (its first heading)."""
+    import html
+
+    titles = []
+    for doc in TOC_FILES:
+        page = (Path(BUILD) / f"{doc}.html").read_text(encoding="utf-8")
+        m = re.search(r"<h1[^>]*>(.*?)</h1>", page, re.S)
+        titles.append(re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", "", m.group(1)))).strip().rstrip("#").strip())
+    return titles
+
+
+@pytest.fixture(scope="module")
+def reader():
+    _need_pdf()
+    from pypdf import PdfReader
+
+    return PdfReader(str(PDF))
+
+
+@pytest.fixture(scope="module")
+def dests(reader) -> dict[str, int]:
+    return {name.lstrip("/"): reader.get_destination_page_number(d) + 1 for name, d in reader.named_destinations.items()}
+
+
+def _words(page: int) -> list[tuple[float, float, float, float, str]]:
+    """The words of a page with their boxes (x0, y0, x1, y1, top-left origin, points)."""
+    out = subprocess.run(["pdftotext", "-bbox", "-f", str(page), "-l", str(page), str(PDF), "-"],
+                         check=True, capture_output=True, text=True).stdout
+    return [(float(a), float(b), float(c), float(d), w) for a, b, c, d, w in
+            re.findall(r'<word xMin="([\d.]+)" yMin="([\d.]+)" xMax="([\d.]+)" yMax="([\d.]+)">([^<]*)</word>', out)]
+
+
+def _numbered_links(reader, dests, page: int) -> list[tuple[int, int]]:
+    """(printed number, page of the link's destination) for each link on a page whose text is a number."""
+    pg = reader.pages[page - 1]
+    height = float(pg.mediabox.height)
+    words = _words(page)
+    pairs = []
+    for annot in pg.get("/Annots") or []:
+        a = annot.get_object()
+        if a.get("/Subtype") != "/Link" or "/Dest" not in a:
+            continue
+        x0, y0, x1, y1 = (float(v) for v in a["/Rect"])
+        inside = [w for w in words if w[0] >= x0 - 1 and w[2] <= x1 + 1
+                  and height - y1 - 1 <= w[1] and w[3] <= height - y0 + 1]
+        nums = [int(w[4]) for w in inside if w[4].isdigit()]
+        if len(nums) == 1:
+            pairs.append((nums[0], dests[str(a["/Dest"]).lstrip("/")]))
+    return pairs
+
+
+def test_pdf_title_page(text_pages):
+    first = text_pages[0]
+    meta = (Path(__file__).resolve().parents[2] / "book" / "_config.yml").read_text(encoding="utf-8")
+    title = re.search(r'(?m)^title:\s*"([^"]+)"', meta).group(1)
+    author = re.search(r'(?m)^author:\s*"([^"]+)"', meta).group(1)
+    flat = " ".join(first.split())
+    assert title in flat and author in flat, flat[:200]
+    assert "Contents" not in flat and len(flat.split()) < 30, f"the title page holds more than a title: {flat[:200]}"
+
+
+def test_pdf_contents_lists_every_chapter_with_its_page(text_pages, reader, dests):
+    """The contents (right after the title page) name every document of the book and the
+    index, each with a page number; each number is the page its link leads to, and the
+    document's title is printed on that page."""
+    assert text_pages[1].split()[0] == "Contents", text_pages[1][:100]
+    titles = _doc_titles()
+    first = re.search(re.escape(titles[0]) + r" (\d+)\b", " ".join(text_pages[1].split()))
+    assert first, f"the contents do not begin with {titles[0]!r}"
+    pages = list(range(1, int(first.group(1)) - 1))  # 0-based: from page 2 to the one before the book
+    assert 1 <= len(pages) <= 4, f"contents on pages {[p + 1 for p in pages]}"
+    listing = " ".join(" ".join(text_pages[i].split()) for i in pages)
+    for title in titles + ["Index"]:
+        m = re.search(re.escape(title) + r" (\d+)\b", listing)
+        assert m, f"the contents do not list {title!r} with a page number"
+        page = int(m.group(1))
+        assert " ".join(title.split()[:4]) in " ".join(text_pages[page - 1].split()), \
+            f"contents: {title!r} on page {page}, but that page does not show it"
+    links = [pair for i in pages for pair in _numbered_links(reader, dests, i + 1)]
+    assert len(links) >= len(TOC_FILES), f"only {len(links)} numbered links in the contents"
+    wrong = [(n, d) for n, d in links if n != d]
+    assert not wrong, f"contents numbers that are not the page their link leads to (printed, actual): {wrong[:10]}"
+
+
+def test_pdf_has_an_outline(reader):
+    """Bookmarks: every document of the book is a top-level entry of the PDF outline."""
+    def titles(items):
+        for it in items:
+            if isinstance(it, list):
+                yield from titles(it)
+            else:
+                yield " ".join(it.title.split())
+    top = [" ".join(o.title.split()) for o in reader.outline if not isinstance(o, list)]
+    everything = set(titles(reader.outline))
+    for title in _doc_titles():
+        assert title in top, f"{title!r} is not a top-level bookmark; top level: {top[:30]}"
+    assert "Index" in top and "Contents" in top
+    assert len(everything) > 3 * len(top), "the outline has no sections under its chapters"
+
+
+def test_pdf_links_stay_inside_the_pdf(reader, dests, text_pages):
+    """No link, and no text, points at the temporary server the PDF was printed from; every
+    internal link has its destination in the PDF, and there are many of them."""
+    assert not [i + 1 for i, p in enumerate(text_pages) if "127.0.0.1" in p or "localhost:" in p]
+    internal, loopback, dangling = 0, [], []
+    for page in reader.pages:
+        for annot in page.get("/Annots") or []:
+            a = annot.get_object()
+            if a.get("/Subtype") != "/Link":
+                continue
+            uri = a.get("/A", {}).get("/URI") if "/A" in a else None
+            if uri is not None:
+                if re.search(r"127\.0\.0\.1|localhost|^file:", str(uri)):
+                    loopback.append(str(uri))
+            elif "/Dest" in a:
+                internal += 1
+                if str(a["/Dest"]).lstrip("/") not in dests:
+                    dangling.append(str(a["/Dest"]))
+    assert not loopback, f"links to the print server or local files: {loopback[:5]}"
+    assert not dangling, f"internal links without a destination: {dangling[:5]}"
+    assert internal > 500, f"only {internal} internal links"
+
+
+def test_pdf_index_with_page_numbers(text_pages, reader, dests):
+    """The index of the HTML book is printed at the end, every term with its pages, and
+    each page number is the page its link leads to."""
+    from tools.build_pdf import index_entries
+
+    start = max(i for i, p in enumerate(text_pages) if re.match(r"\s*Index\s*$", p.strip().splitlines()[0] if p.strip() else ""))
+    text = " ".join(" ".join(p.split()) for p in text_pages[start:])
+    for e in index_entries(Path(BUILD) / "genindex.html"):
+        assert re.search(re.escape(" ".join(e["term"].split())) + r", \d+", text), f"index term {e['term']!r} missing"
+    links = [pair for i in range(start, len(text_pages)) for pair in _numbered_links(reader, dests, i + 1)]
+    assert len(links) >= len(index_entries(Path(BUILD) / "genindex.html"))
+    wrong = [(n, d) for n, d in links if n != d]
+    assert not wrong, f"index numbers that are not the page their link leads to: {wrong[:10]}"
+
+
+def test_pdf_solutions_at_the_end_of_each_chapter(text_pages):
+    """Each chapter's solutions follow its summary, not its exercises; each exercise says,
+    correctly, on which page its solution is."""
+    body = text_pages[4:]
+    text = "\n".join(body)
+    chapters = sorted({int(k) for k in re.findall(r"Solution to Exercise (\d+)\.\d+", text)})
+    assert len(chapters) >= 6, chapters
+    for k in chapters:
+        sols = [m.start() for m in re.finditer(rf"Solution to Exercise {k}\.\d+", text)]
+        summary = [m.start() for m in re.finditer(rf"\b{k}\.\d+\. Summary\b", text)]
+        assert summary, f"chapter {k} has no summary section"
+        assert min(sols) > summary[-1], f"a solution of chapter {k} comes before its summary"
+        nxt = re.search(rf"\n\s*{k + 1}\. \S", text[summary[-1]:])
+        if nxt:
+            assert max(sols) < summary[-1] + nxt.start(), f"a solution of chapter {k} comes after chapter {k + 1} starts"
+    notes = [(i, int(m.group(1))) for i, p in enumerate(text_pages) for m in re.finditer(r"Solution: page (\d+)", p)]
+    assert len(notes) >= 20
+    for i, n in notes:
+        assert "Solution to Exercise" in text_pages[n - 1], f"page {i + 1} points at page {n} for a solution"
+
+
+def test_pdf_code_fits_the_page(text_pages):
+    """Nothing runs past the printed margins: every word of every page lies inside them."""
+    n = _n_pages()
+    out = subprocess.run(["pdftotext", "-bbox", str(PDF), "-"], check=True, capture_output=True, text=True).stdout
+    width = float(re.search(r'<page width="([\d.]+)"', out).group(1))
+    over = []
+    for i, page in enumerate(out.split("<page ")[1:], start=1):
+        for x0, x1, w in re.findall(r'<word xMin="([\d.]+)" yMin="[\d.]+" xMax="([\d.]+)" yMax="[\d.]+">([^<]*)</word>', page):
+            if float(x0) < MARGIN_PT - 2 or float(x1) > width - MARGIN_PT + 2:
+                over.append((i, w))
+    assert i == n
+    assert not over, f"{len(over)} words outside the margins (page, word): {over[:10]}"
