@@ -390,6 +390,41 @@ def destination_pages(pdf: bytes) -> dict[str, int]:
             for name, dest in reader.named_destinations.items()}
 
 
+def fix_outline_titles(pdf: bytes, headings: list[str]) -> bytes:
+    """The PDF with each bookmark titled by its heading's text.
+
+    Chromium builds the outline from the laid-out headings and drops the space
+    at each line break of a heading that wraps ("the policyvalue"). Each title
+    is matched to the heading whose text is the same up to whitespace.
+    """
+    import io
+
+    from pypdf import PdfWriter
+    from pypdf.generic import NameObject, TextStringObject
+
+    proper = {re.sub(r"\s+", "", h): " ".join(h.split()) for h in headings}
+    # An incremental update: the printed objects stay as Chromium wrote them.
+    writer = PdfWriter(io.BytesIO(pdf), incremental=True)
+    root = writer._root_object
+    if "/Outlines" not in root:
+        raise SystemExit("Chromium wrote no outline (bookmarks)")
+    stack = [root["/Outlines"].get_object().get("/First")]
+    while stack:
+        node = stack.pop()
+        while node is not None:
+            item = node.get_object()
+            title = str(item.get("/Title", ""))
+            fixed = proper.get(re.sub(r"\s+", "", title))
+            if fixed and fixed != title:
+                item[NameObject("/Title")] = TextStringObject(fixed)
+            if "/First" in item:
+                stack.append(item["/First"])
+            node = item.get("/Next")
+    buf = io.BytesIO()
+    writer.write(buf)
+    return buf.getvalue()
+
+
 def _print_once(drv) -> bytes:
     pdf = drv.execute_cdp_cmd(
         "Page.printToPDF",
@@ -488,10 +523,14 @@ def _print(root: Path, out: Path) -> None:
             print(f">> {len(moved)} targets moved in print {n_pass + 1}, e.g. {moved[:3]}; printing again")
         else:
             raise SystemExit(f"page numbers did not settle in {MAX_PASSES + 1} prints")
+        headings = drv.execute_script(
+            "return Array.from(document.querySelectorAll('article h1, article h2, article h3, article h4, "
+            "article h5, article h6')).map(h => h.textContent)")
     finally:
         drv.quit()
         httpd.shutdown()
         shutil.rmtree(profile, ignore_errors=True)
+    pdf = fix_outline_titles(pdf, headings)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".pdf.part")
     tmp.write_bytes(pdf)

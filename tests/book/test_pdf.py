@@ -44,7 +44,10 @@ def text_pages() -> list[str]:
     _need_pdf()
     out = subprocess.run(["pdftotext", "-layout", str(PDF), "-"], check=True,
                          capture_output=True, text=True).stdout
-    return out.split("\f")
+    pages = out.split("\f")
+    if pages and not pages[-1].strip():
+        pages.pop()  # pdftotext ends the last page with a form feed too
+    return pages
 
 
 def _n_pages() -> int:
@@ -131,6 +134,11 @@ TOC_FILES = re.findall(r"(?m)^\s*(?:root|- file):\s*(\S+)", (Path(__file__).reso
                        .read_text(encoding="utf-8"))
 
 
+def _flat(text: str) -> str:
+    """Text with its line breaks (and the hyphen breaks of long headings) undone."""
+    return re.sub(r"(?<=\w)- (?=\w)", "-", " ".join(text.split()))
+
+
 def _doc_titles() -> list[str]:
     """The title of every document of the book, from the HTML build (its first heading)."""
     import html
@@ -164,12 +172,13 @@ def _words(page: int) -> list[tuple[float, float, float, float, str]]:
             re.findall(r'<word xMin="([\d.]+)" yMin="([\d.]+)" xMax="([\d.]+)" yMax="([\d.]+)">([^<]*)</word>', out)]
 
 
-def _numbered_links(reader, dests, page: int) -> list[tuple[int, int]]:
-    """(printed number, page of the link's destination) for each link on a page whose text is a number."""
+def _numbered_links(reader, dests, page: int) -> list[tuple[str, int, int]]:
+    """``(text, printed number, page of the destination)`` for each internal link on a page
+    whose text ends in a number (the words inside the link's rectangle, in reading order)."""
     pg = reader.pages[page - 1]
     height = float(pg.mediabox.height)
     words = _words(page)
-    pairs = []
+    found = []
     for annot in pg.get("/Annots") or []:
         a = annot.get_object()
         if a.get("/Subtype") != "/Link" or "/Dest" not in a:
@@ -177,10 +186,13 @@ def _numbered_links(reader, dests, page: int) -> list[tuple[int, int]]:
         x0, y0, x1, y1 = (float(v) for v in a["/Rect"])
         inside = [w for w in words if w[0] >= x0 - 1 and w[2] <= x1 + 1
                   and height - y1 - 1 <= w[1] and w[3] <= height - y0 + 1]
-        nums = [int(w[4]) for w in inside if w[4].isdigit()]
-        if len(nums) == 1:
-            pairs.append((nums[0], dests[str(a["/Dest"]).lstrip("/")]))
-    return pairs
+        if not inside:
+            continue
+        number = max(inside, key=lambda w: w[2])  # the page number is flush right, even under a wrapped title
+        if number[4].isdigit():
+            title = " ".join(w[4] for w in inside if w is not number)
+            found.append((_flat(title), int(number[4]), dests[str(a["/Dest"]).lstrip("/")]))
+    return found
 
 
 def test_pdf_title_page(text_pages):
@@ -198,22 +210,21 @@ def test_pdf_contents_lists_every_chapter_with_its_page(text_pages, reader, dest
     index, each with a page number; each number is the page its link leads to, and the
     document's title is printed on that page."""
     assert text_pages[1].split()[0] == "Contents", text_pages[1][:100]
-    titles = _doc_titles()
-    first = re.search(re.escape(titles[0]) + r" (\d+)\b", " ".join(text_pages[1].split()))
-    assert first, f"the contents do not begin with {titles[0]!r}"
-    pages = list(range(1, int(first.group(1)) - 1))  # 0-based: from page 2 to the one before the book
-    assert 1 <= len(pages) <= 4, f"contents on pages {[p + 1 for p in pages]}"
-    listing = " ".join(" ".join(text_pages[i].split()) for i in pages)
-    for title in titles + ["Index"]:
-        m = re.search(re.escape(title) + r" (\d+)\b", listing)
-        assert m, f"the contents do not list {title!r} with a page number"
-        page = int(m.group(1))
-        assert " ".join(title.split()[:4]) in " ".join(text_pages[page - 1].split()), \
-            f"contents: {title!r} on page {page}, but that page does not show it"
-    links = [pair for i in pages for pair in _numbered_links(reader, dests, i + 1)]
-    assert len(links) >= len(TOC_FILES), f"only {len(links)} numbered links in the contents"
-    wrong = [(n, d) for n, d in links if n != d]
-    assert not wrong, f"contents numbers that are not the page their link leads to (printed, actual): {wrong[:10]}"
+    entries = []
+    for i in range(1, 6):
+        if i > 1 and not text_pages[i].split()[0].isdigit() and not _numbered_links(reader, dests, i + 1):
+            break
+        entries += _numbered_links(reader, dests, i + 1)
+    listed = {title: (n, d) for title, n, d in entries}
+    for title in _doc_titles() + ["Index"]:
+        hit = [t for t in listed if t == _flat(title) or re.fullmatch(r"\d+\. " + re.escape(_flat(title)), t)]
+        assert hit, f"the contents do not list {title!r} with a page number; they list {list(listed)[:12]}"
+        printed, actual = listed[hit[0]]
+        assert printed == actual, f"contents: {title!r} printed as page {printed}, its link leads to page {actual}"
+        assert _flat(" ".join(title.split()[:4])) in _flat(text_pages[printed - 1]), \
+            f"contents: {title!r} on page {printed}, but that page does not show it"
+    wrong = [(t, n, d) for t, n, d in entries if n != d]
+    assert not wrong, f"contents numbers that are not the page their link leads to: {wrong[:10]}"
 
 
 def test_pdf_has_an_outline(reader):
@@ -227,7 +238,8 @@ def test_pdf_has_an_outline(reader):
     top = [" ".join(o.title.split()) for o in reader.outline if not isinstance(o, list)]
     everything = set(titles(reader.outline))
     for title in _doc_titles():
-        assert title in top, f"{title!r} is not a top-level bookmark; top level: {top[:30]}"
+        assert any(t == title or re.fullmatch(r"\d+\. " + re.escape(title), t) for t in top), \
+            f"{title!r} is not a top-level bookmark; top level: {top[:30]}"
     assert "Index" in top and "Contents" in top
     assert len(everything) > 3 * len(top), "the outline has no sections under its chapters"
 
@@ -266,7 +278,7 @@ def test_pdf_index_with_page_numbers(text_pages, reader, dests):
         assert re.search(re.escape(" ".join(e["term"].split())) + r", \d+", text), f"index term {e['term']!r} missing"
     links = [pair for i in range(start, len(text_pages)) for pair in _numbered_links(reader, dests, i + 1)]
     assert len(links) >= len(index_entries(Path(BUILD) / "genindex.html"))
-    wrong = [(n, d) for n, d in links if n != d]
+    wrong = [(t, n, d) for t, n, d in links if n != d]
     assert not wrong, f"index numbers that are not the page their link leads to: {wrong[:10]}"
 
 
