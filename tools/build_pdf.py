@@ -204,7 +204,12 @@ document.querySelectorAll('a.headerlink, #jb-print-docs-body').forEach(a => a.re
 const docs = new Map([['intro', root]]);
 document.querySelectorAll('span[id^="document-"]').forEach(span => {
   const sec = span.nextElementSibling;
-  if (sec && sec.tagName === 'SECTION') docs.set(span.id.slice('document-'.length), sec);
+  if (sec && sec.tagName === 'SECTION') {
+    docs.set(span.id.slice('document-'.length), sec);
+    // Left between two sections, the empty marker (a link target) makes a line of its
+    // own before the chapter's page break, and a blank page when it falls on a new page.
+    sec.prepend(span);
+  }
 });
 const docOf = el => {
   for (const [name, sec] of docs) if (name !== 'intro' && sec.contains(el)) return name;

@@ -315,3 +315,10 @@ def test_pdf_code_fits_the_page(text_pages):
                 over.append((i, w))
     assert i == n
     assert not over, f"{len(over)} words outside the margins (page, word): {over[:10]}"
+
+
+def test_pdf_no_blank_pages(text_pages, tmp_path):
+    """No page holds only its page number (a stray break before a chapter prints one)."""
+    bare = [i + 1 for i, p in enumerate(text_pages) if len(p.split()) <= 1]
+    blank = [p for p in bare if _ink(p, tmp_path) < 0.01]
+    assert not blank, f"blank pages: {blank}"
