@@ -1,7 +1,7 @@
 """One notation: the symbols of book/glossary.md's notation table mean one thing each.
 
-The checks read the sources (chapters 0-7, the glossary, the exercise solution
-sources); they need no build. Chapter 8 and 9 follow the same table.
+The checks read the sources (every chapter, the glossary, the exercise solution
+sources); they need no build.
 """
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SOURCES = sorted(REPO.glob("book/0[0-7]_*.md")) + [REPO / "book" / "glossary.md", REPO / "book" / "intro.md"] \
-    + sorted(REPO.glob("exercises/*.solution.md"))
+SOURCES = sorted(REPO.glob("book/0[0-9]_*.md")) + [REPO / "book" / "glossary.md", REPO / "book" / "intro.md"] \
+    + sorted(REPO.glob("solutions/*.solution.md"))
 
 
 def _math_hits(pattern: str) -> list[str]:
@@ -22,7 +22,8 @@ def _math_hits(pattern: str) -> list[str]:
 
 
 def test_sources_exist():
-    assert len(SOURCES) >= 15
+    assert len(list(REPO.glob("solutions/*.solution.md"))) == 7
+    assert len(SOURCES) >= 19
 
 
 def test_theta_star_is_only_the_true_weights():
@@ -54,7 +55,7 @@ def test_no_eq_39_40_placement():
 
 
 @pytest.mark.parametrize("symbol", [r"\theta^\star", r"\hat\theta", r"\lambda", r"\omega", r"\alpha_i",
-                                    r"\kappa", r"\nu_i", r"\beta_d"])
+                                    r"\kappa", r"\nu_i", r"\beta_d", r"\rho", r"\tau"])
 def test_glossary_notation_table(symbol):
     text = (REPO / "book" / "glossary.md").read_text(encoding="utf-8")
     table = text.split("## Notation", 1)[1].split("## Terms", 1)[0]
