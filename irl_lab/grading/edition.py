@@ -614,9 +614,10 @@ _DIR_LOCK = threading.Lock()
 
 
 def _editions_dir() -> Path:
-    """Where editions are kept: a directory the sandbox users can read and only the
-    grader's uid can write (refused if it is anything else). Editions are named by a
-    digest of the library's source, the builder and the registry entry, so a kept
+    """Where editions are kept: a directory only the grader's uid can use (refused if it is
+    anything else). A sandbox reaches its own edition through a descriptor the grader's side
+    opens for it, never by path, so no sandbox can read another's (issue 20). Editions are
+    named by a digest of the library's source, the builder and the registry entry, so a kept
     one is reused only while it is exactly what would be built."""
     import stat
 
@@ -624,17 +625,16 @@ def _editions_dir() -> Path:
         if _DIR:
             return _DIR[0]
         if os.geteuid() == 0 and os.access("/run", os.W_OK):
-            d = Path("/run") / "irl_lab_editions"
+            d = Path("/run") / "irl_lab_editions_sealed"
         else:
-            d = Path(tempfile.gettempdir()) / f"irl_lab_editions_{os.geteuid()}"
+            d = Path(tempfile.gettempdir()) / f"irl_lab_editions_sealed_{os.geteuid()}"
         try:
-            d.mkdir(mode=0o755)
+            d.mkdir(mode=0o700)
         except FileExistsError:
             pass
         st = os.lstat(d)
-        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o022:
-            raise RuntimeError(f"{d} exists but is not a directory that only uid {os.geteuid()} can write")
-        os.chmod(d, 0o755)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o077:
+            raise RuntimeError(f"{d} exists but is not a directory that only uid {os.geteuid()} can use")
         _DIR.append(d)
         return d
 

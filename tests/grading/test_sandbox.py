@@ -52,6 +52,8 @@ def f():
             fn()
         except PermissionError:
             return 1
+        except FileNotFoundError:  # another user's process is not even visible (hidepid)
+            return 1
         return 0
     return [os.getuid(), os.geteuid(), os.getgid(), len(os.getgroups()),
             denied(lambda: open({str(secret)!r}).read()),

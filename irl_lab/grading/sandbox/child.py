@@ -10,9 +10,8 @@ import threading
 import types
 from typing import Optional
 
-from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, ANCHOR_FD_BASE, apply_seccomp, prepare_landlock,
-                        restrict_landlock,
-                        enter_namespaces)
+from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, ANCHOR_FD_BASE, EDITION_FD, apply_seccomp,
+                        enter_namespaces, prepare_landlock, restrict_landlock)
 from .traps import _short_module
 from .wire import (_FRAME, _MAGIC, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays,
                    bind_classes, decode_value)
@@ -49,13 +48,24 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     uid, gid = cfg["uid"], cfg["gid"]
     layers = []
     if uid is not None:
-        layers += enter_namespaces(workdir, uid, gid)
+        layers += enter_namespaces(workdir, uid, gid, edition=cfg["edition"], hide=cfg.get("hide", ()),
+                                   runtime=cfg.get("runtime", ()))
     marks.append(("namespaces", _time.perf_counter()))
     os.environ.clear()
     os.environ.update(cfg["env"])
     os.environ.update({"HOME": workdir, "TMPDIR": workdir, "MPLCONFIGDIR": workdir})
     tempfile.tempdir = None
-    sys.path.insert(0, cfg["edition"])
+    # The edition through a descriptor opened as root: the directory of editions need not be
+    # searchable by sandbox users, so no other edition is reachable by path (also without
+    # namespaces or Landlock), and ``..`` from this anchor leads nowhere.
+    try:
+        efd = os.open(cfg["edition"], os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError:
+        os._exit(_EXIT_SETUP)
+    os.dup2(efd, EDITION_FD, inheritable=True)
+    os.close(efd)
+    edition_path = f"/proc/self/fd/{EDITION_FD}"
+    sys.path.insert(0, edition_path)
     marks.append(("anchors", _time.perf_counter()))
     ruleset = prepare_landlock(cfg["read"], cfg["execute"], [workdir] + list(cfg.get("write", [])))
     for name, soft, hard in cfg["rlimits"]:
@@ -92,7 +102,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     except BaseException:
         os._exit(_EXIT_SETUP)
     marks.append(("edition", _time.perf_counter()))
-    if not str(getattr(irl_lab, "__file__", "")).startswith(cfg["edition"] + "/"):
+    if not str(getattr(irl_lab, "__file__", "")).startswith(edition_path + "/"):
         os._exit(_EXIT_SETUP)
     bind_classes(**{c: getattr(irl_lab, c) for c in ("MDP", "Trajectories", "Demonstration") if hasattr(irl_lab, c)})
     if apply_seccomp():
@@ -100,6 +110,15 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     elif cfg.get("require_seccomp"):
         os._exit(_EXIT_SETUP)
     marks.append(("seccomp", _time.perf_counter()))
+    # Before the program is read, so before any student code: what the grader cannot see in
+    # /proc (Landlock, which mounts held). Everything else it measures itself, from outside.
+    try:
+        data = memoryview(_frame({"kind": "confined", "landlock": abi,
+                                  "mounts": [x for x in layers if x in ("scratch", "edition", "nocheckout")]}))
+        while data:
+            data = data[os.write(_RESULT_FD, data):]
+    except OSError:
+        os._exit(_EXIT_SETUP)
     cfg["marks"] = [(n, round(1000 * (t - marks[0][1]), 1)) for n, t in marks[1:]]
     try:
         _child_main(dict(cfg, result_fd=_RESULT_FD), irl_lab, layers)

@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _clean_env, _is_root, _slot_lock_dir, _tree_rss, _uid_pids,
-                        _uid_rss, _user_name, confinement_roots, ensure_user, scrub_user_files)
+                        _uid_rss, _user_name, confinement_roots, ensure_user, measure_layers, remove_sysv,
+                        remove_tree, remove_user_sysv, scrub_user_files, session_pids, sysv_objects)
 from .wire import (_FRAME, _MAGIC, _MAX_HEADER, _NUMERIC_KINDS, GiB, MiB, Cell, _decode_output, _frame,
                    _pack_arrays, _unpack_arrays, encode_value)
 
@@ -47,6 +48,14 @@ class Limits:
     submission_seconds: float = 300.0
     require_landlock: bool = False
     require_seccomp: bool = False
+    # Landlock is what keeps the checkout, the submission file and other sandboxes' editions
+    # out of reach whatever their modes: without it, grading is refused unless the instructor
+    # accepts weaker isolation explicitly (``--weak-isolation``); results then say so.
+    weak_isolation: bool = False
+    # A grader without root (one uid for everything) relies on seccomp to keep every process
+    # of a sandbox in its session, so that the sweep by session reaches all of them; without
+    # seccomp too, grading is refused unless ``unsafe``.
+    unsafe: bool = False
 
 
 @dataclass
@@ -369,6 +378,7 @@ class Session:
         self._pending_traps: list = []
         self._startup_timed_out = False
         self.running_cell: Optional[int] = None  # the top-level cell the child last said it started
+        self._sysv_before: Optional[set] = None
 
     # -- lifecycle ---------------------------------------------------------
     def __enter__(self) -> "Session":
@@ -423,6 +433,7 @@ class Session:
             "read": roots["read"],
             "execute": roots["execute"],
             "write": roots["write"],
+            "hide": roots.get("hide", []),
             "require_landlock": self.limits.require_landlock,
             "require_seccomp": self.limits.require_seccomp,
             "rlimits": self._rlimits(),
@@ -430,6 +441,8 @@ class Session:
             "grading_for": self.grading_for,
         }
         self._res_r, self._out_r, self._cmd_w = res_r, out_r, cmd_w
+        if uid is None:  # one uid for grader and sandboxes: what is new after this one is its own
+            self._sysv_before = {(o["kind"], o["id"]) for o in sysv_objects()}
         try:
             self.pid = zygote().spawn(cfg, cmd_r, out_w, res_w)
         finally:
@@ -439,6 +452,15 @@ class Session:
         os.set_blocking(out_r, False)
         deadline = time.monotonic() + self.limits.startup_timeout
         try:
+            # The child says "confined" before it reads the program, so before any student code:
+            # the layers are measured now, from outside, and never taken from a later frame.
+            header, _ = self._recv(deadline, phase="startup")
+            if header.get("kind") != "confined":
+                raise _Dead("the sandbox could not be set up (a grader problem, not yours)")
+            self.layers = measure_layers(self.pid, uid, self.workdir, header)
+            refusal = self._refusal()
+            if refusal:
+                raise _Dead(refusal)
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
                         "upstream": self.upstream, "functions": self.functions})
             header, _ = self._recv(deadline, phase="startup")
@@ -458,10 +480,22 @@ class Session:
         notes = [_clean_note(n) for n in header.get("notes", [])][:50]
         defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
         replaced = [str(n)[:100] for n in list(header.get("replaced", []))[:20] if str(n) in self.upstream]
-        self.layers = [str(x)[:20] for x in list(header.get("layers", []))[:10]]
         self.marks = header.get("marks", [])
         return StartReport(ok=True, notes=notes, defined=defined, traps=self._take_traps(), replaced=replaced,
                            layers=list(self.layers))
+
+    def _refusal(self) -> Optional[str]:
+        """Why this sandbox must not run student code, given the layers measured (None: it may)."""
+        L = self.limits
+        if not any(x.startswith("landlock") for x in self.layers) and not L.weak_isolation:
+            return ("grading refused: this kernel or container does not provide Landlock, so the checkout, "
+                    "the submission file and other sandboxes' files are kept out only by file modes; the "
+                    "instructor may accept that with --weak-isolation (a grader problem, not yours)")
+        if "seccomp" not in self.layers and (L.require_seccomp or (self.slot.uid is None and not L.unsafe)):
+            return ("grading refused: seccomp is unavailable and the grader has no root, so nothing keeps a "
+                    "sandbox's processes in its session for the sweep that ends them; --unsafe accepts that "
+                    "(a grader problem, not yours)")
+        return None
 
     def call(self, function: str, args: tuple, kwargs: dict, output: Any = "array") -> CallResult:
         """Run ``function(*args, **kwargs)`` in the child and bring back its output as data.
@@ -529,10 +563,18 @@ class Session:
                     pass
         self._res_r = self._out_r = self._cmd_w = -1
         if self.workdir:
-            shutil.rmtree(self.workdir, ignore_errors=True)
+            try:
+                remove_tree(self.workdir)  # however deep (the tmpfs is gone with the namespace; this is not)
+            except OSError:
+                shutil.rmtree(self.workdir, ignore_errors=True)
             self.workdir = None
         if self.slot is not None and self.slot.uid is not None:
-            scrub_user_files(self.slot.uid)  # only reachable without Landlock; cheap either way
+            # Only reachable without the private namespaces, Landlock or seccomp; cheap either way.
+            scrub_user_files(self.slot.uid)
+            remove_user_sysv(self.slot.uid)
+        elif self._sysv_before is not None:
+            remove_sysv([o for o in sysv_objects() if (o["kind"], o["id"]) not in self._sysv_before
+                         and o["cuid"] == os.geteuid() and not _alive_pid(o["cpid"])])
         if self.slot is not None:
             self.slot.release()
             self.slot = None
@@ -558,10 +600,22 @@ class Session:
     def _kill(self) -> None:
         if self.pid is None:
             return
-        try:
-            os.killpg(self.pid, signal.SIGKILL)  # the sandbox is a session leader
-        except (ProcessLookupError, PermissionError):
-            pass
+        # The sandbox leads its own session, and seccomp refuses setsid/setpgid: every process it
+        # started is in that session, so the sweep reaches all of them, with or without root.
+        for _ in range(100):
+            try:
+                os.killpg(self.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            left = [p for p in session_pids(self.pid) if p != os.getpid()]
+            if not left:
+                break
+            for p in left:
+                try:
+                    os.kill(p, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+            time.sleep(0.005)
         if self.slot is not None and self.slot.uid is not None:
             zygote().kill_user(self.slot.uid, self.slot.gid)
 
@@ -691,6 +745,12 @@ class Session:
                     self._buf += chunk
                     if len(self._buf) > self.limits.message_bytes + _MAX_HEADER + _FRAME.size:
                         raise _Dead("your function's output is too large")
+
+
+def _alive_pid(pid: int) -> bool:
+    from .isolation import _alive
+
+    return pid > 0 and _alive(pid)
 
 
 def _bytes(n: int) -> str:

@@ -101,6 +101,76 @@ def _uid_pids(uid: int) -> list[int]:
     return out
 
 
+def session_pids(sid: int) -> list:
+    """(grader side) Live processes whose session id is ``sid`` (a sandbox and all it started)."""
+    out = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                if int(fields[3]) == sid and fields[0] not in ("Z", "X"):  # state, ppid, pgrp, session
+                    out.append(int(name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def measure_layers(pid: int, uid: Optional[int], workdir: str, confined: dict) -> list:
+    """(grader side) The isolation layers of sandbox ``pid``, measured from outside.
+
+    Called when the child said "confined", which it does before it reads the program:
+    no student code has run. The uid, seccomp mode, namespaces (inodes against the
+    grader's own) and mounts are read from ``/proc/<pid>``; Landlock, which has no
+    ``/proc`` view, and the private editions / hidden checkout files are what the child
+    reported in ``confined`` (sent before any student code). A layer that cannot be
+    measured is not claimed.
+    """
+    layers: list = []
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            status = dict(line.rstrip("\n").split(":\t", 1) for line in f if ":\t" in line)
+    except OSError:
+        return layers
+    uids = status.get("Uid", "").split()
+    if uid is not None and uids and all(int(u) == uid for u in uids) and uid != 0:
+        layers.append("uid")
+    for ns, name in (("net", "netns"), ("ipc", "ipcns")):
+        try:
+            if os.stat(f"/proc/{pid}/ns/{ns}").st_ino != os.stat(f"/proc/self/ns/{ns}").st_ino:
+                layers.append(name)
+        except OSError:
+            pass
+    try:
+        private_mnt = os.stat(f"/proc/{pid}/ns/mnt").st_ino != os.stat("/proc/self/ns/mnt").st_ino
+    except OSError:
+        private_mnt = False
+    if private_mnt:
+        mounts = {}
+        try:
+            with open(f"/proc/{pid}/mountinfo") as f:
+                for line in f:
+                    left, _, right = line.partition(" - ")
+                    point = left.split()[4]
+                    fstype, _, opts = (right.split() + ["", "", ""])[:3]
+                    mounts[point] = (fstype, opts)  # the last mount on a point is the visible one
+        except OSError:
+            pass
+        if mounts.get(workdir, ("",))[0] == "tmpfs":
+            layers.append("tmpfs")
+        if mounts.get("/proc", ("",))[0] == "proc" and "hidepid" in mounts["/proc"][1]:
+            layers.append("hidepid")
+        for name in ("scratch", "edition", "nocheckout"):
+            if name in confined.get("mounts", []):
+                layers.append(name)
+    abi = confined.get("landlock", 0)
+    if isinstance(abi, int) and 0 < abi < 100:
+        layers.append(f"landlock{abi}")
+    if status.get("Seccomp", "").strip() == "2" and status.get("NoNewPrivs", "").strip() == "1":
+        layers.append("seccomp")
+    return layers
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -161,6 +231,8 @@ def _clean_env(workdir: str = "/") -> dict:
 
 #: Where the zygote keeps its import-root anchors (inherited by every sandbox).
 ANCHOR_FD_BASE = 100
+#: The sandbox's anchor on its own edition (opened as root before the privilege drop).
+EDITION_FD = ANCHOR_FD_BASE - 1
 
 
 def anchor_import_roots(entries: Sequence[str]) -> int:  # pragma: no cover - runs in the zygote
@@ -223,9 +295,13 @@ def anchor_import_roots(entries: Sequence[str]) -> int:  # pragma: no cover - ru
 # ---------------------------------------------------------------------------
 _CLONE_NEWNS = 0x00020000
 _CLONE_NEWNET = 0x40000000
-_MS_NOSUID, _MS_NODEV, _MS_REC, _MS_PRIVATE = 2, 4, 0x4000, 1 << 18
+_CLONE_NEWIPC = 0x08000000
+_MS_RDONLY, _MS_NOSUID, _MS_NODEV, _MS_NOEXEC = 1, 2, 4, 8
+_MS_BIND, _MS_REC, _MS_PRIVATE = 0x1000, 0x4000, 1 << 18
 #: Size of the private working directory (a tmpfs in the sandbox's own mount namespace).
 WORKDIR_BYTES = 64 * 1024 * 1024
+#: Shared scratch directories a user could write; each gets an empty private tmpfs in the sandbox.
+SCRATCH_DIRS = ("/dev/shm", "/var/tmp", "/run/lock", "/tmp")
 
 
 def _libc():
@@ -234,12 +310,24 @@ def _libc():
     return ctypes.CDLL(None, use_errno=True)
 
 
-def enter_namespaces(workdir: str, uid: Optional[int], gid: Optional[int]) -> list:  # pragma: no cover - child
+def enter_namespaces(workdir: str, uid: Optional[int], gid: Optional[int], *, edition: str = "",
+                     hide: Sequence[str] = (), runtime: Sequence[str] = ()) -> list:  # pragma: no cover - child
     """As root, before the privilege drop: a network namespace (no interface but a down
-    loopback) and a mount namespace whose working directory is a size-limited tmpfs.
+    loopback), an IPC namespace (no SysV object or POSIX queue of anyone else's, and none
+    of ours outlives the sandbox), and a mount namespace where
 
-    Returns the layers obtained ("netns", "tmpfs"); where the kernel or the container
-    refuses (no CAP_SYS_ADMIN), the others still hold.
+    * the shared scratch directories (:data:`SCRATCH_DIRS`) are empty private tmpfs (nothing
+      written there survives the sandbox or is seen by another), ``/dev/mqueue`` is this IPC
+      namespace's own;
+    * the working directory is a size-limited tmpfs;
+    * ``/proc`` is a fresh instance with ``hidepid=invisible``: no other user's process,
+      command line (the submission's path) or environment is visible;
+    * the directory holding the editions shows only ``edition``;
+    * each file of ``hide`` (the editable install's finder and ``.pth``, which name the
+      checkout) reads as empty.
+
+    Returns the layers obtained; where the kernel or the container refuses (no
+    CAP_SYS_ADMIN), the others still hold and the grader substitutes what it can.
     """
     import ctypes
 
@@ -247,15 +335,59 @@ def enter_namespaces(workdir: str, uid: Optional[int], gid: Optional[int]) -> li
     got = []
     if libc.unshare(_CLONE_NEWNET) == 0:
         got.append("netns")
-    if libc.unshare(_CLONE_NEWNS) == 0:
-        if libc.mount(None, b"/", None, _MS_REC | _MS_PRIVATE, None) == 0:
-            opts = f"size={WORKDIR_BYTES},mode=0700"
-            if uid is not None:
-                opts += f",uid={uid},gid={gid}"
-            if libc.mount(b"tmpfs", workdir.encode(), b"tmpfs", _MS_NOSUID | _MS_NODEV,
-                          ctypes.c_char_p(opts.encode())) == 0:
-                got.append("tmpfs")
+    if libc.unshare(_CLONE_NEWIPC) == 0:
+        got.append("ipcns")
+    if libc.unshare(_CLONE_NEWNS) != 0:
+        return got
+    if libc.mount(None, b"/", None, _MS_REC | _MS_PRIVATE, None) != 0:
+        return got
+
+    def mount(src, target, fstype, flags, opts=None) -> bool:
+        return libc.mount(src, target.encode(), fstype, flags,
+                          ctypes.c_char_p(opts.encode()) if opts else None) == 0
+
+    # Anchors taken before anything is mounted over them.
+    keep = os.open(edition, os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC) if edition else -1
+    # A scratch directory holding an import root stays (the grader's clean-up by uid covers it).
+    below = [os.path.realpath(p) for p in runtime]
+    scratch = all(mount(b"tmpfs", d, b"tmpfs", _MS_NOSUID | _MS_NODEV, "size=1m,mode=0755")
+                  for d in SCRATCH_DIRS if os.path.isdir(d) and not os.path.islink(d)
+                  and not any(r == d or r.startswith(d + "/") for r in below))
+    if os.path.isdir("/dev/mqueue"):
+        scratch = mount(b"mqueue", "/dev/mqueue", b"mqueue", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC) and scratch
+    if scratch:
+        got.append("scratch")
+    if keep >= 0:
+        base = os.path.dirname(edition)
+        mine = f"/proc/self/fd/{keep}"
+        os.makedirs(base, exist_ok=True)  # below a scratch tmpfs (a grader without /run)
+        if (mount(b"tmpfs", base, b"tmpfs", _MS_NOSUID | _MS_NODEV, "size=64k,mode=0755")
+                and _mkdir(edition) and mount(mine.encode(), edition, None, _MS_BIND | _MS_REC)):
+            got.append("edition")
+        os.close(keep)
+    hidden = 0
+    for f in hide:
+        hidden += mount(b"/dev/null", f, None, _MS_BIND)
+    if hidden == len(hide):
+        got.append("nocheckout")
+    if any(mount(b"proc", "/proc", b"proc", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC, o)
+           for o in ("hidepid=invisible", "hidepid=2")):
+        got.append("hidepid")
+    os.makedirs(workdir, exist_ok=True)  # the scratch tmpfs may have covered it
+    opts = f"size={WORKDIR_BYTES},mode=0700"
+    if uid is not None:
+        opts += f",uid={uid},gid={gid}"
+    if mount(b"tmpfs", workdir, b"tmpfs", _MS_NOSUID | _MS_NODEV, opts):
+        got.append("tmpfs")
     return got
+
+
+def _mkdir(path: str) -> bool:  # pragma: no cover - child
+    try:
+        os.mkdir(path, 0o755)
+        return True
+    except OSError:
+        return False
 
 
 # Landlock (Linux >= 5.13): the filesystem the sandbox may touch, by hierarchy.
@@ -354,12 +486,40 @@ DENIED_SYSCALLS = (
     "io_uring_setup", "io_uring_enter", "io_uring_register", "mount", "umount2", "pivot_root",
     "chroot", "unshare", "setns", "keyctl", "add_key", "request_key", "open_by_handle_at",
     "name_to_handle_at", "kexec_load", "init_module", "finit_module", "delete_module", "swapon",
-    "swapoff", "reboot", "acct", "quotactl", "personality", "syslog",
+    "swapoff", "reboot", "acct", "quotactl", "personality", "syslog", "pidfd_getfd",
 )
+
+#: Channels between sandboxes (and from one grading to the next), refused with EPERM:
+#: SysV IPC and POSIX message queues (objects outlive their creator and are shared by key),
+#: whole-file locks, and file-event watches (another sandbox's open() of a shared file is a bit).
+CHANNEL_SYSCALLS = (
+    "shmget", "shmat", "shmctl", "shmdt", "msgget", "msgsnd", "msgrcv", "msgctl",
+    "semget", "semop", "semtimedop", "semctl", "mq_open", "mq_unlink", "mq_timedsend",
+    "mq_timedreceive", "mq_notify", "mq_getsetattr", "flock", "inotify_init", "inotify_init1",
+    "fanotify_init",
+)
+
+#: fcntl commands refused with EPERM (every other command keeps working): byte-range locks,
+#: classic and open-file-description, read locks included (a read-only descriptor suffices
+#: to set one, and any process can test for another's), leases and directory notification.
+FCNTL_LOCK_COMMANDS = {
+    "F_GETLK": 5, "F_SETLK": 6, "F_SETLKW": 7, "F_OFD_GETLK": 36, "F_OFD_SETLK": 37, "F_OFD_SETLKW": 38,
+    "F_SETLEASE": 1024, "F_GETLEASE": 1025, "F_NOTIFY": 1026,
+}
+
+#: Refused with EPERM so that every process a sandbox starts stays in its session and process
+#: group (the grader's sweep by session then reaches all of them, also without root); clone()
+#: with a namespace flag (an unprivileged user namespace would undo nothing, but is surface).
+SESSION_SYSCALLS = ("setsid", "setpgid")
+_CLONE_NS_FLAGS = (0x00020000, 0x02000000, 0x04000000, 0x08000000, 0x10000000, 0x20000000, 0x40000000,
+                   0x00000080)  # NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET, NEWTIME
 
 
 def apply_seccomp() -> bool:  # pragma: no cover - child
-    """No socket() at all (loopback included), and none of :data:`DENIED_SYSCALLS`."""
+    """No socket() at all (loopback included), none of :data:`DENIED_SYSCALLS`,
+    :data:`CHANNEL_SYSCALLS`, :data:`SESSION_SYSCALLS`, no fcntl lock command, no clone()
+    into a new namespace, and clone3 (whose flags a filter cannot read) answers ENOSYS so
+    that the C library falls back to clone()."""
     import errno
 
     try:
@@ -369,11 +529,17 @@ def apply_seccomp() -> bool:  # pragma: no cover - child
     try:
         f = seccomp.SyscallFilter(defaction=seccomp.ALLOW)
         f.add_rule(seccomp.ERRNO(errno.EACCES), "socket")
-        for name in DENIED_SYSCALLS:
+        for name in DENIED_SYSCALLS + CHANNEL_SYSCALLS + SESSION_SYSCALLS:
             try:
                 f.add_rule(seccomp.ERRNO(errno.EPERM), name)
             except Exception:  # unknown to this libseccomp or kernel
                 pass
+        # These must hold, or the filter is not what the reports say: no partial filter.
+        for cmd in FCNTL_LOCK_COMMANDS.values():
+            f.add_rule(seccomp.ERRNO(errno.EPERM), "fcntl", seccomp.Arg(1, seccomp.EQ, cmd))
+        for flag in _CLONE_NS_FLAGS:
+            f.add_rule(seccomp.ERRNO(errno.EPERM), "clone", seccomp.Arg(0, seccomp.MASKED_EQ, flag, flag))
+        f.add_rule(seccomp.ERRNO(errno.ENOSYS), "clone3")
         f.load()
     except Exception:
         return False
@@ -416,14 +582,95 @@ def confinement_roots(edition: str) -> dict:
     devices = [d for d in ("/dev/zero", "/dev/urandom", "/dev/random") if os.path.exists(d)]
     sinks = [d for d in ("/dev/null", "/dev/full") if os.path.exists(d)]
     return {"runtime": runtime, "read": runtime + [edition] + etc + devices, "write": sinks,
-            "execute": [p for p in ("/usr", "/bin", "/lib", "/lib64") if os.path.exists(p)]}
+            "execute": [p for p in ("/usr", "/bin", "/lib", "/lib64") if os.path.exists(p)],
+            "hide": checkout_pointers(runtime, os.path.dirname(reference))}
 
 
-def scrub_user_files(uid: int, dirs: Sequence[str] = ("/tmp", "/var/tmp", "/dev/shm")) -> int:
+def checkout_pointers(runtime: Sequence[str], checkout: str) -> list:
+    """(grader side) Files below the import roots that name ``checkout``: an editable
+    install's finder and ``.pth``, ``direct_url.json``, ``.egg-link``. The sandbox sees them
+    empty (a bind mount of /dev/null in its mount namespace), so the path of the checkout,
+    and with it the full reference, cannot be learnt from the installed library."""
+    out = []
+    needle = checkout.encode()
+    for root in runtime:
+        if "site-packages" not in root and "dist-packages" not in root:
+            continue
+        try:
+            entries = list(os.scandir(root))
+        except OSError:
+            continue
+        for e in entries:
+            cands = []
+            if e.name.endswith((".pth", ".egg-link")) or e.name.startswith("__editable__"):
+                cands.append(e.path)
+            elif e.name.endswith(".dist-info") and e.is_dir():
+                cands.append(os.path.join(e.path, "direct_url.json"))
+            for c in cands:
+                try:
+                    with open(c, "rb") as f:
+                        data = f.read(1 << 20)
+                except OSError:
+                    continue
+                if needle in data or os.path.basename(c).startswith("__editable__"):
+                    out.append(c)
+    return sorted(set(out))
+
+
+#: Where a sandbox user could leave files outside its working directory (only without
+#: the private mount namespace and Landlock): every world-writable place of a usual system.
+SHARED_WRITABLE = ("/tmp", "/var/tmp", "/dev/shm", "/dev/mqueue", "/run/lock", "/run/shm", "/var/lock")
+
+
+def remove_tree(path: str) -> None:
+    """(grader side) Remove ``path`` and everything below it, however deep.
+
+    ``shutil.rmtree`` recurses (one frame and one descriptor per level) and names
+    entries by full path: a 3000-deep tree defeats it. Here each subdirectory is first
+    moved up to ``path`` itself (a rename within one filesystem), so the walk never holds
+    more than two descriptors and never builds a long path. Symlinks are unlinked, never
+    followed.
+    """
+    import secrets
+    import stat as _stat
+
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not _stat.S_ISDIR(st.st_mode):
+        os.unlink(path)
+        return
+    top = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        os.fchmod(top, 0o700)
+        queue = ["."]
+        while queue:
+            name = queue.pop()
+            fd = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=top)
+            try:
+                os.fchmod(fd, 0o700)  # a directory made unwritable by its owner
+                with os.scandir(fd) as it:
+                    entries = [(e.name, e.is_dir(follow_symlinks=False)) for e in it]
+                for entry, is_dir in entries:
+                    if is_dir:
+                        flat = f".rm-{secrets.token_hex(8)}"
+                        os.rename(entry, flat, src_dir_fd=fd, dst_dir_fd=top)
+                        queue.append(flat)
+                    else:
+                        os.unlink(entry, dir_fd=fd)
+            finally:
+                os.close(fd)
+            if name != ".":
+                os.rmdir(name, dir_fd=top)  # its subdirectories were moved up, its files unlinked
+    finally:
+        os.close(top)
+    os.rmdir(path)
+
+
+def scrub_user_files(uid: int, dirs: Sequence[str] = SHARED_WRITABLE) -> int:
     """(grader side) Remove what ``uid`` left in the shared temporary directories
     (only reachable where Landlock is unavailable). Returns how many entries went."""
-    import shutil
-
     n = 0
     for d in dirs:
         try:
@@ -434,11 +681,57 @@ def scrub_user_files(uid: int, dirs: Sequence[str] = ("/tmp", "/var/tmp", "/dev/
             try:
                 if e.stat(follow_symlinks=False).st_uid != uid:
                     continue
-                if e.is_dir(follow_symlinks=False):
-                    shutil.rmtree(e.path, ignore_errors=True)
-                else:
-                    os.unlink(e.path)
+                remove_tree(e.path)
                 n += 1
             except OSError:
                 pass
     return n
+
+
+_SYSV = (("shm", 0), ("msg", 0), ("sem", 0))
+
+
+def sysv_objects() -> list:
+    """(grader side) Every SysV IPC object of the grader's IPC namespace, as dicts
+    ``{"kind": "shm"|"msg"|"sem", "id", "uid", "cuid", "cpid"}`` (``cpid`` only for shm)."""
+    out = []
+    for kind, _ in _SYSV:
+        try:
+            with open(f"/proc/sysvipc/{kind}") as f:
+                head = f.readline().split()
+                for line in f:
+                    row = dict(zip(head, line.split()))
+                    idk = {"shm": "shmid", "msg": "msqid", "sem": "semid"}[kind]
+                    try:
+                        out.append({"kind": kind, "id": int(row[idk]), "uid": int(row["uid"]),
+                                    "cuid": int(row["cuid"]), "cpid": int(row.get("cpid", -1)),
+                                    "key": int(row["key"])})
+                    except (KeyError, ValueError):
+                        pass
+        except OSError:
+            pass
+    return out
+
+
+def remove_sysv(objects: Sequence[dict]) -> int:
+    """(grader side) ``IPC_RMID`` each of ``objects`` (from :func:`sysv_objects`).
+    Returns how many went."""
+    import ctypes
+
+    libc = _libc()
+    n = 0
+    for o in objects:
+        if o["kind"] == "shm":
+            r = libc.shmctl(ctypes.c_int(o["id"]), 0, None)
+        elif o["kind"] == "msg":
+            r = libc.msgctl(ctypes.c_int(o["id"]), 0, None)
+        else:
+            r = libc.semctl(ctypes.c_int(o["id"]), 0, 0)
+        n += r == 0
+    return n
+
+
+def remove_user_sysv(uid: int) -> int:
+    """(grader side) Remove every SysV object owned or created by ``uid`` (a slot user).
+    Needed where the IPC namespace or seccomp was refused: a segment outlives every process."""
+    return remove_sysv([o for o in sysv_objects() if uid in (o["uid"], o["cuid"])])
