@@ -60,6 +60,17 @@ def _bound_memory(limit: int = GRADER_MEMORY_BYTES) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (want, hard))
 
 
+def _isolation_refusal(weak_isolation: bool) -> str:
+    """Why grading must not start here ('' if it may): no Landlock without --weak-isolation."""
+    from .sandbox.isolation import landlock_abi
+
+    if landlock_abi() >= 1 or weak_isolation:
+        return ""
+    return ("grading refused: this kernel or container does not provide Landlock, so the checkout, the "
+            "submission file and other sandboxes' files would be kept from student code only by file modes. "
+            "Pass --weak-isolation to grade anyway; every result then says so.")
+
+
 def _cmd_grade(args) -> int:
     from . import runner
     from .framework import NoSecretError, resolve_secret
@@ -80,8 +91,12 @@ def _cmd_grade(args) -> int:
     if not paths:
         print("no notebooks found", file=sys.stderr)
         return 2
+    refusal = _isolation_refusal(args.weak_isolation)
+    if refusal:
+        print(refusal, file=sys.stderr)
+        return 2
     limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout),
-                    submission_seconds=args.budget)
+                    submission_seconds=args.budget, weak_isolation=args.weak_isolation, unsafe=args.unsafe)
     show = _progress_mode(args.quiet)
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
@@ -246,7 +261,7 @@ def _cmd_bundle(args) -> int:
 def _cmd_run_autograder(args) -> int:
     from .gradescope import run_autograder
 
-    return run_autograder(Path(args.root))
+    return run_autograder(Path(args.root), weak_isolation=args.weak_isolation)
 
 
 def main(argv=None) -> int:
@@ -268,6 +283,10 @@ def main(argv=None) -> int:
                    help="seconds for everything of one submission (default 300)")
     g.add_argument("--practice", action="store_true",
                    help="grade without a secret; results are marked as practice, not a grade")
+    g.add_argument("--weak-isolation", action="store_true",
+                   help="grade even where Landlock is unavailable (results say so on every line)")
+    g.add_argument("--unsafe", action="store_true",
+                   help="grade even where, without root and seccomp, a sandbox's processes cannot all be ended")
     g.set_defaults(func=_cmd_grade)
     s = sub.add_parser("gradescope", help="build a Gradescope autograder zip")
     s.add_argument("exercise")
@@ -292,6 +311,8 @@ def main(argv=None) -> int:
     d.set_defaults(func=_cmd_bundle)
     r = sub.add_parser("run-autograder", help=argparse.SUPPRESS)
     r.add_argument("--root", default="/autograder")
+    r.add_argument("--weak-isolation", action="store_true", default=None,
+                   help="grade even where Landlock is unavailable (else autograder.json's weak_isolation)")
     r.set_defaults(func=_cmd_run_autograder)
     args = ap.parse_args(argv)
     if getattr(args, "jobs", 1) < 1:

@@ -205,8 +205,11 @@ def pick_notebook(submission: Path, exercise: str) -> tuple:
     return chosen, f"your submission has {len(nbs)} notebooks; graded {chosen.name}"
 
 
-def run_autograder(root: Path) -> int:
-    """Grade ``root/submission`` into ``root/results/results.json`` (called by ``run_autograder``)."""
+def run_autograder(root: Path, weak_isolation: Optional[bool] = None) -> int:
+    """Grade ``root/submission`` into ``root/results/results.json`` (called by ``run_autograder``).
+
+    Where Landlock is unavailable, grading is refused (a failed result that says why) unless
+    ``weak_isolation`` is true, or is None and ``autograder.json`` sets ``"weak_isolation": true``."""
     from .__main__ import _bound_memory
     from .runner import _failed_result, dumps, format_table, grade_paths, results_json, write_atomic
 
@@ -220,10 +223,18 @@ def run_autograder(root: Path) -> int:
     results = root / "results"
     results.mkdir(parents=True, exist_ok=True)
     nb, note = pick_notebook(root / "submission", exercise)
+    from .__main__ import _isolation_refusal
+    from .sandbox import Limits
+
+    weak = bool(config.get("weak_isolation", False)) if weak_isolation is None else bool(weak_isolation)
+    refusal = _isolation_refusal(weak)
+    if refusal:
+        nb, note = None, refusal
     if nb is None:
         res = _failed_result("", C.exercise(exercise), note)
     else:
-        res = grade_paths([nb], exercise=exercise, secret=secret, names=[nb.name], jobs=2)[0]
+        res = grade_paths([nb], exercise=exercise, secret=secret, names=[nb.name], jobs=2,
+                          limits=Limits(weak_isolation=weak))[0]
         if note:
             res.notes.insert(0, note)
     from . import visibility

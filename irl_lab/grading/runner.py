@@ -27,6 +27,7 @@ from . import framework as F
 from .edition import edition_for
 from .intake import WrongExerciseError, wrong_exercise_message
 from .sandbox import Cell, Limits, Session, SlotPool
+from .sandbox.grader import WEAK_ISOLATION
 from .similarity import copied_from_reference
 
 __all__ = [
@@ -127,9 +128,14 @@ def load_cells(path: Path) -> tuple:
                             "a notebook may be: clear its outputs (Kernel → Restart & Clear Output), save, "
                             "and submit again")
     try:
+        import hashlib
+
+        raw = path.read_bytes()
+        # The whole file seeds the hidden cases: markdown cells, metadata and outputs included,
+        # so a table of answers kept anywhere in the notebook changes the cases it would answer.
+        whole = hashlib.sha256(raw).hexdigest()
         if path.suffix == ".ipynb":
-            with open(path, encoding="utf-8") as f:
-                nb = json.load(f)
+            nb = json.loads(raw.decode("utf-8"))
             if not isinstance(nb, dict) or not isinstance(nb.get("cells"), list):
                 raise NotebookError("it has no list of cells")
             raw_cells = nb["cells"]
@@ -146,7 +152,8 @@ def load_cells(path: Path) -> tuple:
         raise
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, Exception) as exc:
         raise NotebookError(f"{type(exc).__name__}: {exc}") from None
-    cells, total, n = [], 0, 0
+    cells, total, n = SubmissionCells(), 0, 0
+    cells.whole_digest = whole
     for c in raw_cells:
         if not isinstance(c, dict) or c.get("cell_type") != "code":
             continue
@@ -294,11 +301,19 @@ class _Submission:
         return self.deadline - time.monotonic()
 
 
+class SubmissionCells(list):
+    """The code cells of a submission, with ``whole_digest``: the sha256 of the whole file."""
+
+    whole_digest: str = ""
+
+
 def submission_digest(cells: Sequence[Cell]) -> str:
-    """sha256 of the code the grader runs (cell numbers and sources): it seeds the hidden cases."""
+    """sha256 of the whole submission (its file's digest, when the cells came from
+    :func:`load_cells`) and of the code the grader runs: it seeds the hidden cases."""
     import hashlib
 
     h = hashlib.sha256()
+    h.update(f"{getattr(cells, 'whole_digest', '')}\0".encode())
     for c in cells:
         h.update(f"{c.index}\0{len(c.source)}\0".encode())
         h.update(c.source.encode("utf-8", "surrogatepass"))
@@ -567,6 +582,11 @@ def _num(x: float):
 _MAX_NOTES = 12
 
 
+#: On every line of results graded without Landlock (``--weak-isolation``).
+_WEAK_NOTE = ("weak isolation: graded without Landlock (the instructor passed --weak-isolation); "
+              "see extra_data.isolation for the layers that held")
+
+
 def results_json(res: SubmissionResult) -> dict:
     """Gradescope's results.json for one submission: a function of the submission's code, the
     secret and the grader alone (no timing), so regrading gives the same bytes."""
@@ -582,8 +602,13 @@ def results_json(res: SubmissionResult) -> dict:
             "output_format": "text",
             "visibility": "visible",
         })
+    if WEAK_ISOLATION in res.isolation:
+        for t in tests:
+            t["output"] = f"[{_WEAK_NOTE}]\n" + t["output"]
     head = f"{res.exercise}: {res.score:g} / {res.max_score:g} points." if res.exercise else "Not graded."
     lines = [head]
+    if WEAK_ISOLATION in res.isolation:
+        lines.insert(0, _WEAK_NOTE.upper())
     if res.practice:
         lines.insert(0, "PRACTICE RUN: graded with the public practice secret, so these hidden cases are not "
                         "secret. This is not a grade.")
@@ -686,6 +711,8 @@ def format_table(res: SubmissionResult, width: int = 100) -> str:
         lines.append(f"  INCIDENT (for the instructor): {c}")
     if res.practice:
         lines.append("  PRACTICE RUN: the public practice secret was used; not a grade")
+    if WEAK_ISOLATION in res.isolation:
+        lines.append(f"  {_WEAK_NOTE.upper()}")
     return "\n".join(lines)
 
 

@@ -58,6 +58,10 @@ class Limits:
     unsafe: bool = False
 
 
+#: The marker in a sandbox's layers (and results.json's ``isolation``) of grading without Landlock.
+WEAK_ISOLATION = "weak-isolation"
+
+
 @dataclass
 class Slot:
     """A claim on one sandbox user for the lifetime of one sandbox process."""
@@ -461,6 +465,8 @@ class Session:
             refusal = self._refusal()
             if refusal:
                 raise _Dead(refusal)
+            if not any(x.startswith("landlock") for x in self.layers):
+                self.layers.append(WEAK_ISOLATION)  # accepted by the instructor; results say so
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
                         "upstream": self.upstream, "functions": self.functions})
             header, _ = self._recv(deadline, phase="startup")
