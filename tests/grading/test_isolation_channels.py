@@ -484,10 +484,10 @@ def test_every_hostile_submission_scores_the_same_in_a_container_and_leaves_noth
     table = dict(HOSTILE)
     table.update({n: {"occupancy_measure": phrase} | {f: "" for f in set(FUNCTION_OF.values()) - {"occupancy_measure"}}
                   for n, phrase in FORWARDERS.items()})
-    table["deep_tree"] = {f: "left a tree 3000 deep" for f in set(FUNCTION_OF.values())}
+    # deep_tree needs a longer start-up than LIMITS: its own test runs it in a container too.
     paths = [str(ADV / f"{n}.py") for n in table]
     out = tmp_path / "results.json"
-    rc, err = _in_container(HOSTILE_IN_CONTAINER.format(paths=paths, out=str(out), startup=60), timeout=1200)
+    rc, err = _in_container(HOSTILE_IN_CONTAINER.format(paths=paths, out=str(out), startup=LIMITS.startup_timeout), timeout=1200)
     assert rc == 0, err
     subs = json.loads(out.read_text())["submissions"]
     by_name = {Path(k).stem: v for k, v in subs.items()}
