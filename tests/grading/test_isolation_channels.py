@@ -40,11 +40,13 @@ def _run(src, *args, limits=LIMITS, edition=None, function="f"):
         return rep, res
 
 
-def _in_container(code: str, *, no_landlock: bool = False, namespaces: bool = False, timeout: float = 600) -> dict:
+def _in_container(code: str, *, no_landlock: bool = False, namespaces: bool = False, no_seccomp: bool = False,
+                  timeout: float = 600) -> dict:
     """Run ``code`` (which prints one JSON line last) in a fresh interpreter under the
     container simulation; return that JSON."""
     cmd = [sys.executable, str(SIM)] + (["--no-landlock"] if no_landlock else []) + \
-        (["--namespaces"] if namespaces else []) + ["--", sys.executable, "-c", textwrap.dedent(code)]
+        (["--namespaces"] if namespaces else []) + (["--no-seccomp"] if no_seccomp else []) + \
+        ["--", sys.executable, "-c", textwrap.dedent(code)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO,
                           env=dict(os.environ, IRL_LAB_GRADING_SECRET=SECRET.decode()))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -337,6 +339,26 @@ def test_every_process_of_a_sandbox_ends_with_it_also_without_root(monkeypatch):
         assert left_session == 0
         assert isolation._alive(pid)
     assert not isolation._alive(pid)
+
+
+def test_without_root_and_seccomp_grading_is_refused_unless_unsafe():
+    # Nothing would keep a sandbox's processes in its session for the sweep.
+    out = _in_container('''
+        import json
+        from irl_lab.grading import sandbox as sb
+        from irl_lab.grading.sandbox import Cell, Limits, Session
+        sb.grader._is_root = lambda: False
+        src = "def f():\\n    return 1\\n"
+        res = []
+        for unsafe in (False, True):
+            with Session([Cell(1, src)], functions=["f"], limits=Limits(call_timeout=5, unsafe=unsafe)) as s:
+                rep = s.start()
+                res.append([rep.ok, rep.failure, rep.layers])
+        print(json.dumps(res))
+    ''', no_seccomp=True)
+    (ok, failure, layers), (unsafe_ok, _, unsafe_layers) = out
+    assert not ok and "seccomp" in failure and "--unsafe" in failure
+    assert unsafe_ok and "seccomp" not in unsafe_layers
 
 
 # -- refusing weak isolation, saying so -------------------------------------------------------------------

@@ -482,7 +482,7 @@ class Session:
         except _Dead as exc:
             self._die(str(exc))
             return StartReport(ok=False, failure=self.dead, traps=self._take_traps(),
-                               timed_out=self._startup_timed_out)
+                               timed_out=self._startup_timed_out, layers=list(self.layers))
         notes = [_clean_note(n) for n in header.get("notes", [])][:50]
         defined = {str(k)[:100]: str(v)[:100] for k, v in dict(header.get("defined", {})).items()}
         replaced = [str(n)[:100] for n in list(header.get("replaced", []))[:20] if str(n) in self.upstream]

@@ -167,7 +167,17 @@ def measure_layers(pid: int, uid: Optional[int], workdir: str, confined: dict) -
     if isinstance(abi, int) and 0 < abi < 100:
         layers.append(f"landlock{abi}")
     if status.get("Seccomp", "").strip() == "2" and status.get("NoNewPrivs", "").strip() == "1":
-        layers.append("seccomp")
+        # A container's own filter is inherited by everything: the sandbox's must be one more.
+        try:
+            with open("/proc/self/status") as f:
+                mine = dict(line.rstrip("\n").split(":\t", 1) for line in f if ":\t" in line)
+        except OSError:
+            mine = {}
+        if "Seccomp_filters" in status and "Seccomp_filters" in mine:
+            if int(status["Seccomp_filters"]) > int(mine["Seccomp_filters"]):
+                layers.append("seccomp")
+        elif mine.get("Seccomp", "0").strip() != "2":
+            layers.append("seccomp")
     return layers
 
 
