@@ -607,13 +607,15 @@ class Session:
         if self.pid is None:
             return
         # The sandbox leads its own session, and seccomp refuses setsid/setpgid: every process it
-        # started is in that session, so the sweep reaches all of them, with or without root.
-        for _ in range(100):
+        # started is in that session, so the sweep reaches all of them, with or without root
+        # (as root, the sweep of the slot user below reaches them whatever their session).
+        root = self.slot is not None and self.slot.uid is not None
+        for _ in range(1 if root else 100):
             try:
                 os.killpg(self.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
-            left = [p for p in session_pids(self.pid) if p != os.getpid()]
+            left = [] if root else [p for p in session_pids(self.pid) if p != os.getpid()]
             if not left:
                 break
             for p in left:

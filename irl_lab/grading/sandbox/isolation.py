@@ -360,9 +360,10 @@ def enter_namespaces(workdir: str, uid: Optional[int], gid: Optional[int], *, ed
     keep = os.open(edition, os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC) if edition else -1
     # A scratch directory holding an import root stays (the grader's clean-up by uid covers it).
     below = [os.path.realpath(p) for p in runtime]
-    scratch = all(mount(b"tmpfs", d, b"tmpfs", _MS_NOSUID | _MS_NODEV, "size=1m,mode=0755")
-                  for d in SCRATCH_DIRS if os.path.isdir(d) and not os.path.islink(d)
-                  and not any(r == d or r.startswith(d + "/") for r in below))
+    dirs = [d for d in SCRATCH_DIRS if os.path.isdir(d) and not os.path.islink(d)]
+    covered = [d for d in dirs if not any(r == d or r.startswith(d + "/") for r in below)]
+    mounted = [mount(b"tmpfs", d, b"tmpfs", _MS_NOSUID | _MS_NODEV, "size=1m,mode=0755") for d in covered]
+    scratch = len(covered) == len(dirs) and all(mounted)
     if os.path.isdir("/dev/mqueue"):
         scratch = mount(b"mqueue", "/dev/mqueue", b"mqueue", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC) and scratch
     if scratch:
@@ -525,18 +526,25 @@ _CLONE_NS_FLAGS = (0x00020000, 0x02000000, 0x04000000, 0x08000000, 0x10000000, 0
                    0x00000080)  # NEWNS, NEWCGROUP, NEWUTS, NEWIPC, NEWUSER, NEWPID, NEWNET, NEWTIME
 
 
-def apply_seccomp() -> bool:  # pragma: no cover - child
-    """No socket() at all (loopback included), none of :data:`DENIED_SYSCALLS`,
+_PROGRAM: list = []
+
+
+def seccomp_program() -> Optional[bytes]:
+    """The sandbox's seccomp filter as a BPF program (built once per process, ~10 ms with the
+    argument filters; the zygote builds it before forking, so each sandbox only loads it).
+
+    No socket() at all (loopback included), none of :data:`DENIED_SYSCALLS`,
     :data:`CHANNEL_SYSCALLS`, :data:`SESSION_SYSCALLS`, no fcntl lock command, no clone()
     into a new namespace, and clone3 (whose flags a filter cannot read) answers ENOSYS so
-    that the C library falls back to clone()."""
+    that the C library falls back to clone(). None where libseccomp is unavailable.
+    """
+    if _PROGRAM:
+        return _PROGRAM[0]
     import errno
 
     try:
         import pyseccomp as seccomp
-    except Exception:
-        return False
-    try:
+
         f = seccomp.SyscallFilter(defaction=seccomp.ALLOW)
         f.add_rule(seccomp.ERRNO(errno.EACCES), "socket")
         for name in DENIED_SYSCALLS + CHANNEL_SYSCALLS + SESSION_SYSCALLS:
@@ -550,10 +558,47 @@ def apply_seccomp() -> bool:  # pragma: no cover - child
         for flag in _CLONE_NS_FLAGS:
             f.add_rule(seccomp.ERRNO(errno.EPERM), "clone", seccomp.Arg(0, seccomp.MASKED_EQ, flag, flag))
         f.add_rule(seccomp.ERRNO(errno.ENOSYS), "clone3")
-        f.load()
+        r, w = os.pipe()
+        try:
+            with open(w, "wb", closefd=False) as fw:
+                f.export_bpf(fw)
+            os.close(w)
+            w = -1
+            chunks = []
+            while True:
+                c = os.read(r, 1 << 16)
+                if not c:
+                    break
+                chunks.append(c)
+        finally:
+            os.close(r)
+            if w >= 0:
+                os.close(w)
+        prog = b"".join(chunks)
     except Exception:
+        return None
+    if not prog or len(prog) % 8:
+        return None
+    _PROGRAM.append(prog)
+    return prog
+
+
+def apply_seccomp() -> bool:  # pragma: no cover - child
+    """Load :func:`seccomp_program` on this process (and all it starts)."""
+    import ctypes
+
+    prog = seccomp_program()
+    if prog is None:
         return False
-    return True
+
+    class SockFprog(ctypes.Structure):
+        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
+
+    buf = ctypes.create_string_buffer(prog, len(prog))
+    fprog = SockFprog(len(prog) // 8, ctypes.cast(buf, ctypes.c_void_p))
+    libc = _libc()
+    libc.prctl(_PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0)
+    return libc.prctl(22, 2, ctypes.byref(fprog), 0, 0) == 0  # PR_SET_SECCOMP, SECCOMP_MODE_FILTER
 
 
 def runtime_roots() -> list:
@@ -682,7 +727,7 @@ def scrub_user_files(uid: int, dirs: Sequence[str] = SHARED_WRITABLE) -> int:
     """(grader side) Remove what ``uid`` left in the shared temporary directories
     (only reachable where Landlock is unavailable). Returns how many entries went."""
     n = 0
-    for d in dirs:
+    for d in dict.fromkeys(os.path.realpath(d) for d in dirs):  # /run/shm, /var/lock: often links
         try:
             entries = list(os.scandir(d))
         except OSError:

@@ -8,7 +8,7 @@ import signal
 import sys
 
 from .child import _sandbox_child
-from .isolation import _EXIT_SETUP, ANCHOR_FD_BASE, anchor_import_roots
+from .isolation import _EXIT_SETUP, ANCHOR_FD_BASE, anchor_import_roots, seccomp_program
 
 
 # Modules imported once by the zygote, so that a sandbox starts in ~10 ms
@@ -44,6 +44,7 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
             pass
     if any(m == "irl_lab" or m.startswith("irl_lab.") for m in sys.modules):
         os._exit(_EXIT_SETUP)  # the zygote must never hold the reference
+    seccomp_program()  # built once here, loaded by each sandbox
     try:
         import ctypes
 
