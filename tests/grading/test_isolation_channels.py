@@ -529,3 +529,39 @@ def test_every_hostile_submission_scores_the_same_in_a_container_and_leaves_noth
     assert _leftovers() == {"segments": [], "files": []}
     if IS_ROOT:
         assert idle_sandbox_pids() == []
+
+
+def test_gradescope_run_autograder_refuses_without_landlock_unless_the_setting_says_weak_isolation():
+    from irl_lab.grading.gradescope import build_autograder
+
+    from ._support import EXERCISE, SOLUTION, notebook_from
+
+    with WorldReadableDir() as root:
+        package = root / "autograder.zip"
+        build_autograder(EXERCISE, package, secret="issue-20-gradescope")
+        import zipfile
+
+        src = root / "source"
+        with zipfile.ZipFile(package) as z:
+            z.extractall(src)
+        (root / "submission").mkdir()
+        notebook_from(SOLUTION, root / "submission" / f"{EXERCISE}.ipynb")
+        code = f'''
+            import json
+            from pathlib import Path
+            from irl_lab.grading.gradescope import run_autograder
+            root = Path({str(root)!r})
+            out = []
+            for weak in (False, True):
+                cfg = json.loads((root / "source" / "autograder.json").read_text())
+                cfg["weak_isolation"] = weak
+                (root / "source" / "autograder.json").write_text(json.dumps(cfg))
+                run_autograder(root)
+                out.append(json.loads((root / "results" / "results.json").read_text()))
+            print(json.dumps(out))
+        '''
+        refused, weak = _in_container(code, no_landlock=True)
+    assert refused["score"] == 0 and "Landlock" in refused["output"] and "--weak-isolation" in refused["output"]
+    assert weak["score"] == weak["extra_data"]["max_score"] > 0
+    assert "weak-isolation" in weak["extra_data"]["isolation"]
+    assert all(t["output"].startswith("[weak isolation") for t in weak["tests"])
