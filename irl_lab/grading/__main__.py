@@ -25,7 +25,7 @@ list [--editions]
     function's edition too: the upstream stubs, the derived forbidden set and
     why each name is in it (which reference reaches it), what is shared.
 clean
-    Remove the editions (in /run/irl_lab_editions, or the temporary directory
+    Remove the editions (in /run/irl_lab_editions_sealed, or the temporary directory
     when not root) of every library version no running grader uses.
 bundle --wheel dist/irl_lab-*.whl [-o dist/irl-lab-course.zip]
     The course zip for students outside the repository: the wheel, every student
