@@ -547,6 +547,70 @@ def _write_module(graph: SourceGraph, mod: _Module, included: set, modules: set,
     return "\n\n".join(out) + "\n"
 
 
+def _optional_keys(g: SourceGraph, optional: Sequence[str], forb: list) -> tuple:
+    """The definitions of ``optional`` roots that stay clear of ``forb``, and what was dropped."""
+    keys: list = []
+    dropped: list = []
+    for r in optional:
+        try:
+            k = g.lookup(r)
+        except EditionError:
+            dropped.append(r)
+            continue
+        if k[0] == "module":
+            # A module root: each of its names that stays clear (a package keeps what it can).
+            mod = g.modules[k[1]]
+            names = list(mod.defs) + (list(mod.bindings) if mod.is_package else [])
+            subkeys = [g.resolve(mod.name, n) for n in names if not n.startswith("_")]
+            subkeys = [s for s in subkeys if s is not None and s[0] == "def"]
+            clean = []
+            for s in subkeys:
+                try:
+                    g.closure([s], forb)
+                    clean.append(s)
+                except EditionError:
+                    pass
+            if len(clean) < len(subkeys):
+                dropped.append(f"part of {r}")
+            keys += clean
+            continue
+        try:
+            g.closure([k], forb)
+            keys.append(k)
+        except EditionError:
+            dropped.append(r)
+    return keys, dropped
+
+
+def _write_edition(g: SourceGraph, base: Path, dest: Path, modules, included, methods, label: str,
+                   allowed: str, upstream: tuple) -> None:
+    """Write the edition's package into a temporary directory of ``base``, then rename it to ``dest``."""
+    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=base))
+    try:
+        (tmp / _VERSION_FILE).write_text(_version(g) + "\n", encoding="utf-8")
+        pkg = tmp / PACKAGE
+        for name in sorted(modules):
+            mod = g.modules[name]
+            target = pkg / mod.rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(_write_module(g, mod, included, modules, methods, label, allowed,
+                                            upstream if name == PACKAGE else ()), encoding="utf-8")
+        (pkg / "grading").mkdir(exist_ok=True)
+        (pkg / "grading" / "__init__.py").write_text(_STUB_GRADING, encoding="utf-8")
+        for p in sorted(pkg.rglob("*.py")):
+            py_compile.compile(str(p), doraise=True,
+                               invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+        for p in [tmp] + sorted(tmp.rglob("*")):
+            os.chmod(p, 0o755 if p.is_dir() else 0o644)
+        try:
+            os.rename(tmp, dest)
+        except OSError:  # built concurrently by another thread: theirs is identical
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, optional: Sequence[str] = (),
                   label: str = "this function", allowed: str = "", directory: Optional[Path] = None,
                   graph: Optional[SourceGraph] = None, upstream: Sequence[str] = (),
@@ -582,34 +646,9 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
                                + ("; list it in the exercise's `shared` if the sandbox may hold it"
                                   if why and "reference of" not in why else "")) from None
         keys.append(k)
-    for r in optional:
-        try:
-            k = g.lookup(r)
-        except EditionError:
-            dropped.append(r)
-            continue
-        if k[0] == "module":
-            # A module root: each of its names that stays clear (a package keeps what it can).
-            mod = g.modules[k[1]]
-            names = list(mod.defs) + (list(mod.bindings) if mod.is_package else [])
-            subkeys = [g.resolve(mod.name, n) for n in names if not n.startswith("_")]
-            subkeys = [s for s in subkeys if s is not None and s[0] == "def"]
-            clean = []
-            for s in subkeys:
-                try:
-                    g.closure([s], forb)
-                    clean.append(s)
-                except EditionError:
-                    pass
-            if len(clean) < len(subkeys):
-                dropped.append(f"part of {r}")
-            keys += clean
-            continue
-        try:
-            g.closure([k], forb)
-            keys.append(k)
-        except EditionError:
-            dropped.append(r)
+    more, dropped_optional = _optional_keys(g, optional, forb)
+    keys += more
+    dropped += dropped_optional
     included, modules, _ = g.closure(keys, forb)
     # A module is written if it holds an included definition, or is a package on the way to one.
     mods = {k[1] for k in included} | {k[1] for k in keys if k[0] == "module"}
@@ -639,30 +678,7 @@ def build_edition(roots: Sequence[str], forbidden: Sequence[str] = (), *, option
                  tuple(dropped), classes, upstream, shown)
     if dest.exists():
         return ed
-    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=base))
-    try:
-        (tmp / _VERSION_FILE).write_text(_version(g) + "\n", encoding="utf-8")
-        pkg = tmp / PACKAGE
-        for name in sorted(modules):
-            mod = g.modules[name]
-            target = pkg / mod.rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(_write_module(g, mod, included, modules, methods, label, allowed,
-                                            upstream if name == PACKAGE else ()), encoding="utf-8")
-        (pkg / "grading").mkdir(exist_ok=True)
-        (pkg / "grading" / "__init__.py").write_text(_STUB_GRADING, encoding="utf-8")
-        for p in sorted(pkg.rglob("*.py")):
-            py_compile.compile(str(p), doraise=True,
-                               invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
-        for p in [tmp] + sorted(tmp.rglob("*")):
-            os.chmod(p, 0o755 if p.is_dir() else 0o644)
-        try:
-            os.rename(tmp, dest)
-        except OSError:  # built concurrently by another thread: theirs is identical
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    _write_edition(g, base, dest, modules, included, methods, label, allowed, upstream)
     return ed
 
 

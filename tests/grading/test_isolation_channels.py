@@ -364,7 +364,7 @@ def test_without_root_and_seccomp_grading_is_refused_unless_unsafe():
 def test_grading_without_landlock_is_refused_unless_weak_isolation_and_then_said_on_every_line(tmp_path):
     os.chmod(tmp_path, 0o755)
     nb = tmp_path / "nb.py"
-    nb.write_text((REPO / "exercises" / "02_policy_value.solution.md").read_text())
+    nb.write_text((REPO / "solutions" / "02_policy_value.solution.md").read_text())
     nb = nb.rename(tmp_path / "nb.md")
     out = tmp_path / "r.json"
     code = f'''

@@ -382,7 +382,7 @@ def test_pasted_reference_code_is_flagged_for_the_instructor_not_scored(tmp_path
                       "state_action_reward, validate_theta, PROB_ATOL\n"
                       + pasted + "\n")
     (res,) = grade([script])
-    assert res.copied and "occupancy_measure" in res.copied[0] and "irl_lab.occupancy.occupancy_measure" in res.copied[0]
+    assert any("occupancy_measure" in c and "irl_lab.occupancy.occupancy_measure" in c for c in res.copied), res.copied
     obj = runner.results_json(res)
     assert obj["extra_data"]["copied_code"] == res.copied
     assert "copied" not in obj["output"], "an instructor's column, not the student's feedback"
