@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
+from scipy.sparse import _sparsetools
 
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
@@ -98,6 +99,49 @@ def _row_max(q: np.ndarray) -> np.ndarray:
     return out
 
 
+def _matvec(A: sp.csr_matrix, x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """``A @ x`` for a float CSR matrix and a float vector, through scipy's compiled kernel.
+
+    ``A @ x`` spends more time in scipy's Python dispatch (format, shape and dtype checks) than in
+    the product on MDPs of a few thousand states (2-5 us of 10-20 us at 64^2), and the warm-up
+    makes hundreds of them. ``out`` (float, shape (A.shape[0],)) receives the product.
+    """
+    if out is None:
+        out = np.zeros(A.shape[0])
+    else:
+        out.fill(0.0)
+    _sparsetools.csr_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, out)
+    return out
+
+
+def _rmatvec(A: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """``A.T @ x`` for a float CSR matrix: its arrays are those of ``A.T`` in CSC."""
+    out = np.zeros(A.shape[1])
+    _sparsetools.csc_matvec(A.shape[1], A.shape[0], A.indptr, A.indices, A.data, x, out)
+    return out
+
+
+def _as_kernel_csr(A) -> sp.csr_matrix:
+    """``A`` as canonical float64 CSR with int32 or int64 indices, as the kernels expect."""
+    A = A.tocsr()
+    if A.dtype != np.float64:
+        A = A.astype(np.float64)
+    if A.indices.dtype != A.indptr.dtype:
+        A.indices = A.indices.astype(A.indptr.dtype)
+    return A
+
+
+def _select_rows(P: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
+    """``P[rows]`` for a CSR matrix, by a few numpy gathers (a tenth of scipy's fancy indexing at 64^2)."""
+    start = P.indptr[rows]
+    lens = P.indptr[rows + 1] - start
+    indptr = np.zeros(rows.size + 1, dtype=P.indptr.dtype)
+    np.cumsum(lens, out=indptr[1:])
+    # Position in P.data of the j-th stored entry of the selection.
+    src = np.arange(int(indptr[-1]), dtype=P.indptr.dtype) + np.repeat(start - indptr[:-1], lens)
+    return sp.csr_matrix((P.data[src], P.indices[src], indptr), shape=(rows.size, P.shape[1]))
+
+
 def _abs_max(q: np.ndarray) -> float:
     return max(float(q.max()), -float(q.min()))
 
@@ -120,6 +164,10 @@ def _improve_tol(q: np.ndarray) -> float:
 #: factorised in nested-dissection order, the warm-up runs to the improvement threshold, and the
 #: final lowest-index tie-break is skipped by default (``canonical_ties``); benchmarks/README.md.
 _LARGE_STATES = 16384
+
+#: From this many states (32 x 32) on, grids are factorised in nested-dissection order, which also
+#: saves the ordering's own cost (benchmarks/README.md).
+_DISSECT_STATES = 1024
 
 
 def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
@@ -241,6 +289,14 @@ class PolicyEvaluator:
     cannot bring under the target, so the answer never depends on the
     shortcut.
 
+    With ``base`` and ``strategy="nearby"``, the base's LU is a preconditioner
+    instead: iterative refinement ``x <- x + M_base^{-1} (b - M x)`` converges
+    when the two matrices are close in every row, as for the soft policies of
+    nearby rewards inside MaxEnt IRL, where every row changes a little and no
+    low-rank update applies. It runs to round-off while it contracts (each
+    sweep at least halves the residual); when it does not, or when it stalls
+    above the target, this evaluator factorises its own matrix.
+
     Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
     (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
     ``||V - V^pi||_inf <= ||r_pi - M V||_inf / (1 - gamma)`` and
@@ -257,6 +313,11 @@ class PolicyEvaluator:
     base : PolicyEvaluator, optional
         An evaluator of another policy of the same MDP whose factorisation
         this one's solves reuse.
+    strategy : {"low-rank", "nearby"}
+        How ``base``'s factorisation is reused (ignored without ``base``):
+        ``"low-rank"`` (default), a Woodbury update when at most
+        :attr:`MAX_RANK` rows differ; ``"nearby"``, refinement preconditioned
+        by the base's LU, for policies that differ a little in many rows.
     """
 
     #: Relative residual at which the solves stop.
@@ -266,36 +327,58 @@ class PolicyEvaluator:
     #: at 512^2 (a new LU: 2.3 s) and 7.8 s at 1024^2 (a new LU: 11-13 s); benchmarks/README.md.
     MAX_RANK = 24
 
-    def __init__(self, mdp: MDP, policy, *, base: Optional["PolicyEvaluator"] = None):
+    #: Cap on refinement sweeps of the ``"nearby"`` strategy per solve.
+    MAX_SWEEPS = 25
+
+    STRATEGIES = ("low-rank", "nearby")
+
+    def __init__(self, mdp: MDP, policy, *, base: Optional["PolicyEvaluator"] = None,
+                 strategy: str = "low-rank"):
         self.mdp = mdp
+        if strategy not in self.STRATEGIES:
+            raise ValueError(f"strategy must be one of {self.STRATEGIES}, got {strategy!r}")
         pol = validate_policy(mdp, policy)
         S, A = mdp.n_states, mdp.n_actions
         if pol.ndim == 1:
             # Deterministic: P_pi is a row selection of P, no product needed.
             self.pi = None
             self.actions = pol
-            P_pi = mdp.P[np.arange(S) * A + pol]
+            P_pi = _select_rows(mdp.P, np.arange(S) * A + pol)
         else:
             self.pi = pol
             self.actions = None
             P_pi = policy_matrix(pol) @ mdp.P
-        self._M = (sp.identity(S, format="csr") - mdp.gamma * P_pi).tocsr()
+        self._M = _as_kernel_csr(sp.identity(S, format="csr") - mdp.gamma * P_pi)
         self.n_factorizations = 0
-        #: Solves with the base's LU spent by the low-rank update (0 without ``base``).
+        #: Solves with the base's LU spent by the low-rank update or the refinement (0 without ``base``).
         self.n_base_solves = 0
-        #: Rank of the update from the base (None: this evaluator holds its own LU).
+        #: Rank of the update from the base (None: this evaluator holds its own LU, or refines).
         self.update_rank: Optional[int] = None
+        #: How this evaluator solves: "lu" (its own factorisation), "low-rank" or "nearby" (the base's).
+        self.method = "lu"
         self.value_error_bound = np.nan
         self.occupancy_error_bound = np.nan
+        #: The bound of the last :meth:`solve`: ``||x - M^{-1} b||_inf`` (``||.||_1`` transposed).
+        self.solve_error_bound = np.nan
         self._lu = None
         if base is not None:
             if not isinstance(base, PolicyEvaluator):
                 raise ValueError(f"base must be a PolicyEvaluator, got {type(base).__name__}")
             if base.mdp is not mdp:
                 raise ValueError("base was built for a different MDP than mdp")
+            if strategy == "nearby":
+                self._base_lu, self._base_M = base._factorised()
+                self.method = "nearby"
+                return
             if self._setup_update(*base._factorised()):
+                self.method = "low-rank"
                 return
         self._factorize()
+
+    @property
+    def has_factorization(self) -> bool:
+        """Whether this evaluator holds an LU of its own matrix (else it solves with its base's)."""
+        return self._lu is not None
 
     def _factorised(self) -> tuple:
         """The LU this evaluator solves with and the matrix it factorises."""
@@ -336,14 +419,19 @@ class PolicyEvaluator:
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
         opts = dict(diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         coords = self.mdp.coordinates
-        if coords is not None and self.mdp.n_states > _LARGE_STATES:
-            # Large grids: geometric nested dissection factorises 20-30% faster than MMD
-            # (1024^2: 9.8-11.9 s against 12.7-16.4 s) for 35% more fill.
+        if coords is not None and self.mdp.n_states >= _DISSECT_STATES:
+            # Grids: geometric nested dissection factorises 15-30% faster than MMD (64^2: 9.1 ms
+            # against 11.1 ms, 1024^2: 9.8-11.9 s against 12.7-16.4 s) for 35% more fill.
             perm = _dissection_of(self.mdp)
-            self._lu = _PermutedLU(spla.splu(self._M[perm][:, perm].tocsc(), permc_spec="NATURAL", **opts), perm)
+            inv = np.empty_like(perm)
+            inv[perm] = np.arange(perm.size)
+            Mp = _select_rows(self._M, perm)
+            Mp.indices = inv[Mp.indices].astype(Mp.indices.dtype)  # relabel the columns: M[perm][:, perm]
+            self._lu = _PermutedLU(spla.splu(Mp.tocsc(), permc_spec="NATURAL", **opts), perm)
         else:
             self._lu = spla.splu(self._M.tocsc(), permc_spec="MMD_AT_PLUS_A", **opts)
         self.update_rank = None
+        self.method = "lu"
         self.n_factorizations += 1
 
     def _apply_update(self, b: np.ndarray, trans: bool) -> np.ndarray:
@@ -364,31 +452,88 @@ class PolicyEvaluator:
         e[self._rows] = u
         return x - lu.solve(e)
 
+    def _residual(self, b: np.ndarray, x: np.ndarray, trans: bool) -> np.ndarray:
+        return b - (_rmatvec(self._M, x) if trans else _matvec(self._M, x))
+
+    def _refine_nearby(self, b: np.ndarray, trans: bool, target: float, norm) -> tuple[Optional[np.ndarray], float]:
+        """Iterative refinement with the base's LU: x and its residual, or None when it does not
+        contract or stalls above ``target``."""
+        lu, flag = self._base_lu, "T" if trans else "N"
+        x = lu.solve(b, trans=flag)
+        self.n_base_solves += 1
+        # Round-off floor of a backward-stable solve: go on while the residual halves, down to it.
+        floor = 4 * np.finfo(float).eps * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
+        prev = np.inf
+        for _ in range(self.MAX_SWEEPS):
+            r = self._residual(b, x, trans)
+            res = norm(r)
+            if res <= floor or res > 0.5 * prev:
+                break
+            prev = res
+            x = x + lu.solve(r, trans=flag)
+            self.n_base_solves += 1
+        else:
+            res = norm(self._residual(b, x, trans))
+        if res <= target and np.all(np.isfinite(x)):
+            return x, res
+        return None, res
+
     def _solve(self, b: np.ndarray, trans: bool) -> tuple[np.ndarray, float]:
         """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm for trans)."""
-        M = self._M.T.tocsr() if trans else self._M
         norm = (lambda r: float(np.sum(np.abs(r)))) if trans else (lambda r: float(np.max(np.abs(r), initial=0.0)))
         # Relative to the solution's scale max|b| / (1 - gamma): a backward-stable LU solve leaves a
         # residual of about 1e-16 ||M|| ||x||, so a target relative to ||b|| alone could be unreachable.
         target = self.RTOL * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
-        if self._lu is None:
+        if self._lu is None and self.method == "nearby":
+            x, res = self._refine_nearby(b, trans, target, norm)
+            if x is not None:
+                return x, res
+            # The base is too far from this policy: factorise after all.
+            self._factorize()
+        elif self._lu is None:
             x = self._apply_update(b, trans)
-            res = norm(b - M @ x)
+            res = norm(self._residual(b, x, trans))
             if res > target:
-                x = x + self._apply_update(b - M @ x, trans)
-                res = norm(b - M @ x)
+                x = x + self._apply_update(self._residual(b, x, trans), trans)
+                res = norm(self._residual(b, x, trans))
             if res <= target:
                 return x, res
             # An ill-conditioned capacitance matrix: factorise after all.
             self._factorize()
         flag = "T" if trans else "N"
         x = self._lu.solve(b, trans=flag)
-        res = norm(b - M @ x)
+        res = norm(self._residual(b, x, trans))
         if res > target:
             # One step of iterative refinement recovers what round-off lost.
-            x = x + self._lu.solve(b - M @ x, trans=flag)
-            res = norm(b - M @ x)
+            x = x + self._lu.solve(self._residual(b, x, trans), trans=flag)
+            res = norm(self._residual(b, x, trans))
         return x, res
+
+    def solve(self, b, transpose: bool = False) -> np.ndarray:
+        """``x = M^{-1} b`` (or ``M^{-T} b`` with ``transpose=True``), ``M = I - gamma P_pi``.
+
+        Certified like every solve here: sets :attr:`solve_error_bound`, a bound on
+        ``||x - M^{-1} b||_inf`` (on ``||x - M^{-T} b||_1`` transposed), the residual
+        over ``1 - gamma``.
+
+        Parameters
+        ----------
+        b : array_like (S,)
+        transpose : bool
+
+        Returns
+        -------
+        ndarray (S,)
+        """
+        S = self.mdp.n_states
+        arr = np.ascontiguousarray(b, dtype=float)
+        if arr.shape != (S,):
+            raise ValueError(f"b must have shape ({S},), got shape {arr.shape}")
+        _check_finite(arr, "b")
+        transpose = check_bool(transpose, "transpose")
+        x, res = self._solve(arr, transpose)
+        self.solve_error_bound = res / (1.0 - self.mdp.gamma)
+        return x
 
     def reward_vector(self, R: np.ndarray) -> np.ndarray:
         """``r_pi(s) = sum_a pi(a|s) R(s, a)``."""
@@ -530,7 +675,7 @@ def value_iteration(
 
 def _q_from(P: sp.csr_matrix, gamma: float, R: np.ndarray, V: np.ndarray) -> np.ndarray:
     """``Q = R + gamma P V`` (S, A) for ``P`` (S*A, S), in place of the matrix-vector product."""
-    Q = (P @ V).reshape(R.shape)
+    Q = _matvec(P, np.ascontiguousarray(V, dtype=float)).reshape(R.shape)
     Q *= gamma
     Q += R
     return Q
@@ -541,12 +686,15 @@ def _partial_evaluation(P: sp.csr_matrix, gamma: float, R: np.ndarray, pi: np.nd
     """``sweeps`` applications of ``V <- r_pi + gamma P_pi V`` (the hot loop of the warm-up)."""
     S, A = R.shape
     rows = np.arange(S)
-    gP = P[rows * A + pi]
+    gP = _as_kernel_csr(_select_rows(P, rows * A + pi))
     gP.data *= gamma  # a copy's data: scaling once per round saves a pass over V per sweep
-    r_pi = R[rows, pi]
+    r_pi = np.ascontiguousarray(R[rows, pi], dtype=float)
+    # Two buffers and the compiled kernel: no allocation and no scipy dispatch per sweep.
+    V, W = np.array(V, dtype=float), np.empty(S)
     for _ in range(sweeps):
-        V = gP @ V
-        V += r_pi
+        np.copyto(W, r_pi)
+        _sparsetools.csr_matvec(S, S, gP.indptr, gP.indices, gP.data, V, W)
+        V, W = W, V
     return V
 
 
@@ -653,7 +801,8 @@ def _aggregate(P: sp.csr_matrix, R: np.ndarray, coords: np.ndarray):
     return Pc, Rc, cc, label
 
 
-def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords: np.ndarray) -> np.ndarray:
+def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords: np.ndarray,
+                           coarsest: int = None, rtol: float = 1e-5) -> np.ndarray:
     """Approximate ``V*`` of a grid MDP by solving ever coarser lumped copies.
 
     Lump ``2 x 2`` blocks (:func:`_aggregate`) until at most ``_COARSEST``
@@ -664,7 +813,8 @@ def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords
     the finest sweeps only refine it.
     """
     levels = []  # per lumping: (finer coordinates, block of each finer state, lumped P, lumped R, block coordinates)
-    while R.shape[0] > _COARSEST:
+    coarsest = _COARSEST if coarsest is None else coarsest
+    while R.shape[0] > coarsest:
         Pc, Rc, cc, label = _aggregate(P, R, coords)
         if Rc.shape[0] > 0.9 * R.shape[0]:
             break  # the blocks hardly lump anything (e.g. a one-cell-wide corridor)
@@ -679,7 +829,7 @@ def _coarse_to_fine_values(P: sp.csr_matrix, gamma: float, R: np.ndarray, coords
         P_i, R_i = levels[i - 1][2], levels[i - 1][3]
         V0 = _prolong(levels[i][0], levels[i][1], levels[i][4], V)
         _, V, _ = _modified_policy_iteration(P_i, gamma, R_i, greedy_policy(R_i), V0,
-                                             sweeps=30, max_rounds=200, rtol=1e-5)
+                                             sweeps=30, max_rounds=200, rtol=rtol)
     return _prolong(levels[0][0], levels[0][1], levels[0][4], V)
 
 

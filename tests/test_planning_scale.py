@@ -249,7 +249,7 @@ def test_nested_dissection_matches_the_textbook_recursion(seed, rows, cols, leaf
 
 
 def test_dissection_ordered_lu_gives_the_mmd_answer(monkeypatch):
-    """Factorising in nested-dissection order (on for grids above 16,384 states) changes the cost
+    """Factorising in nested-dissection order (on for grids from 1,024 states) changes the cost
     only: on a 30 x 30 grid with walls, values and occupancy match the default ordering's."""
     rng = np.random.default_rng(7)
     world, theta = _random_grid(rng, 30, 30, 0.3, 0.99, walls=40)
@@ -257,7 +257,8 @@ def test_dissection_ordered_lu_gives_the_mmd_answer(monkeypatch):
     R = state_action_reward(mdp, theta=theta)
     pi = rng.integers(0, mdp.n_actions, mdp.n_states)
     plain = PolicyEvaluator(mdp, pi)
-    monkeypatch.setattr(planning, "_LARGE_STATES", 0)
+    assert not isinstance(plain._lu, planning._PermutedLU)  # 900 states: MMD
+    monkeypatch.setattr(planning, "_DISSECT_STATES", 0)
     nd = PolicyEvaluator(mdp, pi)
     assert isinstance(nd._lu, planning._PermutedLU)
     eps = 1e-11 * float(np.abs(R).max()) / (1 - mdp.gamma)
