@@ -43,13 +43,62 @@ def check_solver(solver) -> str:
     return solver.upper()
 
 
+_HIGHS_QUIET = False
+
+
+def _silence_highs_banner() -> None:
+    """Create the process's first ``highspy.Highs`` with the output file descriptor pointed at
+    /dev/null.
+
+    HiGHS prints its banner ("Running HiGHS ... Copyright ...") from C++ when the first ``Highs``
+    object of a process is made, before any option (``output_flag``) can be passed: cvxpy's
+    interface makes one (``hp.Highs().inf``) on every solve. Later objects print nothing.
+    """
+    global _HIGHS_QUIET
+    if _HIGHS_QUIET:
+        return
+    _HIGHS_QUIET = True
+    try:
+        import highspy
+    except ImportError:  # pragma: no cover - HiGHS ships with cvxpy's default solvers
+        return
+    import ctypes
+    import os
+    import sys
+
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):  # no usable fd 1: nothing to protect
+        highspy.Highs()
+        return
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, 1)
+            highspy.Highs()
+            # The banner may still sit in the C stdio buffer (a pipe or file is block-buffered).
+            try:
+                ctypes.CDLL(None).fflush(None)
+            except (OSError, AttributeError):  # pragma: no cover - no C library to flush
+                pass
+        finally:
+            os.dup2(saved, 1)
+            os.close(devnull)
+    finally:
+        os.close(saved)
+
+
 def solve(problem, solver: str, what: str, *, options: Optional[dict] = None,
           why: Optional[Callable[[str], str]] = None) -> None:
     """``problem.solve(solver=solver, **options)``; raise :class:`SolverError` unless it ends ``optimal``.
 
     ``what`` names the problem in the message (e.g. ``"lp_irl's 'payoff' LP"``);
-    ``why(status)`` may add the likely reason for a non-optimal status.
+    ``why(status)`` may add the likely reason for a non-optimal status. HiGHS's banner is
+    silenced (:func:`_silence_highs_banner`); its log stays off unless ``verbose=True``.
     """
+    if solver == "HIGHS":
+        _silence_highs_banner()
     try:
         problem.solve(solver=solver, **(options or {}))
     except cp.error.SolverError as exc:

@@ -47,7 +47,7 @@ from scipy.special import logsumexp
 
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number
 from .demos import Trajectories, _parse_trajectories
-from .mdp import MDP, policy_matrix, state_action_reward, validate_theta
+from .mdp import MDP, state_action_reward, validate_theta
 from .planning import ConvergenceError, PolicyEvaluator
 
 __all__ = [
@@ -83,10 +83,10 @@ class SoftPlanningResult:
     history : list of float
         Bellman residual ``||T(V) - V||_inf`` before each step.
     evaluator : PolicyEvaluator or None
-        Exact solves with ``I - gamma P_pi`` for :attr:`policy` (Newton only),
-        reusable by :func:`irl_lab.feature_expectations` (``evaluator=``).
-        Inside MaxEnt IRL it may be a factorisation of a nearby policy's matrix
-        with iterative refinement to round-off (same answers, fewer LUs).
+        Certified solves with ``I - gamma P_pi`` for :attr:`policy` (Newton
+        only), reusable by :func:`irl_lab.feature_expectations` (``evaluator=``).
+        It solves with the LU of the last Newton step, the policy one residual
+        away, by refinement to round-off (``strategy="nearby"``).
     """
 
     values: np.ndarray
@@ -207,102 +207,31 @@ def soft_value_iteration(
     return _newton(mdp, R, V, tau, threshold, max_iter, history)
 
 
-class _NearbyEvaluator:
-    """Exact solves with ``I - gamma P_pi`` through the LU of a *nearby* policy's matrix.
-
-    Iterative refinement ``x <- x + M_b^{-1} (b - M x)`` converges when the
-    policy ``pi`` is close to the factorised one (Newton's last steps, or the
-    next L-BFGS iterate): a few triangular solves (4 ms at 128x128) instead of a
-    factorisation (100 ms). It stops at round-off, so its answers are as exact
-    as :class:`irl_lab.PolicyEvaluator`'s; it quacks like one for
-    :func:`irl_lab.feature_expectations` (``evaluator=``).
-    """
-
-    def __init__(self, mdp: MDP, pi: np.ndarray, base: PolicyEvaluator, P_pi):
-        self.mdp, self.pi, self.actions, self.base, self.P_pi = mdp, pi, None, base, P_pi
-
-    def solve(self, b: np.ndarray, trans: bool = False):
-        """``M^{-1} b`` (or ``M^{-T} b``), or None when refinement does not converge fast."""
-        return _refine(self.mdp, self.base, self.P_pi, b, trans)
-
-    def values(self, R: np.ndarray) -> np.ndarray:
-        return self.solve(np.einsum("sa,sa->s", self.pi, R))
-
-    def state_occupancy(self, p0: Optional[np.ndarray] = None) -> np.ndarray:
-        b = self.mdp.initial if p0 is None else p0
-        d = self.solve(np.ascontiguousarray(b, dtype=float), trans=True)
-        if d is None:  # pragma: no cover - the policy was certified close; fall back anyway
-            d = PolicyEvaluator(self.mdp, self.pi).state_occupancy(b)
-        np.maximum(d, 0.0, out=d)
-        return d
-
-    def stochastic_policy(self) -> np.ndarray:
-        return self.pi
-
-
-def _solve(ev, b: np.ndarray, trans: bool = False) -> np.ndarray:
-    """``M^{-1} b`` with either kind of evaluator."""
-    if isinstance(ev, _NearbyEvaluator):
-        x = ev.solve(b, trans)
-        if x is not None:
-            return x
-        ev = PolicyEvaluator(ev.mdp, ev.pi)
-    return ev._lu.solve(b, trans="T") if trans else ev._lu.solve(b)
-
-
-def _base_of(ev) -> Optional[PolicyEvaluator]:
-    return ev.base if isinstance(ev, _NearbyEvaluator) else ev
-
-
-def _refine(mdp: MDP, base: PolicyEvaluator, P_pi, b: np.ndarray, trans: bool, max_sweeps: int = 25):
-    g = mdp.gamma
-    lu = base._lu
-    x = lu.solve(b, trans="T") if trans else lu.solve(b)
-    scale = max(float(np.max(np.abs(b))), 1e-300)
-    prev = np.inf
-    for _ in range(max_sweeps):
-        Mx = x - g * (P_pi.T @ x if trans else P_pi @ x)
-        r = b - Mx
-        err = float(np.max(np.abs(r)))
-        if err <= 4 * _EPS * scale / (1 - g):
-            return x
-        if err > 0.5 * prev:  # contracting too slowly (or not at all): factorise instead
-            return None
-        prev = err
-        x = x + (lu.solve(r, trans="T") if trans else lu.solve(r))
-    return None
-
-
 def _newton(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, threshold: float, max_iter: int,
             history: list, base: Optional[PolicyEvaluator] = None) -> SoftPlanningResult:
-    """Soft policy iteration from ``V``; ``base``, a factorisation of a nearby policy, saves LUs."""
+    """Soft policy iteration from ``V``; ``base``, the evaluator of a nearby policy, saves LUs.
+
+    With ``base`` every evaluation first tries refinement preconditioned by the base's LU
+    (``PolicyEvaluator(strategy="nearby")``), which factorises only when that does not reach
+    round-off; later steps reuse whichever LU the last evaluation solved with.
+    """
     g = mdp.gamma
     # The policy of the start values; evaluating it exactly is the first Newton step.
     _, _, pi, logpi = _soft_backup(mdp, R, V, tau)
     for it in range(1, max_iter + 1):
-        # r_pi + tau H_pi: the reward plus the entropy bonus -tau sum_a pi log pi.
-        b = np.einsum("sa,sa->s", pi, R) - tau * np.einsum("sa,sa->s", pi, logpi)
-        V = None
-        if base is not None:
-            P_pi = policy_matrix(pi) @ mdp.P
-            V = _refine(mdp, base, P_pi, b, False)
-            if V is not None:
-                ev = _NearbyEvaluator(mdp, pi, base, P_pi)
-        if V is None:
-            ev = PolicyEvaluator(mdp, pi)
-            base = ev
-            V = ev._lu.solve(b)
+        ev = PolicyEvaluator(mdp, pi) if base is None else PolicyEvaluator(mdp, pi, base=base, strategy="nearby")
+        # r_pi + tau H_pi = sum_a pi(a|s) (R(s, a) - tau log pi(a|s)): the reward plus the entropy bonus.
+        V = ev.values(R - tau * logpi)
+        base = ev
         Q, TV, pi_next, logpi_next = _soft_backup(mdp, R, V, tau)
         res = float(np.max(np.abs(TV - V)))
         history.append(res)
         floor = 16 * _EPS * max(1.0, float(np.max(np.abs(V)))) / (1 - g)
         if res <= max(threshold, floor):
             # Return the policy of the final Q, so that pi = exp((Q - V)/tau) holds to round-off
-            # (the evaluated pi came from the previous Q, one residual away), and solves for it
-            # through the factorisation just made: refinement converges at once.
-            base_ev = ev.base if isinstance(ev, _NearbyEvaluator) else ev
-            P_next = policy_matrix(pi_next) @ mdp.P
-            out_ev = _NearbyEvaluator(mdp, pi_next, base_ev, P_next)
+            # (the evaluated pi came from the previous Q, one residual away), and solve for it
+            # through the factorisation just used: refinement converges at once.
+            out_ev = PolicyEvaluator(mdp, pi_next, base=ev, strategy="nearby")
             return SoftPlanningResult(V, Q, pi_next, tau, it, history, evaluator=out_ev)
         pi, logpi = pi_next, logpi_next
     raise ConvergenceError(
@@ -341,7 +270,8 @@ def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, norma
                 base: Optional[PolicyEvaluator] = None):
     """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``.
 
-    ``base``: the factorisation of a nearby policy (the previous iterate's), see :class:`_NearbyEvaluator`.
+    ``base``: the evaluator of a nearby policy (the previous iterate's), whose LU preconditions
+    this one's solves (``PolicyEvaluator(strategy="nearby")``).
     """
     R = state_action_reward(mdp, theta=theta)
     V0 = np.zeros(mdp.n_states) if initial_values is None else initial_values
@@ -564,8 +494,8 @@ def maxent_irl(
                 # the previous policy's value, exact to first order for the soft value (envelope
                 # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
                 th_p, sol_p = state["prev"]
-                initial_values = sol_p.values + _solve(sol_p.evaluator, mdp.features @ (th - th_p))
-            base = None if state["prev"] is None else _base_of(state["prev"][1].evaluator)
+                initial_values = sol_p.values + sol_p.evaluator.solve(mdp.features @ (th - th_p))
+            base = None if state["prev"] is None else state["prev"][1].evaluator
             val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
             state["prev"] = (th.copy(), sol)
         else:

@@ -294,8 +294,8 @@ class PolicyEvaluator:
     when the two matrices are close in every row, as for the soft policies of
     nearby rewards inside MaxEnt IRL, where every row changes a little and no
     low-rank update applies. It runs to round-off while it contracts (each
-    sweep at least halves the residual); when it does not, or when it stalls
-    above the target, this evaluator factorises its own matrix.
+    sweep at least halves the residual, at most :attr:`MAX_SWEEPS` sweeps);
+    when it does not get there, this evaluator factorises its own matrix.
 
     Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
     (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
@@ -457,7 +457,7 @@ class PolicyEvaluator:
 
     def _refine_nearby(self, b: np.ndarray, trans: bool, target: float, norm) -> tuple[Optional[np.ndarray], float]:
         """Iterative refinement with the base's LU: x and its residual, or None when it does not
-        contract or stalls above ``target``."""
+        reach round-off (each sweep must at most halve the residual)."""
         lu, flag = self._base_lu, "T" if trans else "N"
         x = lu.solve(b, trans=flag)
         self.n_base_solves += 1
@@ -474,7 +474,9 @@ class PolicyEvaluator:
             self.n_base_solves += 1
         else:
             res = norm(self._residual(b, x, trans))
-        if res <= target and np.all(np.isfinite(x)):
+        # Accept only at round-off (Newton's stopping test in irl_lab.maxent needs solves that
+        # exact); a fresh LU is the answer to anything slower.
+        if res <= min(4 * floor, target) and np.all(np.isfinite(x)):
             return x, res
         return None, res
 

@@ -262,9 +262,8 @@ def test_finite_horizon_tends_to_the_discounted_fixed_point():
 
 
 def test_refinement_through_a_nearby_factorisation_is_exact_and_knows_when_to_stop():
-    """MaxEnt's cheap solves (iterative refinement with a nearby policy's LU) against fresh LUs."""
-    from irl_lab.maxent import _NearbyEvaluator, _refine
-    from irl_lab.mdp import policy_matrix
+    """MaxEnt's cheap solves (PolicyEvaluator(strategy="nearby"): refinement with a nearby policy's
+    LU) against fresh LUs, certified, and a fresh LU when the base is too far."""
     from irl_lab.planning import PolicyEvaluator
 
     rng = np.random.default_rng(4)
@@ -273,17 +272,44 @@ def test_refinement_through_a_nearby_factorisation_is_exact_and_knows_when_to_st
     pi = rng.dirichlet(np.ones(3), size=30)
     near = 0.99 * pi + 0.01 * rng.dirichlet(np.ones(3), size=30)
     base = PolicyEvaluator(mdp, pi)
-    P_near = policy_matrix(near) @ mdp.P
     exact = PolicyEvaluator(mdp, near)
     b = rng.normal(size=30)
-    x = _refine(mdp, base, P_near, b, False)
-    assert np.allclose(x, exact._lu.solve(b), rtol=0, atol=1e-12 * np.abs(x).max())
-    ev = _NearbyEvaluator(mdp, near, base, P_near)
+    ev = PolicyEvaluator(mdp, near, base=base, strategy="nearby")
+    assert ev.method == "nearby" and not ev.has_factorization and ev.n_factorizations == 0
+    x = ev.solve(b)
+    assert np.allclose(x, exact.solve(b), rtol=0, atol=1e-12 * np.abs(x).max())
+    assert ev.n_factorizations == 0 and ev.n_base_solves >= 2
+    assert ev.solve_error_bound <= 1e-12 * np.abs(b).max() / (1 - mdp.gamma) ** 2
+    xt = ev.solve(b, transpose=True)
+    assert np.allclose(xt, exact.solve(b, transpose=True), rtol=0, atol=1e-12 * np.abs(xt).max())
     assert np.allclose(ev.state_occupancy(), exact.state_occupancy(), atol=1e-12)
     # It stands in for a PolicyEvaluator in the occupancy functions.
     assert np.allclose(irl_lab.feature_expectations(mdp, near, evaluator=ev),
                        irl_lab.feature_expectations(mdp, near), atol=1e-11)
-    # A far policy: refinement does not contract, and says so instead of returning junk.
+    assert ev.n_factorizations == 0
+    # A far policy: refinement does not contract, so the evaluator factorises its own matrix
+    # instead of returning junk.
     far = np.eye(3)[rng.integers(0, 3, 30)]
-    assert _refine(mdp, PolicyEvaluator(mdp, far), P_near, b, False) is None or np.allclose(
-        _refine(mdp, PolicyEvaluator(mdp, far), P_near, b, False), exact._lu.solve(b), atol=1e-10)
+    fev = PolicyEvaluator(mdp, near, base=PolicyEvaluator(mdp, far), strategy="nearby")
+    np.testing.assert_allclose(fev.solve(b), exact.solve(b), rtol=0, atol=1e-12 * np.abs(x).max())
+    assert fev.n_factorizations == 1 and fev.has_factorization and fev.method == "lu"
+
+
+def test_soft_planning_evaluator_is_a_policy_evaluator_of_the_returned_policy():
+    """SoftPlanningResult.evaluator is a real PolicyEvaluator (certificates included) of the
+    returned soft policy, solving through the last Newton LU; maxent.py reads no private LU."""
+    import inspect
+
+    import irl_lab.maxent as maxent
+    from irl_lab.planning import PolicyEvaluator
+
+    case = random_mdp_case(np.random.default_rng(8), 25, 3, n_features=3, gamma=0.9)
+    sol = irl_lab.soft_value_iteration(case.mdp, theta=np.array([1.0, -0.5, 2.0]))
+    ev = sol.evaluator
+    assert isinstance(ev, PolicyEvaluator) and ev.method == "nearby"
+    np.testing.assert_allclose(ev.stochastic_policy(), sol.policy)
+    d = ev.state_occupancy()
+    np.testing.assert_allclose(d, PolicyEvaluator(case.mdp, sol.policy).state_occupancy(), rtol=0, atol=1e-12)
+    assert ev.occupancy_error_bound <= 1e-11 and ev.n_factorizations == 0
+    src = inspect.getsource(maxent)
+    assert "._lu" not in src and "_NearbyEvaluator" not in src and "def _refine" not in src

@@ -1,0 +1,120 @@
+"""The hot-path shortcuts of planning.py against the textbook computations they replace.
+
+* ``_matvec`` / ``_rmatvec`` / ``_select_rows`` (scipy's compiled CSR kernel without its Python
+  dispatch, row selection by numpy gathers) against scipy's own products and fancy indexing;
+* ``PolicyEvaluator.solve`` (public, certified) against dense solves, both ways, with every
+  strategy of reusing a base's LU (own LU, low-rank update, nearby refinement);
+* the warm-up (modified policy iteration through the kernel) plus exact steps against textbook
+  Howard policy iteration and value iteration on hypothesis-generated small MDPs.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from irl_lab import PolicyEvaluator, policy_iteration, value_iteration
+from irl_lab import planning
+from irl_lab.mdp import state_action_reward
+from tests.reference import dense_value_iteration
+from tests.strategies import mdp_cases, policies, random_mdp_case, rewards
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kernel_products_and_row_selection_match_scipy(seed):
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(1, 40)), int(rng.integers(1, 40))
+    A = sp.random(n, m, density=float(rng.uniform(0, 0.5)), random_state=seed, format="csr")
+    if seed % 2:  # duplicates and unsorted indices: the kernel sums them as scipy does
+        coo = A.tocoo()
+        A = sp.csr_matrix((np.r_[coo.data, coo.data[::-1]], (np.r_[coo.row, coo.row[::-1]], np.r_[coo.col, coo.col[::-1]])),
+                          shape=A.shape)
+        A.has_canonical_format = False
+    x, y = rng.normal(size=m), rng.normal(size=n)
+    np.testing.assert_allclose(planning._matvec(A, x), A @ x, rtol=1e-14, atol=1e-14)
+    out = np.full(n, 7.0)  # the output buffer is overwritten, not accumulated into
+    np.testing.assert_allclose(planning._matvec(A, x, out), A @ x, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(planning._rmatvec(A, y), A.T @ y, rtol=1e-14, atol=1e-14)
+    rows = rng.integers(0, n, size=int(rng.integers(0, 2 * n)))
+    sel = planning._select_rows(A, rows)
+    np.testing.assert_array_equal(sel.toarray(), A[rows].toarray())
+    assert sel.shape == (rows.size, m)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), case=mdp_cases(max_states=10, max_actions=3))
+def test_solve_is_the_dense_solve_both_ways_and_certified(data, case):
+    mdp = case.mdp
+    pol = data.draw(policies(case.n_states, case.n_actions))
+    b = data.draw(rewards(case.n_states, 1)).ravel()
+    pi = np.eye(case.n_actions)[pol] if pol.ndim == 1 else pol
+    M = np.eye(case.n_states) - case.gamma * np.einsum("sa,sat->st", pi, case.transitions)
+    ev = PolicyEvaluator(mdp, pol)
+    for transpose, ref, norm in ((False, np.linalg.solve(M, b), np.inf), (True, np.linalg.solve(M.T, b), 1)):
+        x = ev.solve(b, transpose=transpose)
+        err = np.linalg.norm(x - ref, ord=norm)
+        assert err <= ev.solve_error_bound + 1e-12 * max(1.0, np.abs(ref).max())
+        assert ev.solve_error_bound <= 1e-11 * max(1.0, np.abs(b).max()) / (1 - case.gamma) ** 2
+    # The same answers through another policy's LU, by either strategy.
+    other = PolicyEvaluator(mdp, np.zeros(case.n_states, dtype=np.int64))
+    for strategy in PolicyEvaluator.STRATEGIES:
+        e2 = PolicyEvaluator(mdp, pol, base=other, strategy=strategy)
+        for transpose, ref in ((False, np.linalg.solve(M, b)), (True, np.linalg.solve(M.T, b))):
+            x = e2.solve(b, transpose=transpose)
+            np.testing.assert_allclose(x, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
+
+
+def test_solve_rejects_bad_input():
+    case = random_mdp_case(np.random.default_rng(0), 5, 2)
+    ev = PolicyEvaluator(case.mdp, np.zeros(5, dtype=np.int64))
+    with pytest.raises(ValueError, match="b must have shape"):
+        ev.solve(np.ones(4))
+    with pytest.raises(ValueError, match="b"):
+        ev.solve(np.array([1.0, np.nan, 0, 0, 0]))
+    with pytest.raises(ValueError, match="transpose"):
+        ev.solve(np.ones(5), transpose="yes")
+    with pytest.raises(ValueError, match="strategy"):
+        PolicyEvaluator(case.mdp, np.zeros(5, dtype=np.int64), base=ev, strategy="woodbury")
+
+
+def test_nearby_strategy_on_a_deterministic_neighbour_and_its_bookkeeping():
+    rng = np.random.default_rng(3)
+    case = random_mdp_case(rng, 40, 3, gamma=0.9, density=0.2)
+    mdp = case.mdp
+    pi = rng.integers(0, 3, 40)
+    base = PolicyEvaluator(mdp, pi)
+    pi2 = pi.copy()
+    pi2[:2] = (pi2[:2] + 1) % 3
+    R = rng.normal(size=(40, 3))
+    ref = PolicyEvaluator(mdp, pi2)
+    ev = PolicyEvaluator(mdp, pi2, base=base, strategy="nearby")
+    np.testing.assert_allclose(ev.values(R), ref.values(R), rtol=0, atol=1e-12 * np.abs(R).max() / (1 - 0.9))
+    assert ev.value_error_bound <= 1e-12 * np.abs(R).max() / (1 - 0.9) ** 2
+    assert ev.method in ("nearby", "lu") and ev.n_factorizations + (ev.method == "nearby") == 1
+    lowrank = PolicyEvaluator(mdp, pi2, base=base)
+    assert lowrank.method == "low-rank" and lowrank.update_rank == 2 and not lowrank.has_factorization
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), case=mdp_cases(max_states=12, max_actions=4, min_gamma=0.5))
+def test_warm_up_path_agrees_with_textbook_policy_iteration_and_value_iteration(data, case):
+    """Forcing the warm-up (kernel matvecs, row gathers, chain sweeps, low-rank updates) on small
+    MDPs: the same optimal values as textbook Howard PI (``warm_start=0``) and value iteration,
+    and a policy within the certified tolerance of the best action everywhere."""
+    mdp = case.mdp
+    R = data.draw(rewards(case.n_states, case.n_actions))
+    Rsa = state_action_reward(mdp, reward=R)
+    V_star, _ = dense_value_iteration(case.transitions, Rsa, case.gamma)
+    scale = max(1.0, np.abs(Rsa).max()) / (1 - case.gamma)
+    textbook = policy_iteration(mdp, reward=R, warm_start=0)
+    vi = value_iteration(mdp, reward=R, tol=1e-11)
+    for ws in (3, 200):
+        fast = policy_iteration(mdp, reward=R, warm_start=ws)
+        np.testing.assert_allclose(fast.values, textbook.values, rtol=0, atol=1e-7 * scale)
+        np.testing.assert_allclose(fast.values, V_star, rtol=0, atol=1e-7 * scale)
+        np.testing.assert_allclose(fast.values, vi.values, rtol=0, atol=1e-7 * scale)
+        Q = Rsa + case.gamma * np.einsum("sat,t->sa", case.transitions, fast.values)
+        assert np.all(Q[np.arange(case.n_states), fast.policy] >= Q.max(axis=1) - 1e-7 * scale)
+        assert fast.value_error_bound >= float(np.max(np.abs(fast.values - V_star))) - 1e-12 * scale
