@@ -67,14 +67,57 @@ def run_one(size: int, seed: int, macro: int, tol_rel: float) -> dict:
     }
 
 
+def run_projection(size: int, seed: int, macro: int, n_iter: int) -> dict:
+    """One IRL iteration inside ``max_margin_irl(method="projection")``, exact RL step: the RL step
+    (warm-started from the previous policy and values) plus the exact mu, per iteration."""
+    import numpy as np
+
+    import irl_lab
+    from irl_lab.worlds import abbeel_ng
+
+    world = abbeel_ng(size, macro=macro, rng=np.random.default_rng(seed))
+    mdp = world.mdp
+    mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=world.theta), normalize=True)
+    res = irl_lab.max_margin_irl(mdp, mu_e, method="projection", epsilon=1e-9, max_iter=n_iter, normalize=True)
+    h = res.history
+    ok = np.isfinite(h["plan_seconds"])
+    wall = (h["plan_seconds"] + h["mu_seconds"])[ok]
+    # CPU between two reward steps: the RL step and mu (the projection arithmetic is microseconds).
+    cpu = np.diff(h["t_cpu"])
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"size": size, "seed": seed, "states": mdp.n_states, "features": mdp.n_features,
+            "iterations": int(ok.sum()), "iter_wall_median_s": float(np.median(wall)),
+            "iter_wall_worst_s": float(np.max(wall)), "iter_cpu_median_s": float(np.median(cpu)),
+            "iter_cpu_worst_s": float(np.max(cpu)), "peak_mib": peak_mib}
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def _fmt_stats(xs):
+def _projection_main(args) -> None:
     import numpy as np
 
-    return float(np.median(xs)), float(np.max(xs))
+    pythons = args.python or [sys.executable]
+    print("\n| interpreter | grid | seeds | per iteration, wall ms: median of medians / worst | CPU ms: median of medians / worst | iterations | load before / after |")
+    print("|---|---|---|---|---|---|---|")
+    for n in args.sizes:
+        macro = args.macro or max(n // 8, 1)
+        seeds = args.seed_list or list(range(args.seeds))
+        recs = {py: [] for py in pythons}
+        lb = _load()
+        for seed in seeds:
+            for py in pythons:  # alternately, so that load drifts hit every interpreter alike
+                out = subprocess.run([py, __file__, "--child-projection", str(n), str(seed), str(macro), str(args.iterations)],
+                                     check=True, capture_output=True, text=True).stdout
+                recs[py].append(json.loads(out.strip().splitlines()[-1]))
+        la = _load()
+        for py in pythons:
+            r = recs[py]
+            print(f"| {py} | {n}x{n} | {len(seeds)} | {1e3 * np.median([x['iter_wall_median_s'] for x in r]):.1f} / "
+                  f"{1e3 * max(x['iter_wall_worst_s'] for x in r):.1f} | {1e3 * np.median([x['iter_cpu_median_s'] for x in r]):.1f} / "
+                  f"{1e3 * max(x['iter_cpu_worst_s'] for x in r):.1f} | {sum(x['iterations'] for x in r)} | {lb.split(' / ')[0]} / {la.split(' / ')[0]} |",
+                  flush=True)
 
 
 def main() -> None:
@@ -87,35 +130,60 @@ def main() -> None:
     ap.add_argument("--tol-rel", type=float, default=0.0,
                     help="policy_iteration(tol=TOL_REL max|r|/(1-gamma)); default 0: its default 1e-9 max|Q|")
     ap.add_argument("--json", help="append per-seed records (JSON lines) to this file")
+    ap.add_argument("--python", nargs="+", help="interpreters to compare, run alternately per seed (e.g. main's "
+                    ".venv/bin/python and this branch's): 'before' and 'after' in one session")
+    ap.add_argument("--projection", action="store_true",
+                    help="time one iteration inside max_margin_irl(method='projection') instead (exact RL step)")
+    ap.add_argument("--iterations", type=int, default=20, help="projection iterations per seed (default 20)")
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--child-projection", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         n, seed, macro, tol_rel = args.child
         print(json.dumps(run_one(int(n), int(seed), int(macro), float(tol_rel))))
         return
+    if args.child_projection:
+        n, seed, macro, iters = args.child_projection
+        print(json.dumps(run_projection(int(n), int(seed), int(macro), int(iters))))
+        return
+    if args.projection:
+        _projection_main(args)
+        return
     import numpy as np
 
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
           f"{platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M')}", flush=True)
-    summary = []
+    pythons = args.python or [sys.executable]
+    summaries = {py: [] for py in pythons}
     for n in args.sizes:
         macro = args.macro or max(n // 8, 1)
         seeds = args.seed_list or list(range(args.seeds_large if n >= 1024 else args.seeds))
         load_before = _load()
-        recs = []
+        recs = {py: [] for py in pythons}
         for seed in seeds:
-            out = subprocess.run([sys.executable, __file__, "--child", str(n), str(seed), str(macro), str(args.tol_rel)],
-                                 check=True, capture_output=True, text=True).stdout
-            rec = json.loads(out.strip().splitlines()[-1])
-            rec["load"] = _load()
-            recs.append(rec)
-            print(f"  {n}x{n} seed {seed}: wall {rec['wall_s']:.2f} s, cpu {rec['cpu_s']:.2f} s, "
-                  f"LUs {rec['evaluations']}, LU-update solves {rec['base_solves']}, exact steps {rec['exact_steps']}, peak {rec['peak_mib']:.0f} MiB, load {rec['load']}",
-                  flush=True)
-            if args.json:
-                with open(args.json, "a") as fh:
-                    fh.write(json.dumps(rec) + "\n")
-        summary.append((n, macro, seeds, recs, load_before, _load()))
+            for py in pythons:  # alternately, so that load drifts hit every interpreter alike
+                out = subprocess.run([py, __file__, "--child", str(n), str(seed), str(macro), str(args.tol_rel)],
+                                     check=True, capture_output=True, text=True).stdout
+                rec = json.loads(out.strip().splitlines()[-1])
+                rec["load"] = _load()
+                rec["python"] = py
+                recs[py].append(rec)
+                print(f"  {py}: {n}x{n} seed {seed}: wall {rec['wall_s']:.3f} s, cpu {rec['cpu_s']:.3f} s, "
+                      f"LUs {rec['evaluations']}, LU-update solves {rec['base_solves']}, exact steps {rec['exact_steps']}, peak {rec['peak_mib']:.0f} MiB, load {rec['load']}",
+                      flush=True)
+                if args.json:
+                    with open(args.json, "a") as fh:
+                        fh.write(json.dumps(rec) + "\n")
+        for py in pythons:
+            summaries[py].append((n, macro, seeds, recs[py], load_before, _load()))
+    for py in pythons:
+        if len(pythons) > 1:
+            print(f"\n### {py}")
+        _plan_table(summaries[py])
+
+
+def _plan_table(summary) -> None:
+    import numpy as np
 
     print("\n| grid | states | k | seeds | plan + exact mu, wall s: median / worst (seed) | CPU s: median / worst "
           "| LU factorisations: median / max | LU-update solves: max | max Bellman residual / max abs V | max mu error bound | "
@@ -129,7 +197,7 @@ def main() -> None:
         rel = max(r["bellman_residual"] / max(r["max_abs_V"], 1e-300) for r in recs)
         mutol = [r["mu_tol"] for r in recs if r["mu_tol"] is not None]
         print(f"| {n}x{n} | {recs[0]['states']:,} | {recs[0]['features']} | {len(seeds)} | "
-              f"{np.median(wall):.2f} / {max(wall):.2f} ({worst}) | {np.median(cpu):.2f} / {max(cpu):.2f} | "
+              f"{np.median(wall):.3f} / {max(wall):.3f} ({worst}) | {np.median(cpu):.3f} / {max(cpu):.3f} | "
               f"{np.median(ev):.0f} / {max(ev)} | {max(r.get('base_solves', 0) for r in recs)} | {rel:.1e} | "
               f"{(max(mutol) if mutol else float('nan')):.1e} | {max(r['peak_mib'] for r in recs):.0f} | "
               f"{lb.split(' / ')[0]} / {la.split(' / ')[0]} |")

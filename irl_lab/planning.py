@@ -290,12 +290,14 @@ class PolicyEvaluator:
     shortcut.
 
     With ``base`` and ``strategy="nearby"``, the base's LU is a preconditioner
-    instead: iterative refinement ``x <- x + M_base^{-1} (b - M x)`` converges
-    when the two matrices are close in every row, as for the soft policies of
+    instead: iterative refinement ``x <- x + M_base^{-1} (b - M x)`` while it
+    at least halves the residual, then restarted GMRES preconditioned by the
+    base's LU, for matrices close in every row, as for the soft policies of
     nearby rewards inside MaxEnt IRL, where every row changes a little and no
-    low-rank update applies. It runs to round-off while it contracts (each
-    sweep at least halves the residual, at most :attr:`MAX_SWEEPS` sweeps);
-    when it does not get there, this evaluator factorises its own matrix.
+    low-rank update applies. It runs to round-off, with at most
+    ``min(MAX_SWEEPS, max(8, 0.15 sqrt(S)))`` solves with the base's LU (about
+    half the cost of a factorisation); when it does not get there, this
+    evaluator factorises its own matrix.
 
     Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
     (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
@@ -327,8 +329,9 @@ class PolicyEvaluator:
     #: at 512^2 (a new LU: 2.3 s) and 7.8 s at 1024^2 (a new LU: 11-13 s); benchmarks/README.md.
     MAX_RANK = 24
 
-    #: Cap on refinement sweeps of the ``"nearby"`` strategy per solve.
-    MAX_SWEEPS = 25
+    #: Cap on solves with the base's LU per solve of the ``"nearby"`` strategy (``0.15 sqrt(S)``,
+    #: at least 8, up to this: a solve costs 1/20 of a factorisation at 64^2, 1/100 at 512^2).
+    MAX_SWEEPS = 40
 
     STRATEGIES = ("low-rank", "nearby")
 
@@ -455,39 +458,90 @@ class PolicyEvaluator:
     def _residual(self, b: np.ndarray, x: np.ndarray, trans: bool) -> np.ndarray:
         return b - (_rmatvec(self._M, x) if trans else _matvec(self._M, x))
 
-    def _refine_nearby(self, b: np.ndarray, trans: bool, target: float, norm) -> tuple[Optional[np.ndarray], float]:
-        """Iterative refinement with the base's LU: x and its residual, or None when it does not
-        reach round-off (each sweep must at most halve the residual)."""
+    def _refine_nearby(self, b: np.ndarray, trans: bool, target: float, norm,
+                       tol: float = 0.0) -> tuple[Optional[np.ndarray], float]:
+        """Solve with the base's LU as a preconditioner: x and its residual, or None when
+        :attr:`MAX_SWEEPS` base solves do not reach round-off.
+
+        First plain refinement ``x <- x + M_b^{-1} (b - M x)`` while it at least halves the
+        residual; then restarted GMRES on ``M M_b^{-1}`` (right preconditioning, 8 directions per
+        cycle), which also converges where the two matrices differ too much for refinement
+        (the LU solve is 10-30x cheaper than a factorisation, so a few more solves still pay).
+        """
         lu, flag = self._base_lu, "T" if trans else "N"
-        x = lu.solve(b, trans=flag)
-        self.n_base_solves += 1
-        # Round-off floor of a backward-stable solve: go on while the residual halves, down to it.
+        # A factorisation costs about 20 solves at 64^2 and grows like sqrt(S) / log(S) relative to
+        # one on grids; spending up to half of it keeps the shortcut a saving (benchmarks/README.md).
+        budget = int(min(self.MAX_SWEEPS, max(8, 0.15 * math.sqrt(self.mdp.n_states))))
+
+        def precond(v: np.ndarray) -> np.ndarray:
+            nonlocal budget
+            budget -= 1
+            self.n_base_solves += 1
+            return lu.solve(v, trans=flag)
+
+        # Round-off floor of a backward-stable solve; accept within 4x of it (Newton's stopping
+        # test in irl_lab.maxent needs solves that exact), and never above the target.
         floor = 4 * np.finfo(float).eps * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
-        prev = np.inf
-        for _ in range(self.MAX_SWEEPS):
+        accept = max(min(4 * floor, target), tol)
+        x = precond(b)
+        r = self._residual(b, x, trans)
+        res, prev = norm(r), np.inf
+        while res > accept and res <= 0.5 * prev and budget > 0:
+            prev = res
+            x = x + precond(r)
             r = self._residual(b, x, trans)
             res = norm(r)
-            if res <= floor or res > 0.5 * prev:
+        while res > accept and budget > 1 and np.isfinite(res):
+            dx = self._gmres_cycle(r, precond, trans, min(8, budget - 1))
+            x = x + dx
+            r = self._residual(b, x, trans)
+            new = norm(r)
+            stalled = new > 0.5 * res
+            res = new
+            if stalled:
                 break
-            prev = res
-            x = x + lu.solve(r, trans=flag)
-            self.n_base_solves += 1
-        else:
-            res = norm(self._residual(b, x, trans))
-        # Accept only at round-off (Newton's stopping test in irl_lab.maxent needs solves that
-        # exact); a fresh LU is the answer to anything slower.
-        if res <= min(4 * floor, target) and np.all(np.isfinite(x)):
+        if res <= accept and np.all(np.isfinite(x)):
             return x, res
         return None, res
 
-    def _solve(self, b: np.ndarray, trans: bool) -> tuple[np.ndarray, float]:
-        """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm for trans)."""
+    def _gmres_cycle(self, r: np.ndarray, precond, trans: bool, m: int) -> np.ndarray:
+        """One GMRES(m) cycle for ``M dx = r`` with right preconditioner ``precond``, from dx = 0."""
+        beta = math.sqrt(float(np.einsum("i,i->", r, r)))
+        if beta == 0.0 or m < 1:
+            return np.zeros_like(r)
+        basis = np.empty((m + 1, r.size))
+        H = np.zeros((m + 1, m))
+        basis[0] = r / beta
+        k = m
+        for j in range(m):
+            w = self._residual(np.zeros_like(r), precond(basis[j]), trans)
+            w = -w  # M M_b^{-1} v
+            # Classical Gram-Schmidt twice (as good as modified). einsum, not BLAS: a threaded gemv
+            # on a busy machine spins its threads (CPU time 10x the work at 128^2).
+            h = np.einsum("ij,j->i", basis[: j + 1], w)
+            w -= np.einsum("i,ij->j", h, basis[: j + 1])
+            h2 = np.einsum("ij,j->i", basis[: j + 1], w)
+            w -= np.einsum("i,ij->j", h2, basis[: j + 1])
+            H[: j + 1, j] = h + h2
+            H[j + 1, j] = nw = math.sqrt(float(np.einsum("i,i->", w, w)))
+            if nw <= 1e-15 * beta:
+                k = j + 1
+                break
+            basis[j + 1] = w / nw
+        e = np.zeros(k + 1)
+        e[0] = beta
+        y = np.linalg.lstsq(H[: k + 1, :k], e, rcond=None)[0]
+        return precond(np.einsum("i,ij->j", y, basis[:k]))
+
+    def _solve(self, b: np.ndarray, trans: bool, tol: float = 0.0) -> tuple[np.ndarray, float]:
+        """Solve ``M x = b`` (or ``M^T x = b``); return x and the residual norm (inf-norm, or 1-norm
+        for trans). ``tol``: a residual the caller accepts (the nearby strategy may stop there)."""
         norm = (lambda r: float(np.sum(np.abs(r)))) if trans else (lambda r: float(np.max(np.abs(r), initial=0.0)))
         # Relative to the solution's scale max|b| / (1 - gamma): a backward-stable LU solve leaves a
         # residual of about 1e-16 ||M|| ||x||, so a target relative to ||b|| alone could be unreachable.
         target = self.RTOL * max(norm(b), 1e-300) / (1.0 - self.mdp.gamma)
         if self._lu is None and self.method == "nearby":
-            x, res = self._refine_nearby(b, trans, target, norm)
+            x, res = self._refine_nearby(b, trans, target, norm, tol)
             if x is not None:
                 return x, res
             # The base is too far from this policy: factorise after all.
@@ -511,7 +565,7 @@ class PolicyEvaluator:
             res = norm(self._residual(b, x, trans))
         return x, res
 
-    def solve(self, b, transpose: bool = False) -> np.ndarray:
+    def solve(self, b, transpose: bool = False, *, tol: Optional[float] = None) -> np.ndarray:
         """``x = M^{-1} b`` (or ``M^{-T} b`` with ``transpose=True``), ``M = I - gamma P_pi``.
 
         Certified like every solve here: sets :attr:`solve_error_bound`, a bound on
@@ -522,6 +576,9 @@ class PolicyEvaluator:
         ----------
         b : array_like (S,)
         transpose : bool
+        tol : float, optional
+            A residual norm the caller is content with (an inexact Newton step); only the
+            ``"nearby"`` strategy stops early for it. Default: round-off.
 
         Returns
         -------
@@ -533,7 +590,8 @@ class PolicyEvaluator:
             raise ValueError(f"b must have shape ({S},), got shape {arr.shape}")
         _check_finite(arr, "b")
         transpose = check_bool(transpose, "transpose")
-        x, res = self._solve(arr, transpose)
+        tol = 0.0 if tol is None else check_number(tol, "tol", minimum=0.0)
+        x, res = self._solve(arr, transpose, tol)
         self.solve_error_bound = res / (1.0 - self.mdp.gamma)
         return x
 

@@ -313,3 +313,39 @@ def test_soft_planning_evaluator_is_a_policy_evaluator_of_the_returned_policy():
     assert ev.occupancy_error_bound <= 1e-11 and ev.n_factorizations == 0
     src = inspect.getsource(maxent)
     assert "._lu" not in src and "_NearbyEvaluator" not in src and "def _refine" not in src
+
+
+def _finite_backup_loop(mdp, H, R, tau, g):
+    """The textbook backward recursion, one step at a time with scipy's logsumexp (the reference)."""
+    S, A = mdp.n_states, mdp.n_actions
+    V = np.zeros((H + 1, S))
+    pi = np.zeros((H, S, A))
+    T = mdp.P.toarray().reshape(S, A, S)
+    for t in range(H - 1, -1, -1):
+        q = R + g * T @ V[t + 1]
+        V[t] = tau * logsumexp(q / tau, axis=1)
+        pi[t] = np.exp((q - V[t][:, None]) / tau)
+    D = np.zeros((H, S))
+    D[0] = mdp.initial
+    for t in range(H - 1):
+        D[t + 1] = np.einsum("s,sa,sat->t", D[t], pi[t], T)
+    return V, pi, D
+
+
+@settings(max_examples=30, deadline=None)
+@given(case=mdp_cases(max_states=8, max_actions=3), H=st.integers(1, 12),
+       tau=st.sampled_from([0.05, 1.0, 7.0]), disc=st.sampled_from([None, 1.0, 0.5]))
+def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
+    theta = np.linspace(-2.0, 3.0, case.n_features)
+    sol = irl_lab.soft_value_iteration_finite(case.mdp, H, theta=theta, temperature=tau, discount=disc)
+    g = case.gamma if disc is None else disc
+    R = np.broadcast_to((case.mdp.features @ theta)[:, None], (case.n_states, case.n_actions))
+    V, pi, D = _finite_backup_loop(case.mdp, H, R, tau, g)
+    scale = max(1.0, float(np.abs(V).max()))
+    np.testing.assert_allclose(sol.values, V, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(sol.policy, pi, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sol.policy.sum(axis=2), 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sol.state_visitation(case.mdp), D, rtol=0, atol=1e-12)
+    disc_w = g ** np.arange(H)
+    np.testing.assert_allclose(sol.feature_expectations(case.mdp), case.mdp.features.T @ (disc_w @ D),
+                               rtol=0, atol=1e-10 * max(1.0, float(np.abs(case.mdp.features).max())) * H)
