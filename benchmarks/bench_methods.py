@@ -17,6 +17,8 @@
 Usage::
 
     python benchmarks/bench_methods.py [--seeds 3] [--skip-lpal] [--skip-maxent]
+    python benchmarks/bench_methods.py --maxent-sizes 64 128 --seeds 3 [--horizon 100] \
+        [--python ../main/.venv/bin/python .venv/bin/python]    # before / after, alternately
 """
 from __future__ import annotations
 
@@ -77,6 +79,70 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
     return out
 
 
+def maxent_one(size: int, seed: int, horizon: int) -> dict:
+    """One MaxEnt run on the peers' problem: ``abbeel_ng(size, size/8)`` (slip 0.3, 64 macrocells),
+    mu_E of the soft-optimal policy of 100 theta* (exact), tol 1e-4 in normalised units; ``horizon``
+    > 0: the finite-horizon variant (discount gamma), its expert the finite-horizon soft policy."""
+    import resource
+    import sys
+
+    from irl_lab import planning
+
+    w = abbeel_ng(size, max(size // 8, 1), rng=np.random.default_rng(seed))
+    mdp = w.mdp
+    if horizon:
+        sol = irl_lab.soft_value_iteration_finite(mdp, horizon, theta=100 * w.theta)
+        mass = (1 - mdp.gamma ** horizon) / (1 - mdp.gamma)
+        mu_e = sol.feature_expectations(mdp) / mass
+    else:
+        sol = irl_lab.soft_value_iteration(mdp, theta=100 * w.theta)
+        mu_e = irl_lab.feature_expectations(mdp, sol.policy, normalize=True)
+    # Count factorisations where they happen, whatever the library version.
+    n_lu = [0]
+    orig = planning.PolicyEvaluator._factorize
+
+    def counted(self, *a, **k):
+        n_lu[0] += 1
+        return orig(self, *a, **k)
+
+    planning.PolicyEvaluator._factorize = counted
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=500, normalize=True, horizon=horizon or None)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"size": size, "seed": seed, "horizon": horizon, "wall_s": wall, "cpu_s": cpu,
+            "evaluations": res.n_evaluations, "lus": n_lu[0], "gap": res.gap[-1], "stop": res.stop_reason,
+            "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "python": sys.executable}
+
+
+def bench_maxent_compare(sizes, seeds, horizon, pythons):
+    """MaxEnt over seeds, each (size, seed) in a fresh process, the interpreters alternately."""
+    import json
+    import subprocess
+    import sys
+
+    pythons = pythons or [sys.executable]
+    label = f"finite horizon H = {horizon}" if horizon else "discounted, gamma 0.99"
+    print(f"\n## MaxEnt IRL ({label}), abbeel_ng(N, N/8), soft expert (100 theta*), tol 1e-4 normalised")
+    print("| interpreter | grid | seeds | wall s: median / worst | CPU s: median / worst | dual evaluations: median | "
+          "LU factorisations: median | max final gap | peak RSS MiB | load before / after |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        recs = {py: [] for py in pythons}
+        lb = os.getloadavg()[0]
+        for seed in seeds:
+            for py in pythons:
+                out = subprocess.run([py, __file__, "--child-maxent", str(n), str(seed), str(horizon)],
+                                     check=True, capture_output=True, text=True).stdout
+                recs[py].append(json.loads(out.strip().splitlines()[-1]))
+        la = os.getloadavg()[0]
+        for py in pythons:
+            r = recs[py]
+            wall, cpu = [x["wall_s"] for x in r], [x["cpu_s"] for x in r]
+            print(f"| {py} | {n}x{n} | {len(r)} | {np.median(wall):.2f} / {max(wall):.2f} | {np.median(cpu):.2f} / {max(cpu):.2f} | "
+                  f"{np.median([x['evaluations'] for x in r]):.0f} | {np.median([x['lus'] for x in r]):.0f} | "
+                  f"{max(x['gap'] for x in r):.1e} | {max(x['peak_mib'] for x in r):.0f} | {lb:.1f} / {la:.1f} |", flush=True)
+
+
 def bench_lpal(seeds, size=64, macro=8):
     print(f"\n## LPAL, Abbeel & Ng {size}x{size}, {(size // macro) ** 2} features, gamma 0.99 (HiGHS via scipy.optimize.linprog)")
     print("| seed | HiGHS method | variables | equalities | inequalities | nnz | solve (s) | v* | min_i (mu(pi) - mu_E)_i exact |")
@@ -99,8 +165,23 @@ def main():
     ap.add_argument("--lpal-seeds", type=int, default=2)
     ap.add_argument("--skip-maxent", action="store_true")
     ap.add_argument("--skip-lpal", action="store_true")
+    ap.add_argument("--maxent-sizes", type=int, nargs="+",
+                    help="instead: MaxEnt on the peers' problem at these grid sides, --seeds seeds each, each run in a "
+                         "fresh process (e.g. --maxent-sizes 64 128 256)")
+    ap.add_argument("--horizon", type=int, default=0, help="with --maxent-sizes: the finite-horizon variant")
+    ap.add_argument("--python", nargs="+", help="with --maxent-sizes: interpreters to compare, run alternately")
+    ap.add_argument("--child-maxent", nargs=3, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child_maxent:
+        import json
+
+        print(json.dumps(maxent_one(*args.child_maxent)))
+        return
     print(f"load average at start: {os.getloadavg()}")
+    if args.maxent_sizes:
+        bench_maxent_compare(args.maxent_sizes, range(args.seeds), args.horizon, args.python)
+        print(f"load average at end: {os.getloadavg()}")
+        return
     if not args.skip_maxent:
         bench_maxent(range(args.seeds), range(args.optimal_seeds))
     if not args.skip_lpal:
