@@ -13,6 +13,10 @@ worst time from the smallest to the largest size.
     python benchmarks/bench_planning.py [--sizes 64 128 256 512] [--seeds 10] [--seeds-large 3]
     python benchmarks/bench_planning.py --sizes 512 --seed-list 1 2     # the bad seeds
     python benchmarks/bench_planning.py --sizes 1024 --seeds-large 3    # a million states
+    python benchmarks/bench_planning.py --sizes 64 128 --python ../main/.venv/bin/python .venv/bin/python
+        # before / after: the interpreters (each importing its own checkout's irl_lab) alternate per seed
+    python benchmarks/bench_planning.py --projection --sizes 64 --iterations 20
+        # one iteration inside max_margin_irl(method="projection"), exact RL step: RL step + exact mu
 
 The worlds keep the paper's 64 macrocells at every size (``macro = size / 8``) unless
 ``--macro`` is given (e.g. ``--macro 16``: 1,024 sparse macrocell features at 512^2);

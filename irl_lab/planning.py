@@ -276,9 +276,9 @@ class _PermutedLU:
 class PolicyEvaluator:
     """Linear algebra for one fixed policy ``pi``, certified by residuals.
 
-    :meth:`values` solves ``M V = r_pi`` (policy evaluation, eq. 3) and
-    :meth:`state_occupancy` solves ``M^T d = p0`` (discounted state visitation),
-    ``M = I - gamma P_pi``. By default ``M`` is factorised once (sparse LU).
+    :meth:`values` solves ``M V = r_pi`` (policy evaluation, eq. 3),
+    :meth:`state_occupancy` solves ``M^T d = p0`` (discounted state visitation)
+    and :meth:`solve` either system for any right-hand side, ``M = I - gamma P_pi``. By default ``M`` is factorised once (sparse LU).
     With ``base``, the evaluator of a policy that differs from ``policy`` in
     ``k <= MAX_RANK`` states, no new factorisation is made: ``M = M_base +
     E Delta`` differs from the base's matrix in ``k`` rows, and the
@@ -295,9 +295,9 @@ class PolicyEvaluator:
     base's LU, for matrices close in every row, as for the soft policies of
     nearby rewards inside MaxEnt IRL, where every row changes a little and no
     low-rank update applies. It runs to round-off, with at most
-    ``min(MAX_SWEEPS, max(8, 0.15 sqrt(S)))`` solves with the base's LU (about
-    half the cost of a factorisation); when it does not get there, this
-    evaluator factorises its own matrix.
+    :attr:`MAX_SWEEPS` solves with the base's LU (about a third of the cost of
+    a factorisation); when it does not get there, this evaluator factorises
+    its own matrix.
 
     Every solve is certified by its residual: ``||M^{-1}||_inf <= 1/(1-gamma)``
     (and ``||M^{-T}||_1 = ||M^{-1}||_inf``), so
@@ -329,9 +329,10 @@ class PolicyEvaluator:
     #: at 512^2 (a new LU: 2.3 s) and 7.8 s at 1024^2 (a new LU: 11-13 s); benchmarks/README.md.
     MAX_RANK = 24
 
-    #: Cap on solves with the base's LU per solve of the ``"nearby"`` strategy (``0.15 sqrt(S)``,
-    #: at least 8, up to this: a solve costs 1/20 of a factorisation at 64^2, 1/100 at 512^2).
-    MAX_SWEEPS = 40
+    #: Cap on solves with the base's LU per solve of the ``"nearby"`` strategy: a factorisation costs
+    #: 20-40 solves on grids from 64^2 to 1024^2, and MaxEnt at 128^2 spent the least CPU time at a
+    #: cap of 10 (9.98 s, 50 LUs) against 19 (12.7 s, 32 LUs) and no strategy (10.4 s, 73 LUs).
+    MAX_SWEEPS = 10
 
     STRATEGIES = ("low-rank", "nearby")
 
@@ -469,9 +470,7 @@ class PolicyEvaluator:
         (the LU solve is 10-30x cheaper than a factorisation, so a few more solves still pay).
         """
         lu, flag = self._base_lu, "T" if trans else "N"
-        # A factorisation costs about 20 solves at 64^2 and grows like sqrt(S) / log(S) relative to
-        # one on grids; spending up to half of it keeps the shortcut a saving (benchmarks/README.md).
-        budget = int(min(self.MAX_SWEEPS, max(8, 0.15 * math.sqrt(self.mdp.n_states))))
+        budget = self.MAX_SWEEPS
 
         def precond(v: np.ndarray) -> np.ndarray:
             nonlocal budget
