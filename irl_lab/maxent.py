@@ -399,6 +399,31 @@ def _as_demos(mdp: MDP, mu_expert, c: float, g: float, horizon: Optional[int]):
     return _check_mu(mdp, mu_expert), None
 
 
+def _maxent_arguments(mdp, mu_expert, temperature, l2, normalize, initial_theta, tol, max_iter, horizon, discount):
+    """:func:`maxent_irl`'s arguments validated, with the expert's statistics in the units used:
+    ``(tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, theta0)``."""
+    tau = _check_positive(temperature, "temperature")
+    tol = _check_positive(tol, "tol")
+    max_iter = _check_int(max_iter, "max_iter", 1)
+    try:
+        l2 = float(l2)
+    except (TypeError, ValueError):
+        raise ValueError(f"l2 must be a non-negative number, got {l2!r}") from None
+    if not (np.isfinite(l2) and l2 >= 0):
+        raise ValueError(f"l2 must be a non-negative finite number, got {l2!r}")
+    g = mdp.gamma
+    if horizon is not None:
+        horizon = _check_int(horizon, "horizon", 1)
+        g = _check_discount(mdp, discount)
+    elif discount is not None:
+        raise ValueError("discount= is for the finite-horizon variant (horizon=...); the infinite horizon uses mdp.gamma")
+    c = (1 / _horizon_mass(g, horizon) if horizon is not None else 1 - g) if normalize else 1.0
+    mu_e, demos = _as_demos(mdp, mu_expert, c, g, horizon)
+    k = mdp.n_features
+    th0 = np.zeros(k) if initial_theta is None else validate_theta(mdp, initial_theta, "initial_theta")
+    return tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0
+
+
 def maxent_irl(
     mdp: MDP,
     mu_expert,
@@ -465,25 +490,8 @@ def maxent_irl(
     """
     import time
 
-    tau = _check_positive(temperature, "temperature")
-    tol = _check_positive(tol, "tol")
-    max_iter = _check_int(max_iter, "max_iter", 1)
-    try:
-        l2 = float(l2)
-    except (TypeError, ValueError):
-        raise ValueError(f"l2 must be a non-negative number, got {l2!r}") from None
-    if not (np.isfinite(l2) and l2 >= 0):
-        raise ValueError(f"l2 must be a non-negative finite number, got {l2!r}")
-    g = mdp.gamma
-    if horizon is not None:
-        horizon = _check_int(horizon, "horizon", 1)
-        g = _check_discount(mdp, discount)
-    elif discount is not None:
-        raise ValueError("discount= is for the finite-horizon variant (horizon=...); the infinite horizon uses mdp.gamma")
-    c = (1 / _horizon_mass(g, horizon) if horizon is not None else 1 - g) if normalize else 1.0
-    mu_e, demos = _as_demos(mdp, mu_expert, c, g, horizon)
-    k = mdp.n_features
-    th0 = np.zeros(k) if initial_theta is None else validate_theta(mdp, initial_theta, "initial_theta")
+    tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0 = _maxent_arguments(
+        mdp, mu_expert, temperature, l2, normalize, initial_theta, tol, max_iter, horizon, discount)
 
     state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []

@@ -873,6 +873,42 @@ def _prolong(fine: np.ndarray, label: np.ndarray, coarse: np.ndarray, V: np.ndar
     return num / den
 
 
+def _warm_up_rounds(warm_start, S: int) -> int:
+    """How many modified-policy-iteration rounds ``warm_start`` asks for (``"auto"``: 200 from 1,024 states)."""
+    if warm_start == "auto":
+        rounds = 200 if S >= 1024 else 0
+    elif warm_start is None:
+        rounds = 0
+    elif isinstance(warm_start, (int, np.integer)) and not isinstance(warm_start, bool) and warm_start >= 0:
+        rounds = int(warm_start)
+    else:
+        raise ValueError(f"warm_start must be 'auto', None or a non-negative int, got {warm_start!r}")
+    return rounds
+
+
+def _warm_up(mdp: MDP, R: np.ndarray, pi: np.ndarray, rounds: int, initial_values, coarse_to_fine: bool,
+             tol) -> np.ndarray:
+    """The policy after ``rounds`` of modified policy iteration from ``initial_values`` (or a
+    coarse-to-fine start on grids), tie-broken greedy for its values."""
+    S = mdp.n_states
+    V0 = None
+    if initial_values is None:
+        if coarse_to_fine and mdp.coordinates is not None and S > 4 * _COARSEST:
+            V0 = _coarse_to_fine_values(mdp.P, mdp.gamma, R, mdp.coordinates)
+        if V0 is None:
+            V0 = np.zeros(S)
+    else:
+        V0 = np.asarray(initial_values, dtype=float)
+        if V0.shape != (S,) or not np.all(np.isfinite(V0)):
+            raise ValueError(f"initial_values must be a finite array of shape ({S},)")
+    pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds,
+                                            rtol=_WARM_RTOL if S > _LARGE_STATES else 1e-5,
+                                            atol=0.0 if tol is None else tol)
+    # Hand over the tie-broken greedy policy, so that the final tie-break changes few states.
+    pi = greedy_policy(_backup(mdp, R, V_w))
+    return pi
+
+
 def policy_iteration(
     mdp: MDP,
     *,
@@ -979,30 +1015,9 @@ def policy_iteration(
         pi = validate_policy(mdp, initial_policy, "initial_policy")
         if pi.ndim != 1:
             pi = greedy_policy(pi)
-    if warm_start == "auto":
-        rounds = 200 if S >= 1024 else 0
-    elif warm_start is None:
-        rounds = 0
-    elif isinstance(warm_start, (int, np.integer)) and not isinstance(warm_start, bool) and warm_start >= 0:
-        rounds = int(warm_start)
-    else:
-        raise ValueError(f"warm_start must be 'auto', None or a non-negative int, got {warm_start!r}")
+    rounds = _warm_up_rounds(warm_start, S)
     if rounds and mdp.gamma > 0:
-        V0 = None
-        if initial_values is None:
-            if coarse_to_fine and mdp.coordinates is not None and S > 4 * _COARSEST:
-                V0 = _coarse_to_fine_values(mdp.P, mdp.gamma, R, mdp.coordinates)
-            if V0 is None:
-                V0 = np.zeros(S)
-        else:
-            V0 = np.asarray(initial_values, dtype=float)
-            if V0.shape != (S,) or not np.all(np.isfinite(V0)):
-                raise ValueError(f"initial_values must be a finite array of shape ({S},)")
-        pi, V_w, _ = _modified_policy_iteration(mdp.P, mdp.gamma, R, pi, V0, sweeps=30, max_rounds=rounds,
-                                                rtol=_WARM_RTOL if S > _LARGE_STATES else 1e-5,
-                                                atol=0.0 if tol is None else tol)
-        # Hand over the tie-broken greedy policy, so that the final tie-break changes few states.
-        pi = greedy_policy(_backup(mdp, R, V_w))
+        pi = _warm_up(mdp, R, pi, rounds, initial_values, coarse_to_fine, tol)
     history = []
     rows = np.arange(S)
     ev: Optional[PolicyEvaluator] = None
