@@ -6,8 +6,17 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     one folder per student, alice/02_policy_value.ipynb). Prints a table per
     submission, and progress on stderr: a progress line on a terminal, one line
     per finished submission otherwise (piped, or $CI set); --quiet drops it.
-    ``--out`` writes Gradescope's results.json for a single notebook, or
-    {"submissions": {name: results}} for several. ``--csv`` writes one row per
+    A submission's student is the folder holding it (a loose notebook in a
+    class folder: its file's name), whatever path names it; two notebooks that
+    would land on one name are an error (exit 2). The exercises set
+    (--assigned, else course.toml's [assignment] exercises, else --exercise,
+    else what the file names name) makes the columns and totals; a notebook of
+    another exercise is a warning. Every file is written before anything is
+    printed (``| head`` costs nothing). ``--out`` writes Gradescope's
+    results.json for a single notebook, or {"submissions": {name: results}} for
+    several. ``--csv-format canvas --roster export.csv`` writes Canvas's import
+    layout; beside --csv, collusion.csv lists pairs of students whose
+    functions match up to renaming (for the instructor only). ``--csv`` writes one row per
     student (a column per exercise, optionally per function, and the total);
     ``--feedback`` one HTML feedback page per student (see gradebook.py).
     Needs a secret ($IRL_LAB_GRADING_SECRET or $IRL_LAB_GRADING_SECRET_FILE);
@@ -46,43 +55,137 @@ def _progress_mode(quiet: bool) -> str:
     return "line" if sys.stderr.isatty() and not os.environ.get("CI") else "log"
 
 
-#: The grader's own address-space bound (it parses notebooks, builds hidden cases, judges).
-GRADER_MEMORY_BYTES = 8 * 1024 ** 3
+def _secret_or_exit(practice: bool):
+    """The grading secret, or (None, message) for exit status 2 (no secret, an unreadable or empty file)."""
+    from .framework import NoSecretError, resolve_secret
+
+    try:
+        return resolve_secret(practice=practice), None
+    except NoSecretError as exc:
+        return None, str(exc)
+    except OSError as exc:
+        path = os.environ.get("IRL_LAB_GRADING_SECRET_FILE", "")
+        return None, (f"cannot read the grading secret file IRL_LAB_GRADING_SECRET_FILE={path}: "
+                      f"{exc.strerror or exc}")
+    except ValueError as exc:
+        return None, str(exc)
 
 
-def _bound_memory(limit: int = GRADER_MEMORY_BYTES) -> None:
-    """Cap this process's address space (never raising a lower existing cap)."""
-    import resource
+def _assigned(args, notebooks) -> list:
+    """The exercises set: --assigned, else course.toml's [assignment] exercises, else --exercise,
+    else the exercises the notebooks' file names name."""
+    from .exercises import exercises
+    from .intake import exercise_named_by
 
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    want = limit if hard == resource.RLIM_INFINITY else min(limit, hard)
-    if soft == resource.RLIM_INFINITY or soft > want:
-        resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+    known = list(exercises())
+    if args.assigned:
+        names = [n.strip() for n in args.assigned.split(",") if n.strip()]
+    else:
+        names = _config_assigned(Path(args.config) if args.config else None)
+        if names is None:
+            if args.exercise:
+                names = [args.exercise]
+            else:
+                names = sorted({n for n in (exercise_named_by(p.name, known) for p in notebooks) if n})
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise KeyError(f"unknown exercise(s) in the exercises set: {', '.join(unknown)} (known: {', '.join(known)})")
+    return names
+
+
+def _config_assigned(path):
+    """course.toml's ``[assignment] exercises``, or None if it sets none."""
+    import tomllib
+
+    from .visibility import CONFIG
+
+    p = path or CONFIG
+    if not p.exists():
+        if path is not None:
+            raise KeyError(f"no such settings file: {p}")
+        return None
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise KeyError(f"{p} is not valid TOML: {exc}")
+    names = data.get("assignment", {}).get("exercises")
+    if names is None:
+        return None
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise KeyError(f"{p}: [assignment] exercises must be a list of exercise names")
+    return list(names)
+
+
+class _Out:
+    """Printing that a closed pipe (``| head``) ends quietly: the files are written by then."""
+
+    def __init__(self):
+        self.closed = False
+
+    def __call__(self, *a, file=None, **k) -> None:
+        if self.closed:
+            return
+        try:
+            print(*a, file=file or sys.stdout, **k)
+        except BrokenPipeError:
+            self.closed = True
+            try:  # the interpreter's final flush must not raise on the closed pipe either
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, (file or sys.stdout).fileno())
+                os.close(devnull)
+            except (OSError, ValueError, AttributeError):
+                pass
 
 
 def _cmd_grade(args) -> int:
-    from . import runner
-    from .framework import NoSecretError, resolve_secret
+    from . import gradebook, intake, runner, similarity
+    from .exercises import exercise as get_exercise
+    from .exercises import exercises
+    from .host import bound_memory, write_atomic
     from .sandbox import Limits
 
-    try:
-        secret = resolve_secret(practice=args.practice)
-    except NoSecretError as exc:
-        print(exc, file=sys.stderr)
+    secret, why = _secret_or_exit(args.practice)
+    if why:
+        print(why, file=sys.stderr)
         return 2
-    _bound_memory()
+    bound_memory()
 
-    paths = runner.find_submissions(args.paths)
-    missing = [p for p in paths if not p.exists()]
+    missing = [p for p in args.paths if not Path(p).exists()]
     if missing:
         print(f"no such file or folder: {', '.join(map(str, missing))}", file=sys.stderr)
         return 2
+    paths = runner.find_submissions(args.paths)
     if not paths:
         print("no notebooks found", file=sys.stderr)
         return 2
+    assigned = _assigned(args, paths)
+    if args.exercise and assigned and args.exercise not in assigned:
+        print(f"--exercise {args.exercise} is not in the exercises set ({', '.join(assigned)})", file=sys.stderr)
+        return 2
+    try:
+        ids = intake.identify(args.paths, paths, list(exercises()))
+    except intake.IdentityError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    students, names = [s for s, _ in ids], [k for _, k in ids]
+    roster = None
+    if args.csv_format == "canvas":
+        if not (args.csv and args.roster):
+            print("--csv-format canvas needs --csv and --roster (Canvas's gradebook export)", file=sys.stderr)
+            return 2
+        try:
+            roster = gradebook.read_roster(Path(args.roster), args.roster_key)
+        except (OSError, ValueError) as exc:
+            print(f"roster not read: {exc}", file=sys.stderr)
+            return 2
+        absent = sorted({s for s in students if s not in roster})
+        if absent:
+            print(f"not on the roster {args.roster} (by {args.roster_key}): {', '.join(absent)}", file=sys.stderr)
+            return 2
     limits = Limits(call_timeout=args.timeout, startup_timeout=max(args.timeout, args.startup_timeout),
                     submission_seconds=args.budget)
     show = _progress_mode(args.quiet)
+    err = _Out()
     t0 = time.monotonic()
     state = {"below": 0, "incidents": 0}
 
@@ -92,62 +195,102 @@ def _cmd_grade(args) -> int:
         if res.incidents or res.grader_error:
             state["incidents"] += 1
         if show == "line":
-            sys.stderr.write(f"\r\x1b[K[{done}/{total}] graded, {state['below']} below full marks, "
-                             f"{state['incidents']} with crashes/timeouts/errors, {time.monotonic() - t0:.0f} s")
-            sys.stderr.flush()
+            err(f"\r\x1b[K[{done}/{total}] graded, {state['below']} below full marks, "
+                f"{state['incidents']} with crashes/timeouts/errors, {time.monotonic() - t0:.0f} s",
+                file=sys.stderr, end="", flush=True)
         elif show == "log":
             flag = " (crash/timeout/error)" if res.incidents or res.grader_error else ""
-            sys.stderr.write(f"[{done}/{total}] {res.submission} [{res.exercise or '?'}]: {res.score:g}/"
-                             f"{res.max_score:g}{flag}, {time.monotonic() - t0:.0f} s\n")
-            sys.stderr.flush()
+            err(f"[{done}/{total}] {res.submission} [{res.exercise or '?'}]: {res.score:g}/"
+                f"{res.max_score:g}{flag}, {time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)
 
-    base = [Path(p) for p in args.paths]
-    names = []
-    for p in paths:
-        name = str(p)
-        for b in base:
-            if b.is_dir() and b in p.parents:
-                name = str(p.relative_to(b))
-                break
-        names.append(name)
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
-                                 names=names, on_done=on_done, secret=secret, practice=args.practice)
+                                 names=names, on_done=on_done, secret=secret, practice=args.practice,
+                                 assigned=assigned)
     if show == "line":
-        sys.stderr.write("\n")
-    for res in results:
-        print(runner.format_table(res))
-        print()
+        err(file=sys.stderr)
+    # Students' code compared with each other's: for the instructor only, never in a score.
+    pairs = _collusion(results, paths, students, assigned, get_exercise, similarity)
+    # Every file first; only then the console (a closed pipe must cost nothing).
+    failures = []
     if args.out:
         if len(results) == 1 and not Path(args.paths[0]).is_dir():
             obj = runner.results_json(results[0])
         else:
             obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
         try:
-            runner.write_atomic(Path(args.out), runner.dumps(obj))
+            write_atomic(Path(args.out), runner.dumps(obj))
         except OSError as exc:
-            print(f"results not written: {exc}", file=sys.stderr)
-            return 1
-    if args.csv or args.feedback:
-        from . import gradebook
-
-        from .exercises import exercises
-        from .intake import student_for
-
-        students = [student_for(p, base, list(exercises())) for p in paths]
-        book = gradebook.Gradebook(results, students)
-        if args.csv:
-            try:
+            failures.append(f"results not written: {exc}")
+    book = gradebook.Gradebook(results, students, exercises=assigned or None)
+    if args.csv:
+        try:
+            if roster is not None:
+                gradebook.write_canvas_csv(book, Path(args.csv), roster)
+            else:
                 gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
-            except OSError as exc:
-                print(f"gradebook not written: {exc}", file=sys.stderr)
-                return 1
-        if args.feedback:
+            _write_collusion(Path(args.csv).parent / "collusion.csv", pairs, write_atomic, gradebook.csv_cell)
+        except (OSError, ValueError) as exc:
+            failures.append(f"gradebook not written: {exc}")
+    pages = []
+    if args.feedback:
+        try:
             pages = gradebook.write_feedback(results, Path(args.feedback), book)
-            print(f"wrote {len(pages)} feedback page(s) to {args.feedback}")
+        except OSError as exc:
+            failures.append(f"feedback not written: {exc}")
+    out = _Out()
+    for res in results:
+        out(runner.format_table(res))
+        out()
+    for pr in pairs:
+        out(f"SIMILAR (for the instructor): {pr.student_a}'s {pr.function_a} ({pr.submission_a}, code cell "
+            f"{pr.cell_a}) and {pr.student_b}'s {pr.function_b} ({pr.submission_b}, code cell {pr.cell_b}): "
+            f"{pr.similarity:.0%} of their normalised tokens")
+    if args.feedback and pages:
+        out(f"wrote {len(pages)} feedback page(s) to {args.feedback}")
     total = sum(r.score for r in results)
-    print(f"{len(results)} submission(s), mean {total / len(results):.3g}, "
-          f"{time.monotonic() - t0:.1f} s with --jobs {args.jobs}")
+    out(f"{len(results)} submission(s), mean {total / len(results):.3g}, "
+        f"{time.monotonic() - t0:.1f} s with --jobs {args.jobs}")
+    for f in failures:
+        err(f, file=sys.stderr)
+    if failures:
+        return 1
     return 1 if any(r.grader_error for r in results) else 0
+
+
+def _collusion(results, paths, students, assigned, get_exercise, similarity) -> list:
+    """Collusion pairs among the graded submissions; each result's ``similar`` names its pairs."""
+    from .intake import NotebookError, load_cells
+
+    subs = []
+    for res, p, who in zip(results, paths, students):
+        if not res.checks or not res.exercise:
+            continue
+        try:
+            cells, _ = load_cells(p)
+        except NotebookError:
+            continue
+        subs.append((who, res.submission, res.exercise, cells))
+    common = {name: similarity.common_streams(get_exercise(name)) for name in {s[2] for s in subs}}
+    pairs = similarity.collusion(subs, common)
+    by_sub = {r.submission: r for r in results}
+    for pr in pairs:
+        by_sub[pr.submission_a].similar.append(pr.describe(pr.student_a))
+        by_sub[pr.submission_b].similar.append(pr.describe(pr.student_b))
+    return pairs
+
+
+def _write_collusion(path: Path, pairs, write_atomic, csv_cell) -> None:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\r\n")
+    w.writerow(["exercise", "student_a", "submission_a", "function_a", "cell_a", "student_b", "submission_b",
+                "function_b", "cell_b", "similarity"])
+    for p in pairs:
+        w.writerow([p.exercise, csv_cell(p.student_a), csv_cell(p.submission_a), p.function_a, p.cell_a,
+                    csv_cell(p.student_b), csv_cell(p.submission_b), p.function_b, p.cell_b, f"{p.similarity:.4f}"])
+    write_atomic(path, "\ufeff" + buf.getvalue())
 
 
 def _cmd_gradescope(args) -> int:
@@ -258,6 +401,14 @@ def main(argv=None) -> int:
     g.add_argument("--out", help="write results JSON here")
     g.add_argument("--csv", help="write the gradebook here: one row per student, a column per exercise, total")
     g.add_argument("--per-function", action="store_true", help="also a gradebook column per graded function")
+    g.add_argument("--csv-format", choices=("plain", "canvas"), default="plain",
+                   help="canvas: Canvas's gradebook-import layout (needs --roster)")
+    g.add_argument("--roster", help="Canvas's gradebook export (Student, ID, SIS User ID, SIS Login ID, Section)")
+    g.add_argument("--roster-key", default="SIS Login ID",
+                   help="the roster column holding each student's folder name (default: SIS Login ID)")
+    g.add_argument("--assigned", help="the exercises set, comma-separated (default: exercises/course.toml's "
+                   "[assignment] exercises, else --exercise, else what the notebooks' file names name)")
+    g.add_argument("--config", help="the instructor's settings (default exercises/course.toml)")
     g.add_argument("--feedback", metavar="DIR", help="write one HTML feedback page per student into DIR")
     g.add_argument("--quiet", action="store_true", help="no progress on stderr")
     g.add_argument("--jobs", type=int, default=1, help="sandboxes run in parallel (default 1)")

@@ -15,8 +15,20 @@ directly in ``CLASS/``, ``carol.ipynb``, is carol's).
   check of every exercise, its points and message, and the notes on running
   the notebook, like nbgrader's ``generate_feedback``.
 
-If a student has several notebooks of one exercise, the gradebook keeps the
-best score and the feedback shows every one of them.
+If a student has several notebooks of one exercise, the best-scoring one counts
+(:func:`best_of`, the rule Gradescope's ``run_autograder`` follows too) and the
+feedback names the one that counted and the others.
+
+The columns are the exercises set (``exercises`` given to :class:`Gradebook`:
+``--assigned``, ``exercises/course.toml``'s ``[assignment]``, or what the
+notebooks' file names name). A notebook of another exercise changes no column:
+it is a warning (``warnings`` column, the student's page, the console).
+
+Text cells starting with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return
+are prefixed with ``'`` (OWASP's advice against CSV injection), so a student
+named ``=1+2`` is text in Excel, never a formula. ``similar_to`` (pairs of
+students with near-identical functions, see :func:`irl_lab.grading.similarity.collusion`)
+is for the instructor: it is never on a student's page.
 """
 from __future__ import annotations
 
@@ -27,36 +39,62 @@ import re
 from pathlib import Path
 from typing import Optional, Sequence
 
-from . import checks as C
+from . import exercises as X
+from .host import write_atomic
 from .intake import student_of
 
-__all__ = ["Gradebook", "write_csv", "write_feedback"]
+__all__ = ["Gradebook", "write_csv", "write_canvas_csv", "write_feedback", "best_of", "csv_cell", "read_roster"]
 
 
 def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
-class Gradebook:
-    """Submission results grouped by student and exercise."""
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
-    def __init__(self, results: Sequence, students: Optional[Sequence[str]] = None):
-        """``students[i]`` is whose ``results[i]`` is (default: :func:`intake.student_of` its name)."""
+
+def csv_cell(value) -> str:
+    """``value`` as CSV text a spreadsheet never evaluates (OWASP: prefix ``'`` to a formula start)."""
+    text = str(value)
+    return "'" + text if text.startswith(_FORMULA_START) else text
+
+
+def best_of(results: Sequence):
+    """The result that counts among several notebooks of one exercise: the best score; on a tie
+    the one named exactly after the exercise, then the first by name. None if there are none."""
+    def key(r):
+        name = Path(r.submission).name
+        return (-r.score, name != f"{r.exercise}.ipynb", r.submission)
+
+    return min(results, key=key, default=None)
+
+
+class Gradebook:
+    """Submission results grouped by student and exercise.
+
+    ``students[i]`` is whose ``results[i]`` is (default: :func:`intake.student_of` its name);
+    ``exercises`` the exercises set, the columns (default: every exercise graded).
+    """
+
+    def __init__(self, results: Sequence, students: Optional[Sequence[str]] = None,
+                 exercises: Optional[Sequence[str]] = None):
         self.by_student: dict = {}
         students = list(students) if students is not None else [student_of(r.submission) for r in results]
+        if len(students) != len(results):
+            raise ValueError(f"students has {len(students)} entries for {len(results)} results")
         for r, who in zip(results, students):
             self.by_student.setdefault(who, {}).setdefault(r.exercise, []).append(r)
-        names = {r.exercise for r in results if r.exercise}
-        self.exercises = [C.exercise(n) for n in sorted(names)]
+        if exercises is None:
+            exercises = sorted({r.exercise for r in results if r.exercise and r.checks})
+        self.exercises = [X.exercise(n) for n in exercises]
 
     @property
     def students(self) -> list:
         return sorted(self.by_student, key=lambda s: (s.casefold(), s))
 
     def best(self, student: str, exercise: str):
-        """The best-scoring result of ``student`` for ``exercise``, or None if not submitted."""
-        rs = self.by_student.get(student, {}).get(exercise, [])
-        return max(rs, key=lambda r: (r.score, r.submission), default=None)
+        """The result of ``student`` that counts for ``exercise`` (:func:`best_of`), or None if not submitted."""
+        return best_of(self.by_student.get(student, {}).get(exercise, []))
 
     def total(self, student: str) -> float:
         return float(sum(r.score for r in (self.best(student, e.name) for e in self.exercises) if r))
@@ -64,6 +102,17 @@ class Gradebook:
     @property
     def max_total(self) -> float:
         return float(sum(e.points for e in self.exercises))
+
+    def results_of(self, student: str) -> list:
+        return [r for rs in self.by_student.get(student, {}).values() for r in rs]
+
+    def warnings(self, student: str) -> list:
+        return [w for r in sorted(self.results_of(student), key=lambda r: r.submission) for w in r.warnings]
+
+    def not_counted(self, student: str) -> list:
+        """Results outside the exercises set (another exercise, or none could be told)."""
+        names = {e.name for e in self.exercises}
+        return sorted((r for r in self.results_of(student) if r.exercise not in names), key=lambda r: r.submission)
 
     def header(self, per_function: bool = False) -> list:
         cols = ["student"]
@@ -73,6 +122,8 @@ class Gradebook:
                 cols += [f"{e.name}.{f.name}" for f in e.functions]
         cols.append("total")
         cols.append("copied_code")  # for the instructor: see irl_lab/grading/similarity.py
+        cols.append("similar_to")
+        cols.append("warnings")
         bad = [c for c in cols if not c.isascii()]
         if bad:  # exercise and function names are Python identifiers: this is a registry bug
             raise ValueError(f"gradebook headers must be ASCII: {bad}")
@@ -81,7 +132,7 @@ class Gradebook:
     def rows(self, per_function: bool = False) -> list:
         out = []
         for s in self.students:
-            row = [s]
+            row = [csv_cell(s)]
             for e in self.exercises:
                 r = self.best(s, e.name)
                 row.append(_fmt(r.score) if r else "")
@@ -89,8 +140,10 @@ class Gradebook:
                     for f in e.functions:
                         row.append(_fmt(sum(c.score for c in r.checks if c.function == f.name)) if r else "")
             row.append(_fmt(self.total(s)))
-            row.append(" | ".join(c for e in self.exercises for r in self.by_student.get(s, {}).get(e.name, [])
-                                  for c in getattr(r, "copied", [])))
+            mine = sorted(self.results_of(s), key=lambda r: r.submission)
+            row.append(csv_cell(" | ".join(c for r in mine for c in r.copied)))
+            row.append(csv_cell(" | ".join(c for r in mine for c in r.similar)))
+            row.append(csv_cell(" | ".join(self.warnings(s))))
             out.append(row)
         return out
 
@@ -98,8 +151,6 @@ class Gradebook:
 def write_csv(results: Sequence, path: Path, *, per_function: bool = False,
               gb: Optional[Gradebook] = None) -> Gradebook:
     """One row per student (see the module docstring); returns the gradebook."""
-    from .runner import write_atomic
-
     gb = gb or Gradebook(results)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\r\n")  # RFC 4180, as spreadsheets write it
@@ -107,6 +158,59 @@ def write_csv(results: Sequence, path: Path, *, per_function: bool = False,
     w.writerows(gb.rows(per_function))
     write_atomic(Path(path), "\ufeff" + buf.getvalue())  # the BOM tells Excel it is UTF-8
     return gb
+
+
+#: Canvas's gradebook columns before the assignments (its export's layout, which its import reads).
+CANVAS_COLUMNS = ("Student", "ID", "SIS User ID", "SIS Login ID", "Section")
+
+
+def read_roster(path: Path, key: str = "SIS Login ID") -> dict:
+    """Canvas's roster (its gradebook export, or any CSV with those columns): ``{folder name: row}``.
+
+    ``key`` is the column whose value is each student's folder name in the class folder.
+    Raises ValueError naming the file if a column is missing or a key repeats.
+    """
+    path = Path(path)
+    with open(path, encoding="utf-8-sig", newline="") as f:
+        rows = list(csv.DictReader(f))
+    cols = set(rows[0]) if rows else set()
+    need = {"Student", "ID", key}
+    if not need <= cols:
+        raise ValueError(f"roster {path} lacks the column(s) {', '.join(sorted(need - cols))} "
+                         f"(it has: {', '.join(sorted(cols)) or 'nothing'})")
+    out: dict = {}
+    for r in rows:
+        name = (r.get(key) or "").strip()
+        if not name or (r.get("Student") or "").strip() == "Points Possible":
+            continue
+        if name in out:
+            raise ValueError(f"roster {path}: {key} {name!r} is on two rows")
+        out[name] = r
+    return out
+
+
+def write_canvas_csv(gb: Gradebook, path: Path, roster: dict) -> None:
+    """Canvas's gradebook-import layout: Student, ID, SIS User ID, SIS Login ID, Section, then one
+    column per exercise; a ``Points Possible`` row; one row per roster student with a submission.
+
+    An exercise not submitted is a blank cell (Canvas leaves that grade unchanged). Every graded
+    student must be on the roster (:func:`read_roster`): else ValueError naming them, nothing written.
+    """
+    missing = [s for s in gb.students if s not in roster]
+    if missing:
+        raise ValueError(f"not on the roster: {', '.join(missing)}")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\r\n")
+    w.writerow([*CANVAS_COLUMNS, *(e.name for e in gb.exercises)])
+    w.writerow(["Points Possible", "", "", "", "", *(_fmt(e.points) for e in gb.exercises)])
+    for s in sorted(gb.students, key=lambda s: (roster[s].get("Student", ""), s)):
+        info = roster[s]
+        row = [csv_cell(info.get(c, "") or "") for c in CANVAS_COLUMNS]
+        for e in gb.exercises:
+            r = gb.best(s, e.name)
+            row.append(_fmt(r.score) if r else "")
+        w.writerow(row)
+    write_atomic(Path(path), buf.getvalue())
 
 
 # ---------------------------------------------------------------------------
@@ -137,6 +241,11 @@ def feedback_html(gb: Gradebook, student: str) -> str:
             parts.append(f"<p>Not submitted (0 / {_fmt(ex.points)} points).</p>")
             continue
         best = gb.best(student, ex.name)
+        if len(rs) > 1:
+            others = [r.submission for r in rs if r is not best]
+            parts.append(f"<p>You submitted {len(rs)} notebooks of this exercise. <code>{e(best.submission)}</code> "
+                         f"counts (the best score); not counted: "
+                         + ", ".join(f"<code>{e(o)}</code>" for o in others) + ".</p>")
         for r in rs:
             kept = " (this one counts: the best of your notebooks)" if len(rs) > 1 and r is best else ""
             parts.append(f"<h3><code>{e(r.submission)}</code>: {_fmt(r.score)} / {_fmt(r.max_score)} points{kept}</h3>")
@@ -155,10 +264,13 @@ def feedback_html(gb: Gradebook, student: str) -> str:
             if r.grader_error:
                 parts.append(f"<p class=\"failed\">A grader error occurred (not your fault; your instructor "
                              f"knows): {e(r.grader_error)}</p>")
-    ungraded = sorted(gb.by_student.get(student, {}).get("", []), key=lambda r: r.submission)
+    warnings = gb.warnings(student)
+    if warnings:
+        parts.insert(3, "<h2>Warnings</h2><ul>" + "".join(f"<li>{e(w)}</li>" for w in warnings) + "</ul>")
+    ungraded = gb.not_counted(student)
     if ungraded:
-        parts.append("<h2>Notebooks that could not be graded</h2><ul>")
-        parts += [f"<li><code>{e(r.submission)}</code>: {e('; '.join(r.notes) or 'no reason given')}</li>"
+        parts.append("<h2>Notebooks not counted</h2><ul>")
+        parts += [f"<li><code>{e(r.submission)}</code>: {e('; '.join(r.warnings + r.notes) or 'no reason given')}</li>"
                   for r in ungraded]
         parts.append("</ul>")
     parts.append("</body></html>\n")
@@ -167,8 +279,6 @@ def feedback_html(gb: Gradebook, student: str) -> str:
 
 def write_feedback(results: Sequence, folder: Path, gb: Optional[Gradebook] = None) -> list:
     """Write ``folder/<student>.html`` for every student; returns the paths written."""
-    from .runner import write_atomic
-
     gb = gb or Gradebook(results)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,8 @@ from typing import Optional
 
 from . import checks as C
 
-__all__ = ["build_autograder", "run_autograder", "pick_notebook", "SETUP_SH", "RUN_AUTOGRADER"]
+__all__ = ["build_autograder", "run_autograder", "pick_notebook", "candidate_notebooks", "grade_submission",
+           "SETUP_SH", "RUN_AUTOGRADER"]
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # .../irl_lab
 _REPO = _PACKAGE.parent
@@ -193,24 +194,59 @@ def build_autograder(exercise: str, out: Path, *, secret: Optional[str] = None,
     return origin
 
 
-def pick_notebook(submission: Path, exercise: str) -> tuple:
-    """(the notebook to grade or None, a note for the student or None)."""
+#: At most this many notebooks of one submission are graded (the best counts).
+MAX_NOTEBOOKS = 5
+
+
+def candidate_notebooks(submission: Path, exercise: str) -> list:
+    """The notebooks of ``submission`` that may be ``exercise``'s: those whose file name names it,
+    else every one (checkpoints excluded), sorted by name."""
     nbs = [p for p in sorted(Path(submission).rglob("*.ipynb")) if ".ipynb_checkpoints" not in p.parts]
+    named = [p for p in nbs if exercise in p.name]
+    return named or nbs
+
+
+def pick_notebook(submission: Path, exercise: str) -> tuple:
+    """(the first candidate notebook or None, a note for the student or None); see :func:`run_autograder`
+    for the rule when there are several (each is graded and the best counts)."""
+    nbs = candidate_notebooks(submission, exercise)
     if not nbs:
         return None, "no .ipynb notebook found in your submission"
     if len(nbs) == 1:
         return nbs[0], None
-    named = [p for p in nbs if exercise in p.name]
-    chosen = named[0] if named else nbs[0]
-    return chosen, f"your submission has {len(nbs)} notebooks; graded {chosen.name}"
+    return nbs[0], f"your submission has {len(nbs)} notebooks that may be {exercise}"
+
+
+def grade_submission(submission: Path, exercise: str, secret: bytes, *, limits=None, jobs: int = 2):
+    """Grade a Gradescope submission folder: every candidate notebook (up to :data:`MAX_NOTEBOOKS`),
+    the best-scoring counting (:func:`irl_lab.grading.gradebook.best_of`, the local rule); its
+    notes name the one that counted and the others."""
+    from .gradebook import best_of
+    from .runner import failed_result, grade_paths
+    from .sandbox import Limits
+
+    nbs = candidate_notebooks(submission, exercise)
+    if not nbs:
+        return failed_result("", C.exercise(exercise), "no .ipynb notebook found in your submission")
+    rels = [p.relative_to(submission).as_posix() for p in nbs]
+    graded = grade_paths(nbs[:MAX_NOTEBOOKS], exercise=exercise, secret=secret, names=rels[:MAX_NOTEBOOKS],
+                         jobs=jobs, limits=limits or Limits())
+    res = best_of(graded)
+    if len(nbs) > 1:
+        others = [f"{r.submission} ({r.score:g} / {r.max_score:g})" for r in graded if r is not res]
+        others += [f"{n} (not graded: only the first {MAX_NOTEBOOKS} are)" for n in rels[MAX_NOTEBOOKS:]]
+        res.notes.insert(0, f"your submission has {len(nbs)} notebooks of {exercise}; each was graded and the best "
+                            f"counts: {res.submission} ({res.score:g} / {res.max_score:g}); not counted: "
+                            + ", ".join(others))
+    return res
 
 
 def run_autograder(root: Path) -> int:
     """Grade ``root/submission`` into ``root/results/results.json`` (called by ``run_autograder``)."""
-    from .__main__ import _bound_memory
-    from .runner import _failed_result, dumps, format_table, grade_paths, results_json, write_atomic
+    from .host import bound_memory, write_atomic
+    from .reports import dumps, format_table, results_json
 
-    _bound_memory()
+    bound_memory()
 
     root = Path(root)
     source = root / "source"
@@ -219,16 +255,13 @@ def run_autograder(root: Path) -> int:
     secret = (source / "grading_secret").read_bytes().strip()
     results = root / "results"
     results.mkdir(parents=True, exist_ok=True)
-    nb, note = pick_notebook(root / "submission", exercise)
-    if nb is None:
-        res = _failed_result("", C.exercise(exercise), note)
-    else:
-        res = grade_paths([nb], exercise=exercise, secret=secret, names=[nb.name], jobs=2)[0]
-        if note:
-            res.notes.insert(0, note)
+    res = grade_submission(root / "submission", exercise, secret)
     from . import visibility
 
     obj = visibility.apply(results_json(res), config.get("visibility", {}))
     write_atomic(results / "results.json", dumps(obj))
-    print(format_table(res))  # Gradescope keeps stdout for the instructor
+    try:
+        print(format_table(res))  # Gradescope keeps stdout for the instructor
+    except BrokenPipeError:  # pragma: no cover - results.json is written already
+        pass
     return 0

@@ -12,10 +12,6 @@ results (apart from ``execution_time``).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
-import os
-import re
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -25,169 +21,30 @@ from typing import Callable, Optional, Sequence
 from . import exercises as X
 from . import framework as F
 from .edition import edition_for
-from .intake import WrongExerciseError, wrong_exercise_message
+# Re-exported: these names were runner's before it was split (loading, reports, files).
+from .host import write_atomic  # noqa: F401
+from .intake import (MAX_CELLS, MAX_NOTEBOOK_BYTES, NotebookError, WrongExerciseError,  # noqa: F401
+                     find_submissions, guess_exercise, load_cells, wrong_exercise_message)
+from .reports import (GRADER_VERSION, CheckResult, SubmissionResult, dumps, format_table,  # noqa: F401
+                      results_json)
 from .sandbox import Cell, Limits, Session, SlotPool
 from .similarity import copied_from_reference
 
 __all__ = [
     "CheckResult",
     "SubmissionResult",
+    "NotebookError",
     "load_cells",
     "grade_notebook",
     "grade_paths",
     "find_submissions",
     "results_json",
+    "format_table",
+    "dumps",
+    "write_atomic",
+    "submission_digest",
+    "failed_result",
 ]
-
-GRADER_VERSION = "irl_lab.grading/2"
-_MAX_SOURCE = 4 * 1024 * 1024  # characters of code accepted from one notebook
-#: A notebook file larger than this is refused unread (outputs count: clear them).
-MAX_NOTEBOOK_BYTES = 8 * 1024 * 1024
-#: Code cells accepted from one notebook.
-MAX_CELLS = 2000
-
-
-@dataclass
-class CheckResult:
-    function: str
-    title: str
-    points: float
-    score: float
-    output: str
-
-    @property
-    def name(self) -> str:
-        return f"{self.function}: {self.title}"
-
-    @property
-    def passed(self) -> bool:
-        return self.score >= self.points
-
-
-@dataclass
-class SubmissionResult:
-    submission: str
-    exercise: str
-    checks: list = field(default_factory=list)
-    notes: list = field(default_factory=list)
-    incidents: int = 0  # checks ended by a crash, timeout, protocol breach or grader-side failure
-    grader_error: Optional[str] = None
-    execution_time: float = 0.0
-    copied: list = field(default_factory=list)  # copied-reference findings, for the instructor
-    practice: bool = False  # graded with the public practice secret: not a grade
-    isolation: list = field(default_factory=list)  # isolation layers the sandboxes had
-
-    @property
-    def score(self) -> float:
-        return float(sum(c.score for c in self.checks))
-
-    @property
-    def max_score(self) -> float:
-        return float(sum(c.points for c in self.checks))
-
-    def gradescope(self) -> dict:
-        """This result in Gradescope's results.json format."""
-        return results_json(self)
-
-
-class NotebookError(ValueError):
-    """The submission cannot be read as a notebook."""
-
-
-# ---------------------------------------------------------------------------
-# Reading submissions (parsing only: nothing here executes student code)
-# ---------------------------------------------------------------------------
-_MAGIC = re.compile(r"^(\s*)[%!]")
-_PY_CELL_MAGICS = {"%%time", "%%timeit", "%%capture", "%%prun"}
-
-
-def _strip_magics(source: str) -> Optional[str]:
-    """Remove IPython magics / shell escapes, keeping line numbers; None for a non-Python cell."""
-    lines = source.split("\n")
-    if lines and lines[0].startswith("%%"):
-        if lines[0].split()[0] not in _PY_CELL_MAGICS:
-            return None
-        lines[0] = ""
-    return "\n".join(_MAGIC.sub(r"\1pass  # magic removed: ", ln) if _MAGIC.match(ln) else ln for ln in lines)
-
-
-def load_cells(path: Path) -> tuple:
-    """(cells, exercise name from the notebook's metadata or None).
-
-    Reads ``.ipynb`` as JSON and ``.md`` / ``.py`` through jupytext (MyST or
-    percent format); raises :class:`NotebookError` if that fails.
-    """
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as exc:
-        raise NotebookError(f"{type(exc).__name__}: {exc}") from None
-    if size > MAX_NOTEBOOK_BYTES:
-        raise NotebookError(f"the file is {size / 2**20:.1f} MB, larger than the {MAX_NOTEBOOK_BYTES // 2**20} MB "
-                            "a notebook may be: clear its outputs (Kernel → Restart & Clear Output), save, "
-                            "and submit again")
-    try:
-        if path.suffix == ".ipynb":
-            with open(path, encoding="utf-8") as f:
-                nb = json.load(f)
-            if not isinstance(nb, dict) or not isinstance(nb.get("cells"), list):
-                raise NotebookError("it has no list of cells")
-            raw_cells = nb["cells"]
-            meta = nb.get("metadata") if isinstance(nb.get("metadata"), dict) else {}
-        elif path.suffix in (".md", ".py"):
-            import jupytext
-
-            nb = jupytext.read(path)
-            raw_cells = [dict(c) for c in nb.cells]
-            meta = dict(nb.metadata)
-        else:
-            raise NotebookError(f"{path.suffix or 'no extension'} is not a notebook format (.ipynb)")
-    except NotebookError:
-        raise
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, Exception) as exc:
-        raise NotebookError(f"{type(exc).__name__}: {exc}") from None
-    cells, total, n = [], 0, 0
-    for c in raw_cells:
-        if not isinstance(c, dict) or c.get("cell_type") != "code":
-            continue
-        n += 1
-        if n > MAX_CELLS:
-            raise NotebookError(f"it has more than {MAX_CELLS} code cells")
-        src = c.get("source", "")
-        if isinstance(src, list):
-            src = "".join(s for s in src if isinstance(s, str))
-        if not isinstance(src, str):
-            continue
-        total += len(src)
-        if total > _MAX_SOURCE:
-            raise NotebookError(f"its code is larger than {_MAX_SOURCE // 1024 // 1024} MB")
-        stripped = _strip_magics(src)
-        if stripped is not None:
-            cells.append(Cell(n, stripped))
-    irl = meta.get("irl_lab") if isinstance(meta.get("irl_lab"), dict) else {}
-    name = irl.get("exercise") if isinstance(irl.get("exercise"), str) else None
-    return cells, name
-
-
-def _guess_exercise(path: Path, from_meta: Optional[str]) -> Optional[str]:
-    known = X.exercises()
-    if from_meta in known:
-        return from_meta
-    for name in sorted(known, key=len, reverse=True):
-        if name in path.name:
-            return name
-    return None
-
-
-def find_submissions(paths: Sequence) -> list:
-    """Expand notebooks and folders (every ``*.ipynb`` below, checkpoints excluded), sorted."""
-    out = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            out += [q for q in sorted(p.rglob("*.ipynb")) if ".ipynb_checkpoints" not in q.parts]
-        else:
-            out.append(p)
-    return out
 
 
 # ---------------------------------------------------------------------------
@@ -282,13 +139,15 @@ def _verdict(chk: F.Check, cases: tuple, failures: list) -> tuple:
 @dataclass
 class _Submission:
     """What the graded functions of one submission share: its digest, its time budget,
-    and whether its top level already timed out (then it is not run again)."""
+    the top-level cells found to hang (skipped in every later run), and whether its top
+    level timed out outside any cell (then it is not run again)."""
 
     digest: str
     deadline: float
     lock: threading.Lock = field(default_factory=threading.Lock)
     top_level_timeout: Optional[str] = None
     layers: list = field(default_factory=list)
+    skipped: dict = field(default_factory=dict)  # cell index -> why it was skipped
 
     def remaining(self) -> float:
         return self.deadline - time.monotonic()
@@ -313,8 +172,6 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
     check) a fresh one is started, so a catastrophe costs only its own check.
     The sandbox imports the edition of irl_lab made for ``gf``.
     """
-    import dataclasses
-
     if sub is None:
         sub = _Submission(submission_digest(cells), time.monotonic() + limits.submission_seconds)
     cellmap = {c.index: c.source for c in cells}
@@ -337,12 +194,7 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
                 results.append(_result(gf, chk, 0.0, blocked))
                 continue
             if session is None:
-                left = sub.remaining()
-                lim = dataclasses.replace(limits, startup_timeout=max(0.5, min(limits.startup_timeout, left)),
-                                          call_timeout=max(0.5, min(limits.call_timeout, left)))
-                session = Session(cells, edition=edition, upstream=gf.uses, functions=[gf.name], limits=lim,
-                                  pool=pool, grading_for=gf.name)
-                rep = session.start()
+                session, rep = _start_session(cells, gf, edition, limits, pool, sub)
                 with sub.lock:
                     for layer in rep.layers:
                         if layer not in sub.layers:
@@ -356,14 +208,22 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
                 if not rep.ok:
                     incidents += 1
                     blocked = f"your notebook could not be run: {rep.failure}"
-                    if rep.timed_out:
+                    if rep.timed_out and sub.remaining() <= 0:
+                        blocked = (f"not run: this submission used up its total time budget of "
+                                   f"{limits.submission_seconds:g} s while running its top-level code")
+                    elif rep.timed_out:
                         with sub.lock:
                             if sub.top_level_timeout is None:
                                 sub.top_level_timeout = (blocked + " (not run again for the other functions "
                                                          "of this notebook)")
                 elif kind == "missing":
                     blocked = f"{gf.name} is not defined in your notebook (did you rename it, or does its cell fail?)"
-                    if run_notes:
+                    with sub.lock:
+                        hung = [i for i in sorted(sub.skipped) if _defines(cellmap.get(i, ""), gf.name)]
+                    if hung:
+                        blocked += (f"; code cell {hung[0]}, which defines it, did not finish in time "
+                                    "and was skipped")
+                    elif run_notes:
                         blocked += f"; in this run, {run_notes[0]}"
                 elif kind != "function":
                     blocked = f"{gf.name} is a {kind}, not a function"
@@ -391,13 +251,54 @@ def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: b
     return results, notes, incidents, ran
 
 
+def _start_session(cells: list, gf: F.GradedFunction, edition, limits: Limits, pool: SlotPool,
+                   sub: _Submission) -> tuple:
+    """(session, start report) for ``gf``: the top level run without the cells found to hang.
+
+    Each top-level cell runs under its own ``limits.startup_timeout``. A cell that
+    times out is recorded in ``sub.skipped`` and the top level is run again without
+    it, so one hanging example call costs its own cell (and the time limit once),
+    never the functions defined around it. The submission's budget bounds it all.
+    """
+    import dataclasses
+
+    while True:
+        left = sub.remaining()
+        with sub.lock:
+            skip = dict(sub.skipped)
+        lim = dataclasses.replace(limits, startup_timeout=max(0.5, min(limits.startup_timeout, left)),
+                                  call_timeout=max(0.5, min(limits.call_timeout, left)),
+                                  submission_seconds=max(0.5, left))
+        session = Session([c for c in cells if c.index not in skip], edition=edition, upstream=gf.uses,
+                          functions=[gf.name], limits=lim, pool=pool, grading_for=gf.name)
+        rep = session.start()
+        hung = session.running_cell
+        if rep.ok or not rep.timed_out or hung is None or hung in skip or sub.remaining() <= 0:
+            return session, rep
+        session.close()
+        with sub.lock:
+            sub.skipped.setdefault(hung, f"{rep.failure}; the grader skipped it and ran the rest of your "
+                                         "notebook without it")
+
+
+def _defines(source: str, name: str) -> bool:
+    """Whether ``source`` has a top-level ``def name`` (parsing only)."""
+    import ast
+
+    try:
+        tree = ast.parse(source)
+    except (SyntaxError, ValueError):
+        return False
+    return any(isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.name == name for n in tree.body)
+
+
 def _result(gf: F.GradedFunction, chk: F.Check, score: float, output: str) -> CheckResult:
     return CheckResult(gf.name, chk.title, float(chk.points), score, output)
 
 
-def _load(path: Path, exercise: Optional[str]):
+def _load(path: Path, exercise: Optional[str], assigned: Sequence[str] = ()):
     cells, meta_name = load_cells(path)
-    name = exercise or _guess_exercise(path, meta_name)
+    name = exercise or guess_exercise(path, meta_name, assigned)
     if name is None:
         raise NotebookError("cannot tell which exercise it is: name the exercise "
                             f"(one of {', '.join(sorted(X.exercises()))})")
@@ -408,7 +309,16 @@ def _load(path: Path, exercise: Optional[str]):
     return cells, ex
 
 
-def _failed_result(display: str, ex: Optional[F.Exercise], message: str) -> SubmissionResult:
+def _exercise_of_unreadable(path: Path, exercise: Optional[str], assigned: Sequence[str]) -> Optional[F.Exercise]:
+    """The exercise an unreadable notebook was meant to be: given, named by its file, or the only one set."""
+    name = exercise or guess_exercise(path, None, assigned)
+    if name is None and len(assigned) == 1:
+        name = assigned[0]
+    return X.exercises().get(name) if name else None
+
+
+def failed_result(display: str, ex: Optional[F.Exercise], message: str) -> SubmissionResult:
+    """A result of 0 on every check of ``ex`` (if known), each saying ``message``."""
     res = SubmissionResult(display, ex.name if ex else "")
     if ex is not None:
         for gf in ex.functions:
@@ -416,6 +326,15 @@ def _failed_result(display: str, ex: Optional[F.Exercise], message: str) -> Subm
                 res.checks.append(_result(gf, chk, 0.0, message))
     res.notes.append(message)
     res.incidents = 1
+    return res
+
+
+
+def not_assigned_result(display: str, name: str, assigned: Sequence[str]) -> SubmissionResult:
+    """The result of a notebook of an exercise outside the assignment: not graded, a warning."""
+    res = SubmissionResult(display, name)
+    res.warnings.append(f"{display} is a notebook of exercise {name}, which is not among the exercises set "
+                        f"({', '.join(assigned)}): it was not graded and counts for nothing")
     return res
 
 
@@ -429,6 +348,7 @@ def grade_paths(
     jobs: int = 1,
     names: Optional[Sequence[str]] = None,
     on_done: Optional[Callable[[SubmissionResult, int, int], None]] = None,
+    assigned: Sequence[str] = (),
 ) -> list:
     """Grade each notebook in ``paths``; one result per path, in order.
 
@@ -437,12 +357,22 @@ def grade_paths(
     called as each submission completes. A broken submission yields a result
     saying why; it never raises or stops the others.
 
+    ``assigned`` names the exercises set (see :func:`~irl_lab.grading.intake.guess_exercise`):
+    a notebook of another exercise is not graded; its result has no checks and a warning.
+
     Without a ``secret`` (and none configured, see :func:`~irl_lab.grading.framework.resolve_secret`)
     grading is refused unless ``practice`` is set; practice results (also those graded with the
     public :data:`~irl_lab.grading.framework.DEFAULT_SECRET`) say so in their output and results.json.
     """
     secret = F.resolve_secret(practice=practice) if secret is None else secret
     is_practice = secret == F.DEFAULT_SECRET.encode()
+    assigned = list(assigned)
+    unknown = [a for a in assigned if a not in X.exercises()]
+    if unknown:
+        raise ValueError(f"assigned names unknown exercises: {', '.join(unknown)} "
+                         f"(known: {', '.join(sorted(X.exercises()))})")
+    if exercise is not None and assigned and exercise not in assigned:
+        raise ValueError(f"exercise={exercise!r} is not among assigned={assigned!r}")
     # The zygote's imports (seconds on a cold start) run in their own process: start it now,
     # and build the editions and parse the reference here meanwhile.
     from .sandbox.grader import zygote
@@ -450,17 +380,25 @@ def grade_paths(
     threading.Thread(target=zygote, name="irl_lab-zygote-start", daemon=True).start()
     paths = [Path(p) for p in paths]
     names = list(names) if names is not None else [str(p) for p in paths]
+    if len(names) != len(paths):
+        raise ValueError(f"names has {len(names)} entries for {len(paths)} paths")
     pool = SlotPool(max_slots=max(16, jobs))
     results: list = [None] * len(paths)
     pending: dict = {}
     tasks = []
     for i, (p, display) in enumerate(zip(paths, names)):
         try:
-            cells, ex = _load(p, exercise)
+            cells, ex = _load(p, exercise, assigned)
         except (NotebookError, KeyError, WrongExerciseError) as exc:
-            ex = X.exercises().get(exercise) if exercise else None
+            ex = _exercise_of_unreadable(p, exercise, assigned)
             msg = str(exc) if isinstance(exc, WrongExerciseError) else f"could not read the submission {p.name}: {exc}"
-            results[i] = _failed_result(display, ex, msg)
+            results[i] = failed_result(display, ex, msg)
+            if isinstance(exc, WrongExerciseError):
+                results[i].warnings.append(f"{display}: {msg}")
+            results[i].practice = is_practice
+            continue
+        if assigned and ex.name not in assigned:
+            results[i] = not_assigned_result(display, ex.name, assigned)
             results[i].practice = is_practice
             continue
         pending[i] = {"ex": ex, "parts": [None] * len(ex.functions), "left": len(ex.functions),
@@ -547,6 +485,9 @@ def _assemble(st: dict) -> SubmissionResult:
                 res.notes.append(n)
     sub = st.get("sub")
     res.isolation = list(sub.layers) if sub is not None else []
+    if sub is not None and sub.skipped:
+        res.incidents += 1
+        res.notes[:0] = [sub.skipped[k] for k in sorted(sub.skipped)]
     res.execution_time = time.monotonic() - st["t0"] if st["t0"] else 0.0
     return res
 
@@ -556,156 +497,3 @@ def grade_notebook(path, **kwargs) -> SubmissionResult:
     return grade_paths([path], **kwargs)[0]
 
 
-# ---------------------------------------------------------------------------
-# Results
-# ---------------------------------------------------------------------------
-def _num(x: float):
-    """Scores as JSON numbers with a fixed rounding (ints stay ints-looking floats)."""
-    return round(float(x), 4)
-
-
-_MAX_NOTES = 12
-
-
-def results_json(res: SubmissionResult) -> dict:
-    """Gradescope's results.json for one submission: a function of the submission's code, the
-    secret and the grader alone (no timing), so regrading gives the same bytes."""
-    tests = []
-    for n, c in enumerate(res.checks, 1):
-        tests.append({
-            "name": c.name,
-            "number": str(n),
-            "score": _num(c.score),
-            "max_score": _num(c.points),
-            "status": "passed" if c.passed else "failed",
-            "output": c.output,
-            "output_format": "text",
-            "visibility": "visible",
-        })
-    head = f"{res.exercise}: {res.score:g} / {res.max_score:g} points." if res.exercise else "Not graded."
-    lines = [head]
-    if res.practice:
-        lines.insert(0, "PRACTICE RUN: graded with the public practice secret, so these hidden cases are not "
-                        "secret. This is not a grade.")
-    if res.grader_error:
-        lines.append("A grader error occurred; your instructor has been told: " + res.grader_error)
-    if res.notes:
-        lines.append("")
-        lines.append("Notes on running your notebook (the grader runs every cell, skipping failed ones):")
-        lines += [f"- {n}" for n in res.notes[:_MAX_NOTES]]
-        if len(res.notes) > _MAX_NOTES:
-            lines.append(f"- ... and {len(res.notes) - _MAX_NOTES} more")
-    extra = {"exercise": res.exercise, "grader": GRADER_VERSION, "max_score": _num(res.max_score),
-             "practice": bool(res.practice), "copied_code": list(res.copied), "isolation": list(res.isolation),
-             "incidents": int(res.incidents)}
-    return {
-        "score": _num(res.score),
-        "output": "\n".join(lines),
-        "output_format": "text",
-        "stdout_visibility": "hidden",
-        "tests": tests,
-        "extra_data": extra,
-    }
-
-
-def dumps(obj: dict) -> str:
-    """Deterministic JSON text (sorted keys, fixed indentation, trailing newline)."""
-    return json.dumps(obj, sort_keys=True, indent=2, ensure_ascii=False) + "\n"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers never see half a file and nothing else
-    can be hit: a fresh temporary file with an unpredictable name (``O_EXCL``, never
-    through a symlink) in ``path``'s directory, then a rename onto ``path``, which
-    replaces a symlink there rather than writing through it. Refuses a directory any
-    other user can write to, and a ``path`` that is a directory.
-    """
-    import stat
-
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    dfd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
-    try:
-        st = os.fstat(dfd)
-        if st.st_mode & stat.S_IWOTH or (st.st_uid != os.geteuid() and st.st_mode & stat.S_IWGRP):
-            raise PermissionError(f"refusing to write {path}: other users can write to {parent} "
-                                  "(choose a directory only you can write to)")
-        try:
-            cur = os.stat(path.name, dir_fd=dfd, follow_symlinks=False)
-            if stat.S_ISDIR(cur.st_mode):
-                raise IsADirectoryError(f"refusing to write {path}: it is a directory")
-        except FileNotFoundError:
-            pass
-        import secrets
-
-        data = text.encode("utf-8")
-        for _ in range(100):
-            tmp = f".{path.name}.{secrets.token_hex(8)}.tmp"
-            try:
-                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644,
-                             dir_fd=dfd)
-                break
-            except FileExistsError:
-                continue
-        else:  # pragma: no cover
-            raise FileExistsError(f"could not create a temporary file in {parent}")
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        try:
-            os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
-        except BaseException:
-            os.unlink(tmp, dir_fd=dfd)
-            raise
-    finally:
-        os.close(dfd)
-
-
-def format_table(res: SubmissionResult, width: int = 100) -> str:
-    """A plain-text table of one submission's checks."""
-    import textwrap
-
-    lines = [f"== {res.submission} [{res.exercise or '?'}]: {res.score:g} / {res.max_score:g} =="]
-    wname = max([len(c.name) for c in res.checks] + [5])
-    for c in res.checks:
-        status = "passed" if c.passed else "FAILED"
-        lines.append(f"  {c.name:<{wname}}  {c.score:g}/{c.points:g}  {status}")
-        if not c.passed:
-            for ln in textwrap.wrap(c.output, width=max(40, width - 6)):
-                lines.append(f"      {ln}")
-    for n in res.notes[:_MAX_NOTES]:
-        for k, ln in enumerate(textwrap.wrap(n, width=max(40, width - 8))):
-            lines.append(("  note: " if k == 0 else "        ") + ln)
-    if res.grader_error:
-        lines.append(f"  GRADER ERROR: {res.grader_error}")
-    for c in res.copied:
-        lines.append(f"  INCIDENT (for the instructor): {c}")
-    if res.practice:
-        lines.append("  PRACTICE RUN: the public practice secret was used; not a grade")
-    return "\n".join(lines)
-
-
-def gradebook_csv(results: Sequence, path: Path) -> None:
-    """One row per submission: total, maximum, then one column per check."""
-    import csv
-    import io
-
-    cols: list = []
-    for r in results:
-        for c in r.checks:
-            if c.name not in cols:
-                cols.append(c.name)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["submission", "exercise", "score", "max_score"] + cols
-               + ["incidents", "copied_code", "practice", "grader_error"])
-    for r in sorted(results, key=lambda r: r.submission):
-        by = {c.name: c.score for c in r.checks}
-        w.writerow([r.submission, r.exercise, f"{r.score:g}", f"{r.max_score:g}"]
-                   + [f"{by[c]:g}" if c in by else "" for c in cols]
-                   + [r.incidents, " | ".join(r.copied), "yes" if r.practice else "", r.grader_error or ""])
-    write_atomic(path, buf.getvalue())

@@ -10,14 +10,23 @@ variables, reflowing lines or editing comments does not change the stream.
 
 A match is an *incident* for the instructor (a column of the gradebook and
 ``extra_data`` of results.json), never a silent change of score.
+
+:func:`collusion` compares the students' submissions of one exercise with each
+other the same way: every pair of students, every pair of their functions. A
+function that matches the reference or the starter notebook is left out (that
+is :func:`copied_from_reference`'s, or everyone's), so what remains is code two
+students share and nobody gave them. Its findings go to the instructor only
+(the ``similar_to`` column, ``collusion.csv``, the console): never into a
+score, never onto a student's page.
 """
 from __future__ import annotations
 
 import ast
 import difflib
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
-__all__ = ["tokens", "copied_from_reference", "THRESHOLD", "MIN_TOKENS"]
+__all__ = ["tokens", "copied_from_reference", "collusion", "Pair", "THRESHOLD", "MIN_TOKENS"]
 
 #: SequenceMatcher ratio from which two functions count as the same code.
 THRESHOLD = 0.9
@@ -148,3 +157,104 @@ def copied_from_reference(cells: Sequence, gf) -> Optional[str]:
     if not hits:
         return None
     return f"{gf.name}: code copied from the reference: " + "; ".join(hits[:3])
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Two students' functions whose normalised token streams are at least :data:`THRESHOLD` alike."""
+
+    exercise: str
+    student_a: str
+    submission_a: str
+    function_a: str
+    cell_a: int
+    student_b: str
+    submission_b: str
+    function_b: str
+    cell_b: int
+    similarity: float
+
+    def describe(self, student: str) -> str:
+        """One line for ``student``'s row: whom and what they share."""
+        if student == self.student_a:
+            mine, theirs, other = self.function_a, self.function_b, self.student_b
+        else:
+            mine, theirs, other = self.function_b, self.function_a, self.student_a
+        same = mine if mine == theirs else f"{mine} ~ {theirs}"
+        return f"{other} ({self.exercise}: {same}, {self.similarity:.0%})"
+
+
+def _alike(a: list, b: list) -> float:
+    """The ratio of two token streams, 0 when a cheap bound already rules it out."""
+    if min(len(a), len(b)) < MIN_TOKENS:
+        return 0.0
+    if abs(len(a) - len(b)) > (1 - THRESHOLD) * max(len(a), len(b)) * 2:
+        return 0.0
+    m = difflib.SequenceMatcher(None, a, b, autojunk=False)
+    if m.real_quick_ratio() < THRESHOLD or m.quick_ratio() < THRESHOLD:
+        return 0.0
+    return m.ratio()
+
+
+def collusion(submissions: Sequence, common: Optional[dict] = None) -> list:
+    """Pairs of students whose submissions of one exercise share a function, up to renaming.
+
+    Parameters
+    ----------
+    submissions : sequence of (student, submission name, exercise name, cells)
+        ``cells`` as :func:`irl_lab.grading.intake.load_cells` returns them.
+    common : dict, optional
+        ``{exercise: [token streams]}`` everyone may share (the reference, the starter
+        notebook): a function matching one of them is not compared.
+
+    Returns
+    -------
+    list of Pair
+        Sorted by exercise, students and function; each pair of functions once.
+    """
+    common = common or {}
+    by_ex: dict = {}
+    for student, name, exercise, cells in submissions:
+        if not exercise:
+            continue
+        shared = common.get(exercise, [])
+        defs = []
+        for cell, d in _student_defs(cells):
+            t = tokens(d)
+            if len(t) < MIN_TOKENS or any(_alike(t, c) >= THRESHOLD for c in shared):
+                continue
+            defs.append((d.name, cell, t))
+        by_ex.setdefault(exercise, []).append((student, name, defs))
+    pairs = []
+    for exercise, subs in sorted(by_ex.items()):
+        subs.sort(key=lambda x: (x[0], x[1]))
+        for i, (sa, na, da) in enumerate(subs):
+            for sb, nb, db in subs[i + 1:]:
+                if sa == sb:
+                    continue  # two notebooks of one student
+                for fa, ca, ta in da:
+                    for fb, cb, tb in db:
+                        r = _alike(ta, tb)
+                        if r >= THRESHOLD:
+                            pairs.append(Pair(exercise, sa, na, fa, ca, sb, nb, fb, cb, round(r, 4)))
+    return pairs
+
+
+def common_streams(exercise) -> list:
+    """Token streams everyone may share for ``exercise``: its graded functions' references and the
+    library code they reach, and the functions of the starter notebook (``exercises/NAME.ipynb``)."""
+    from pathlib import Path
+
+    out = []
+    for gf in exercise.functions:
+        out += [tokens(d) for _, d, _ in _reference_defs(gf)]
+    starter = Path(__file__).resolve().parents[2] / "exercises" / f"{exercise.name}.ipynb"
+    if starter.exists():
+        from .intake import load_cells
+
+        try:
+            cells, _ = load_cells(starter)
+        except ValueError:
+            cells = []
+        out += [tokens(d) for _, d in _student_defs(cells)]
+    return out

@@ -1,7 +1,7 @@
 """Fixtures for the grading tests.
 
 The grader's command line caps its own address space (``RLIMIT_AS``, see
-``irl_lab.grading.__main__._bound_memory``). Tests call ``main()`` in the pytest
+``irl_lab.grading.host.bound_memory``). Tests call ``main()`` in the pytest
 process, so without this fixture the cap outlived them and later tests that start
 Chromium (whose V8 reserves far more address space) crashed at start-up.
 """

@@ -22,7 +22,7 @@ import pytest
 import irl_lab
 from irl_lab.grading import checks as C
 from irl_lab.grading import exercises as X
-from irl_lab.grading import runner
+from irl_lab.grading import gradebook, runner
 from irl_lab.grading.edition import EditionError, build_edition, edition_for
 from irl_lab.grading.sandbox import Cell, Session
 
@@ -387,8 +387,9 @@ def test_pasted_reference_code_is_flagged_for_the_instructor_not_scored(tmp_path
     assert obj["extra_data"]["copied_code"] == res.copied
     assert "copied" not in obj["output"], "an instructor's column, not the student's feedback"
     csv_path = tmp_path / "book.csv"
-    runner.gradebook_csv([res], csv_path)
-    assert "copied_code" in csv_path.read_text().splitlines()[0]
+    gradebook.write_csv([res], csv_path)
+    header, row = csv_path.read_text(encoding="utf-8-sig").splitlines()[:2]
+    assert "copied_code" in header and "irl_lab.occupancy.occupancy_measure" in row
     (sol,) = grade([SOLUTION])
     assert sol.score == sol.max_score
 

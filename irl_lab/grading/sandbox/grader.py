@@ -437,7 +437,11 @@ class Session:
                 os.close(fd)
         os.set_blocking(res_r, False)
         os.set_blocking(out_r, False)
-        deadline = time.monotonic() + self.limits.startup_timeout
+        # Each top-level cell gets its own startup_timeout (a cell that hangs is named, and the
+        # runner can skip it); the whole top level stays within submission_seconds.
+        now = time.monotonic()
+        overall = now + max(self.limits.submission_seconds, 0.5)
+        deadline = min(overall, now + self.limits.startup_timeout)
         try:
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
                         "upstream": self.upstream, "functions": self.functions})
@@ -445,6 +449,8 @@ class Session:
             while header.get("kind") in ("trap", "cell"):
                 if header["kind"] == "cell":
                     self._note_cell(header.get("index"))
+                    if self.running_cell is not None:
+                        deadline = min(overall, time.monotonic() + self.limits.startup_timeout)
                 else:
                     self._pending_traps.append(_clean_trap(header))
                 header, _ = self._recv(deadline, phase="startup")
@@ -542,14 +548,16 @@ class Session:
         if isinstance(index, int) and any(c.index == index for c in self.cells):
             self.running_cell = index
 
-    def _running_cell_text(self) -> str:
-        """' while running code cell 7 (which begins `...`)', or '' if no cell was announced."""
+    def _running_cell_text(self, named: bool = True) -> str:
+        """' while running code cell 7 (which begins `...`)' (without ``named``: ' (which begins
+        `...`)'), or '' if no cell was announced."""
         if self.running_cell is None:
             return ""
         src = next((c.source for c in self.cells if c.index == self.running_cell), "")
         first = next((ln.strip() for ln in src.split("\n") if ln.strip() and not ln.strip().startswith("#")), "")
         first = first if len(first) <= 60 else first[:57] + "..."
-        return f" while running code cell {self.running_cell}" + (f" (which begins `{first}`)" if first else "")
+        head = f" while running code cell {self.running_cell}" if named else ""
+        return head + (f" (which begins `{first}`)" if first else "")
 
     def _take_traps(self) -> list:
         t, self._pending_traps = self._pending_traps, []
@@ -660,9 +668,12 @@ class Session:
                 self._drain_output()
                 if phase == "startup":
                     self._startup_timed_out = True
+                    if self.running_cell is not None:
+                        raise _Dead(f"code cell {self.running_cell}{self._running_cell_text(named=False)} did not "
+                                    f"finish within {self.limits.startup_timeout:g} s (an infinite loop, or "
+                                    "waiting for input?)")
                     raise _Dead(f"your notebook's top-level code did not finish within "
-                                f"{self.limits.startup_timeout:g} s{self._running_cell_text()} "
-                                "(an infinite loop, or waiting for input?)")
+                                f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
                 raise _Dead(f"timed out after {self.limits.call_timeout:g} s "
                             f"(an infinite loop, or much too slow?)")
             if now - last_watch > 0.25:
