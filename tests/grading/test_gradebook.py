@@ -56,7 +56,7 @@ def test_class_folder_grades_into_one_row_and_one_feedback_page_per_student(klas
     header = raw[3:].split(b"\r\n", 1)[0].decode("ascii")  # ASCII headers
     fn_cols = [f"{e.name}.{f.name}" for e in (E2, E5) for f in e.functions]
     assert header.split(",") == ["student", E2.name, *fn_cols[:len(E2.functions)], E5.name,
-                                 *fn_cols[len(E2.functions):], "total", "copied_code"]
+                                 *fn_cols[len(E2.functions):], "total", "copied_code", "similar_to", "warnings"]
     rows = {r["student"]: r for r in csv.DictReader(raw.decode("utf-8-sig").splitlines())}
     assert sorted(rows) == ["alice", "bob", "carol", "zoë"]
     occ = E2.function("occupancy_measure").points
