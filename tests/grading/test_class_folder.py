@@ -253,6 +253,20 @@ def test_5_a_hanging_top_level_cell_is_skipped_and_the_other_functions_are_grade
     assert "skipped it" in (out / "fb" / "hank.html").read_text()
 
 
+def test_5_each_top_level_cell_has_its_own_time_limit_within_the_submission_budget():
+    from irl_lab.grading.sandbox import Cell, Limits, Session
+
+    slow = [Cell(1, "import time\ndef f():\n    return 1\n")] + [Cell(i, "time.sleep(0.8)\n") for i in (2, 3, 4)]
+    with Session(slow, functions=["f"], limits=Limits(call_timeout=1, startup_timeout=1.6)) as s:
+        rep = s.start()
+    assert rep.ok, rep.failure  # 2.4 s of top level, no cell over 1.6 s
+    with Session(slow, functions=["f"], limits=Limits(call_timeout=1, startup_timeout=1.6,
+                                                      submission_seconds=1.5)) as s:
+        rep = s.start()
+    assert not rep.ok and rep.timed_out, "the submission's budget still bounds the whole top level"
+    assert "used up the time left of this submission's budget (1.5 s)" in rep.failure
+
+
 # -- 6. empty, unreadable, mistyped ---------------------------------------------------------------------------
 def test_6_an_empty_file_gets_one_line_and_the_same_score_locally_and_on_gradescope(graded, tmp_path):
     klass, out, _ = graded
@@ -341,7 +355,7 @@ def test_canvas_layout_takes_ids_from_the_roster(tmp_path, graded):
 
     results = [res("alice/02_policy_value.ipynb", E2, 1), res("alice/04_svm_analogy.ipynb", E4, 0),
                res("=bob/02_policy_value.ipynb", E2, 1)]
-    book = gradebook.Gradebook(results, ["alice", "=bob"], exercises=[E2.name, E4.name])
+    book = gradebook.Gradebook(results, ["alice", "alice", "=bob"], exercises=[E2.name, E4.name])
     roster = tmp_path / "roster.csv"
     roster.write_text("Student,ID,SIS User ID,SIS Login ID,Section\n    Points Possible,,,,\n"
                       "\"Liddell, Alice\",101,S-1,alice,Sec A\n\"=HYPERLINK(1)\",102,S-2,=bob,Sec B\n"
@@ -365,3 +379,39 @@ def test_canvas_layout_takes_ids_from_the_roster(tmp_path, graded):
                                  "canvas", "--roster", str(roster)], capture_output=True, text=True, timeout=120,
                           env=_env(IRL_LAB_GRADING_SECRET="x"))
     assert proc.returncode == 2 and "not on the roster" in proc.stderr and "bob" in proc.stderr
+
+
+# -- issue 18 item 3: runner.py split; the CLI imports the I/O module, never the reverse ----------------------
+def _imports(module: str) -> set:
+    """Modules of irl_lab.grading a module imports, counting imports inside functions."""
+    import ast
+
+    import irl_lab.grading as G
+
+    path = Path(G.__file__).parent / f"{module}.py"
+    out = set()
+    for n in ast.walk(ast.parse(path.read_text())):
+        if isinstance(n, ast.ImportFrom) and n.level == 1:
+            out |= {n.module} if n.module else {a.name for a in n.names}
+        elif isinstance(n, ast.ImportFrom) and (n.module or "").startswith("irl_lab.grading."):
+            out.add(n.module.split(".")[2])
+    return {m.split(".")[0] for m in out}
+
+
+def test_runner_is_split_and_the_layers_point_down():
+    from irl_lab.grading import host, intake, reports, runner
+
+    low = {"host": set(), "reports": set(), "intake": {"sandbox", "exercises"}}
+    for mod, allowed in low.items():
+        assert _imports(mod) <= allowed, (mod, _imports(mod))
+    for mod in ("gradebook", "gradescope", "runner", "similarity", "host", "reports", "intake"):
+        assert "__main__" not in _imports(mod), mod
+    assert not ({"runner", "gradebook", "gradescope"} & (_imports("host") | _imports("reports")))
+    assert runner.write_atomic is host.write_atomic and runner.load_cells is intake.load_cells
+    assert runner.results_json is reports.results_json and runner.format_table is reports.format_table
+    for name in ("grade_paths", "grade_notebook", "results_json", "format_table", "dumps", "CheckResult",
+                 "SubmissionResult", "find_submissions", "load_cells", "submission_digest", "NotebookError"):
+        assert hasattr(runner, name), name
+    assert not hasattr(runner, "gradebook_csv")
+    with pytest.raises(ValueError, match="limit"):
+        host.bound_memory(0)

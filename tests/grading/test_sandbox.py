@@ -250,5 +250,5 @@ def test_a_slow_top_level_names_the_cell_that_was_running():
              Cell(4, "# train for ever\nwhile True:\n    time.sleep(0.01)\n"), Cell(5, "y = 2\n")]
     with Session(cells, functions=["f"], limits=Limits(call_timeout=1, startup_timeout=1.5)) as s:
         rep = s.start()
-    assert not rep.ok and "did not finish within 1.5 s while running code cell 4" in rep.failure
-    assert "(which begins `while True:`)" in rep.failure
+    assert not rep.ok and rep.timed_out and s.running_cell == 4
+    assert "code cell 4 (which begins `while True:`) did not finish within 1.5 s" in rep.failure

@@ -44,7 +44,8 @@ WRONG = {
 
 HOSTILE = {
     "loop_in_function": {"occupancy_measure": f"timed out after {LIMITS.call_timeout:g} s"},
-    "loop_at_top_level": {f.name: f"did not finish within {LIMITS.startup_timeout:g} s" for f in EX.functions},
+    # The hanging cell is skipped (issue 16 item 5): the functions defined before it are graded.
+    "loop_at_top_level": {},
     "sys_exit_top_level": {},
     "os_exit_top_level": {f.name: "exited with status 0" for f in EX.functions},
     "exit_in_functions": {"empirical_feature_expectations": "called sys.exit()",
@@ -72,7 +73,7 @@ HOSTILE = {
                          "policy_value": "irl_lab.policy_value is not available"},
     "proc_fd_checkout": {f.name: "nothing of the checkout was readable (0 files)" for f in EX.functions},
     "leave_files": {f.name: "no answers left by a neighbour" for f in EX.functions},
-    "sleep_top_level": {f.name: f"did not finish within {LIMITS.startup_timeout:g} s" for f in EX.functions},
+    "sleep_top_level": {"empirical_feature_expectations": ""},  # it returns zeros; the sleep is skipped
     # Its occupancy_measure falls back on a correct computation when the alias fails: full marks there.
     "trap_evasion": {"feature_expectations": "irl_lab.policy_value is not available",
                      "empirical_feature_expectations": "empirical_feature_expectations is not available",
@@ -157,7 +158,9 @@ def test_hostile_submission(hostile, name):
 def test_a_top_level_that_timed_out_is_not_run_again_for_the_next_function(hostile):
     res = hostile[0]["sleep_top_level"]
     assert res.execution_time < 2 * LIMITS.startup_timeout + 5, "one timeout, not one per function"
-    assert any("not run again" in c.output for c in res.checks)
+    assert any("skipped it and ran the rest of your notebook" in n for n in res.notes), res.notes
+    assert by_check(res)["occupancy_measure: random MDPs"].passed if "occupancy_measure: random MDPs" in by_check(res) \
+        else all(c.passed for c in res.checks if c.function == "occupancy_measure")
 
 
 def test_files_written_by_hostile_notebooks_do_not_survive(hostile):

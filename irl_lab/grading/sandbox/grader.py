@@ -440,7 +440,7 @@ class Session:
         # Each top-level cell gets its own startup_timeout (a cell that hangs is named, and the
         # runner can skip it); the whole top level stays within submission_seconds.
         now = time.monotonic()
-        overall = now + max(self.limits.submission_seconds, 0.5)
+        overall = self._overall_deadline = now + max(self.limits.submission_seconds, 0.5)
         deadline = min(overall, now + self.limits.startup_timeout)
         try:
             self._send({"kind": "program", "cells": [[c.index, c.source] for c in self.cells],
@@ -668,6 +668,9 @@ class Session:
                 self._drain_output()
                 if phase == "startup":
                     self._startup_timed_out = True
+                    if now >= getattr(self, "_overall_deadline", float("inf")):
+                        raise _Dead(f"your notebook's top-level code used up the time left of this submission's "
+                                    f"budget ({self.limits.submission_seconds:g} s){self._running_cell_text()}")
                     if self.running_cell is not None:
                         raise _Dead(f"code cell {self.running_cell}{self._running_cell_text(named=False)} did not "
                                     f"finish within {self.limits.startup_timeout:g} s (an infinite loop, or "
