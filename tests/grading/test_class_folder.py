@@ -98,8 +98,9 @@ def build_class(d: Path) -> Path:
     """alice: both exercises set, plus an untouched copy of 02; bob: a wrong 02 (occupancy measure
     transposed); carol.ipynb: the 02 solution loose in the class folder; grace: exercise 1's notebook
     uploaded as 02_policy_value.ipynb; hank: one hanging example call; ivy: a 0-byte 02; dan and eve
-    share one renamed function; =1+2 and @SUM(1+1): names a spreadsheet would evaluate."""
-    for who in ("alice", "bob", "grace", "hank", "ivy", "dan", "eve", "=1+2", "@SUM(1+1)"):
+    share one renamed function; =1+2 and @SUM(1+1): names a spreadsheet would evaluate; "o'brien, pat":
+    the untouched notebook; zoë: a syntax error in the policy value's cell."""
+    for who in ("alice", "bob", "grace", "hank", "ivy", "dan", "eve", "=1+2", "@SUM(1+1)", "o'brien, pat", "zoë"):
         (d / who).mkdir(parents=True)
     notebook_from(EXERCISES / "02_policy_value.solution.md", d / "alice" / "02_policy_value.ipynb")
     notebook_from(EXERCISES / "04_svm_analogy.solution.md", d / "alice" / "04_svm_analogy.ipynb")
@@ -113,6 +114,12 @@ def build_class(d: Path) -> Path:
     _solution_with_occ(EVE_OCC, d / "eve" / "02_policy_value.ipynb", emp=EVE_EMP)
     notebook_from(SUBMISSIONS / "wrong" / "value_wrong_sign.py", d / "=1+2" / "02_policy_value.ipynb")
     notebook_from(SUBMISSIONS / "wrong" / "occ_normalised.py", d / "@SUM(1+1)" / "02_policy_value.ipynb")
+    (d / "o'brien, pat" / "02_policy_value.ipynb").write_bytes((EXERCISES / "02_policy_value.ipynb").read_bytes())
+    md = SOLUTION_MD.replace("def policy_value(mdp, policy, *, theta):", "def policy_value(mdp, policy, *, theta)", 1)
+    assert md != SOLUTION_MD
+    (d / "zoë" / "src.md").write_text(md)
+    notebook_from(d / "zoë" / "src.md", d / "zoë" / "02_policy_value.ipynb")
+    (d / "zoë" / "src.md").unlink()
     return d
 
 
@@ -144,7 +151,11 @@ def test_1_each_student_is_the_folder_holding_the_submission_whatever_path_names
     klass, out, _ = graded
     keys = set(json.loads((out / "r.json").read_text())["submissions"])
     assert {"bob/02_policy_value.ipynb", "carol.ipynb", "alice/02_policy_value.ipynb",
-            "alice/02_policy_value-Copy1.ipynb", "alice/04_svm_analogy.ipynb"} <= keys and len(keys) == 12
+            "alice/02_policy_value-Copy1.ipynb", "alice/04_svm_analogy.ipynb", "o'brien, pat/02_policy_value.ipynb",
+            "zoë/02_policy_value.ipynb"} <= keys and len(keys) == 14
+    rows = _rows(out)
+    assert rows["o'brien, pat"][E2.name] == "0" and rows["zoë"][E2.name] == f"{E2.points - E2.function('policy_value').points:g}"
+    assert (out / "fb" / "zoë.html").exists() and (out / "fb" / "o_brien_pat.html").exists()
     names = [e for e in C.exercises()]
     bob, carol = klass / "bob" / "02_policy_value.ipynb", klass / "carol.ipynb"
     for given in ([klass], [klass / "bob", klass / "carol.ipynb"], [klass / "bob", carol], [bob, carol]):
