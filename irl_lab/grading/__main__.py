@@ -205,7 +205,7 @@ def _cmd_grade(args) -> int:
 
     results = runner.grade_paths(paths, exercise=args.exercise, limits=limits, jobs=args.jobs,
                                  names=names, on_done=on_done, secret=secret, practice=args.practice,
-                                 assigned=assigned)
+                                 assigned=assigned, students=students)
     if show == "line":
         err(file=sys.stderr)
     # Students' code compared with each other's: for the instructor only, never in a score.

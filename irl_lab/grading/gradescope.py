@@ -230,7 +230,7 @@ def grade_submission(submission: Path, exercise: str, secret: bytes, *, limits=N
         return failed_result("", C.exercise(exercise), "no .ipynb notebook found in your submission")
     rels = [p.relative_to(submission).as_posix() for p in nbs]
     graded = grade_paths(nbs[:MAX_NOTEBOOKS], exercise=exercise, secret=secret, names=rels[:MAX_NOTEBOOKS],
-                         jobs=jobs, limits=limits or Limits())
+                         jobs=jobs, limits=limits or Limits(), students=["submission"] * len(nbs[:MAX_NOTEBOOKS]))
     res = best_of(graded)
     if len(nbs) > 1:
         others = [f"{r.submission} ({r.score:g} / {r.max_score:g})" for r in graded if r is not res]

@@ -44,6 +44,7 @@ __all__ = [
     "write_atomic",
     "submission_digest",
     "failed_result",
+    "group_digest",
 ]
 
 
@@ -162,6 +163,16 @@ def submission_digest(cells: Sequence[Cell]) -> str:
         h.update(f"{c.index}\0{len(c.source)}\0".encode())
         h.update(c.source.encode("utf-8", "surrogatepass"))
     return h.hexdigest()
+
+
+def group_digest(digests: Sequence[str]) -> str:
+    """The digest seeding the hidden cases of one student's notebooks of one exercise: a
+    notebook's own if it is alone, else one over all of them (in any order)."""
+    import hashlib
+
+    if len(digests) == 1:
+        return digests[0]
+    return hashlib.sha256(("several\0" + "\0".join(sorted(digests))).encode()).hexdigest()
 
 
 def _grade_function(cells: list, ex: F.Exercise, gf: F.GradedFunction, secret: bytes,
@@ -349,6 +360,7 @@ def grade_paths(
     names: Optional[Sequence[str]] = None,
     on_done: Optional[Callable[[SubmissionResult, int, int], None]] = None,
     assigned: Sequence[str] = (),
+    students: Optional[Sequence[str]] = None,
 ) -> list:
     """Grade each notebook in ``paths``; one result per path, in order.
 
@@ -356,6 +368,10 @@ def grade_paths(
     threads, each running its own sandbox. ``on_done(result, done, total)`` is
     called as each submission completes. A broken submission yields a result
     saying why; it never raises or stops the others.
+
+    ``students[i]`` is whose ``paths[i]`` is: one student's notebooks of one exercise (of which
+    the best counts) share their hidden cases (:func:`group_digest`), so several copies of a
+    submission are several tries at the same cases, never several draws of cases.
 
     ``assigned`` names the exercises set (see :func:`~irl_lab.grading.intake.guess_exercise`):
     a notebook of another exercise is not graded; its result has no checks and a warning.
@@ -405,6 +421,16 @@ def grade_paths(
                       "t0": None, "display": display, "sub": None, "cells": cells}
         for j, gf in enumerate(ex.functions):
             tasks.append((i, j, cells, ex, gf))
+    if students is not None:
+        if len(students) != len(paths):
+            raise ValueError(f"students has {len(students)} entries for {len(paths)} paths")
+        groups: dict = {}
+        for i, st in pending.items():
+            groups.setdefault((students[i], st["ex"].name), []).append(i)
+        for members in groups.values():
+            digest = group_digest([submission_digest(pending[i]["cells"]) for i in members])
+            for i in members:
+                pending[i]["digest"] = digest
     for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
         for gf in ex.functions:
             edition_for(ex, gf)
@@ -422,7 +448,8 @@ def grade_paths(
             st = pending[i]
             if st["t0"] is None:
                 st["t0"] = time.monotonic()
-                st["sub"] = _Submission(submission_digest(cells), st["t0"] + limits.submission_seconds)
+                st["sub"] = _Submission(st.get("digest") or submission_digest(cells),
+                                        st["t0"] + limits.submission_seconds)
             sub = st["sub"]
         try:
             part = _grade_function(cells, ex, gf, secret, limits, pool, sub)

@@ -251,6 +251,31 @@ def test_4_the_best_notebook_counts_locally_and_on_gradescope_and_the_others_are
     assert gradebook.best_of([a, b]) is b and gradebook.best_of([b, a]) is b
 
 
+def test_4_several_notebooks_of_one_student_are_tries_at_the_same_hidden_cases(tmp_path, monkeypatch):
+    """Hostile: five whitespace variants of one notebook must not be five draws of hidden cases
+    (best-of would reward a function that is right only by luck)."""
+    from irl_lab.grading import runner
+
+    a, b = tmp_path / "02_policy_value.ipynb", tmp_path / "02_policy_value-2.ipynb"
+    notebook_from(EXERCISES / "02_policy_value.solution.md", a)
+    b.write_text(a.read_text().replace("import numpy as np", "import numpy as np  # try 2", 1))
+    assert runner.submission_digest(runner.load_cells(a)[0]) != runner.submission_digest(runner.load_cells(b)[0])
+    seen: dict = {}
+    real = runner.X.hidden_cases
+
+    def spy(ex, fn, title, secret, *, submission=""):
+        seen.setdefault(submission, set()).add(fn)
+        return real(ex, fn, title, secret, submission=submission)
+
+    monkeypatch.setattr(runner.X, "hidden_cases", spy)
+    one = runner.grade_paths([a, b], secret=SECRET, limits=LIMITS, jobs=2, students=["s", "s"])
+    assert len(seen) == 1 and [r.score for r in one] == [E2.points, E2.points]
+    seen.clear()
+    runner.grade_paths([a, b], secret=SECRET, limits=LIMITS, jobs=2, students=["s", "t"])
+    assert len(seen) == 2, "two students' notebooks keep their own cases"
+    assert runner.group_digest(["b", "a"]) == runner.group_digest(["a", "b"]) != runner.group_digest(["a"]) == "a"
+
+
 # -- 5. a hanging example call costs only its function ----------------------------------------------------
 def test_5_a_hanging_top_level_cell_is_skipped_and_the_other_functions_are_graded(graded):
     klass, out, _ = graded
