@@ -269,7 +269,9 @@ def _start_session(cells: list, gf: F.GradedFunction, edition, limits: Limits, p
     Each top-level cell runs under its own ``limits.startup_timeout``. A cell that
     times out is recorded in ``sub.skipped`` and the top level is run again without
     it, so one hanging example call costs its own cell (and the time limit once),
-    never the functions defined around it. The submission's budget bounds it all.
+    never the functions defined around it. Cells after the first that hung get
+    ``limits.call_timeout`` (the example cells that call the same function hang
+    too); cells before it keep the full limit. The submission's budget bounds it all.
     """
     import dataclasses
 
@@ -282,6 +284,8 @@ def _start_session(cells: list, gf: F.GradedFunction, edition, limits: Limits, p
                                   submission_seconds=max(0.5, left))
         session = Session([c for c in cells if c.index not in skip], edition=edition, upstream=gf.uses,
                           functions=[gf.name], limits=lim, pool=pool, grading_for=gf.name)
+        if skip:  # the later cells calling the hanging function hang too: a graded call's time each
+            session.after_hang = (min(skip), limits.call_timeout)
         rep = session.start()
         hung = session.running_cell
         if rep.ok or not rep.timed_out or hung is None or hung in skip or sub.remaining() <= 0:

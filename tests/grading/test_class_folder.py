@@ -286,6 +286,9 @@ def test_5_a_hanging_top_level_cell_is_skipped_and_the_other_functions_are_grade
     assert re.search(rf"code cell \d+ \(which begins `with keep_going\(\):`\) did not finish within {STARTUP:g} s",
                      res["output"]), res["output"]
     assert "skipped it and ran the rest of your notebook" in res["output"]
+    # The later example cells call the same function: each costs a graded call's time, not the full limit.
+    assert f"did not finish within {LIMITS.call_timeout:g} s" in res["output"], res["output"]
+    assert res["output"].count(f"did not finish within {STARTUP:g} s") == 1, res["output"]
     assert "skipped it" in (out / "fb" / "hank.html").read_text()
 
 

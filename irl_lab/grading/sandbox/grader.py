@@ -370,6 +370,12 @@ class Session:
         self._startup_timed_out = False
         self.running_cell: Optional[int] = None  # the top-level cell the child last said it started
 
+    #: (cell index, seconds): cells after that index get this shorter limit instead of
+    #: ``startup_timeout``. The runner sets it once a cell of the submission has hung, since
+    #: the later example cells that call the same function hang too: each then costs seconds,
+    #: not the full limit again (cells before it keep theirs, so their reruns cannot time out).
+    after_hang: Optional[tuple] = None
+
     # -- lifecycle ---------------------------------------------------------
     def __enter__(self) -> "Session":
         return self
@@ -450,7 +456,7 @@ class Session:
                 if header["kind"] == "cell":
                     self._note_cell(header.get("index"))
                     if self.running_cell is not None:
-                        deadline = min(overall, time.monotonic() + self.limits.startup_timeout)
+                        deadline = min(overall, time.monotonic() + self._cell_limit(self.running_cell))
                 else:
                     self._pending_traps.append(_clean_trap(header))
                 header, _ = self._recv(deadline, phase="startup")
@@ -547,6 +553,12 @@ class Session:
     def _note_cell(self, index: Any) -> None:
         if isinstance(index, int) and any(c.index == index for c in self.cells):
             self.running_cell = index
+
+    def _cell_limit(self, index: int) -> float:
+        """Seconds top-level cell ``index`` may run (see :attr:`after_hang`)."""
+        if self.after_hang is not None and index > self.after_hang[0]:
+            return min(self.limits.startup_timeout, float(self.after_hang[1]))
+        return self.limits.startup_timeout
 
     def _running_cell_text(self, named: bool = True) -> str:
         """' while running code cell 7 (which begins `...`)' (without ``named``: ' (which begins
@@ -673,7 +685,7 @@ class Session:
                                     f"budget ({self.limits.submission_seconds:g} s){self._running_cell_text()}")
                     if self.running_cell is not None:
                         raise _Dead(f"code cell {self.running_cell}{self._running_cell_text(named=False)} did not "
-                                    f"finish within {self.limits.startup_timeout:g} s (an infinite loop, or "
+                                    f"finish within {self._cell_limit(self.running_cell):g} s (an infinite loop, or "
                                     "waiting for input?)")
                     raise _Dead(f"your notebook's top-level code did not finish within "
                                 f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
