@@ -395,6 +395,12 @@ class Session:
         self.running_cell: Optional[int] = None  # the top-level cell the child last said it started
         self._sysv_before: Optional[set] = None
 
+    #: (cell index, seconds): cells after that index get this shorter limit instead of
+    #: ``startup_timeout``. The runner sets it once a cell of the submission has hung, since
+    #: the later example cells that call the same function hang too: each then costs seconds,
+    #: not the full limit again (cells before it keep theirs, so their reruns cannot time out).
+    after_hang: Optional[tuple] = None
+
     # -- lifecycle ---------------------------------------------------------
     def __enter__(self) -> "Session":
         return self
@@ -465,7 +471,11 @@ class Session:
                 os.close(fd)
         os.set_blocking(res_r, False)
         os.set_blocking(out_r, False)
-        deadline = time.monotonic() + self.limits.startup_timeout
+        # Each top-level cell gets its own startup_timeout (a cell that hangs is named, and the
+        # runner can skip it); the whole top level stays within submission_seconds.
+        now = time.monotonic()
+        overall = self._overall_deadline = now + max(self.limits.submission_seconds, 0.5)
+        deadline = min(overall, now + self.limits.startup_timeout)
         try:
             # The child says "confined" before it reads the program, so before any student code:
             # the layers are measured now, from outside, and never taken from a later frame.
@@ -484,6 +494,8 @@ class Session:
             while header.get("kind") in ("cell", "upstream"):
                 if header["kind"] == "cell":
                     self._note_cell(header.get("index"))
+                    if self.running_cell is not None:
+                        deadline = min(overall, time.monotonic() + self._cell_limit(self.running_cell))
                 else:  # only a forged frame gets here (the stub refuses by itself): refused
                     self._send(*self._upstream.answer(header, payload))
                 header, payload = self._recv(deadline, phase="startup")
@@ -604,14 +616,22 @@ class Session:
         if isinstance(index, int) and any(c.index == index for c in self.cells):
             self.running_cell = index
 
-    def _running_cell_text(self) -> str:
-        """' while running code cell 7 (which begins `...`)', or '' if no cell was announced."""
+    def _cell_limit(self, index: int) -> float:
+        """Seconds top-level cell ``index`` may run (see :attr:`after_hang`)."""
+        if self.after_hang is not None and index > self.after_hang[0]:
+            return min(self.limits.startup_timeout, float(self.after_hang[1]))
+        return self.limits.startup_timeout
+
+    def _running_cell_text(self, named: bool = True) -> str:
+        """' while running code cell 7 (which begins `...`)' (without ``named``: ' (which begins
+        `...`)'), or '' if no cell was announced."""
         if self.running_cell is None:
             return ""
         src = next((c.source for c in self.cells if c.index == self.running_cell), "")
         first = next((ln.strip() for ln in src.split("\n") if ln.strip() and not ln.strip().startswith("#")), "")
         first = first if len(first) <= 60 else first[:57] + "..."
-        return f" while running code cell {self.running_cell}" + (f" (which begins `{first}`)" if first else "")
+        head = f" while running code cell {self.running_cell}" if named else ""
+        return head + (f" (which begins `{first}`)" if first else "")
 
     def _kill(self) -> None:
         if self.pid is None:
@@ -732,9 +752,15 @@ class Session:
                 self._drain_output()
                 if phase == "startup":
                     self._startup_timed_out = True
+                    if now >= getattr(self, "_overall_deadline", float("inf")):
+                        raise _Dead(f"your notebook's top-level code used up the time left of this submission's "
+                                    f"budget ({self.limits.submission_seconds:g} s){self._running_cell_text()}")
+                    if self.running_cell is not None:
+                        raise _Dead(f"code cell {self.running_cell}{self._running_cell_text(named=False)} did not "
+                                    f"finish within {self._cell_limit(self.running_cell):g} s (an infinite loop, or "
+                                    "waiting for input?)")
                     raise _Dead(f"your notebook's top-level code did not finish within "
-                                f"{self.limits.startup_timeout:g} s{self._running_cell_text()} "
-                                "(an infinite loop, or waiting for input?)")
+                                f"{self.limits.startup_timeout:g} s (an infinite loop, or waiting for input?)")
                 raise _Dead(f"timed out after {self.limits.call_timeout:g} s "
                             f"(an infinite loop, or much too slow?)")
             if now - last_watch > 0.25:

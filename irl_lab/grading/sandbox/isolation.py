@@ -790,3 +790,12 @@ def remove_user_sysv(uid: int) -> int:
     """(grader side) Remove every SysV object owned or created by ``uid`` (a slot user).
     Needed where the IPC namespace or seccomp was refused: a segment outlives every process."""
     return remove_sysv([o for o in sysv_objects() if uid in (o["uid"], o["cuid"])])
+
+
+def isolation_refusal(weak_isolation: bool) -> str:
+    """Why grading must not start on this host ('' if it may): no Landlock without --weak-isolation."""
+    if landlock_abi() >= 1 or weak_isolation:
+        return ""
+    return ("grading refused: this kernel or container does not provide Landlock, so the checkout, the "
+            "submission file and other sandboxes' files would be kept from student code only by file modes. "
+            "Pass --weak-isolation to grade anyway; every result then says so.")
