@@ -48,7 +48,7 @@ HANGING = '''def occupancy_measure(mdp, policy):
 
 
 def add_hanging_student(root: Path) -> None:
-    md = (REPO / "exercises" / "02_policy_value.solution.md").read_text()
+    md = (REPO / "solutions" / "02_policy_value.solution.md").read_text()
     md = re.sub(r"def occupancy_measure\(mdp, policy\):\n.*?### END SOLUTION\n", lambda m: HANGING, md, count=1, flags=re.S)
     d = root / "class" / "zz_hanging"
     d.mkdir(parents=True)

@@ -18,12 +18,12 @@ from irl_lab.grading import gradebook, gradescope, intake, similarity
 from irl_lab.grading.__main__ import main
 from irl_lab.grading.reports import CheckResult, SubmissionResult
 
-from ._support import EXERCISES, LIMITS, SECRET, SUBMISSIONS, WorldReadableDir, notebook_from
+from ._support import EXERCISES, LIMITS, SECRET, SOLUTIONS, SUBMISSIONS, WorldReadableDir, notebook_from
 
 E2, E4 = C.exercise("02_policy_value"), C.exercise("04_svm_analogy")
 OCC = E2.function("occupancy_measure").points
 CLI = [sys.executable, "-m", "irl_lab.grading"]
-SOLUTION_MD = (EXERCISES / "02_policy_value.solution.md").read_text()
+SOLUTION_MD = (SOLUTIONS / "02_policy_value.solution.md").read_text()
 _OCC_BODY = re.compile(r"def occupancy_measure\(mdp, policy\):\n.*?### END SOLUTION\n", re.S)
 
 # The issue's student: one infinite loop in occupancy_measure, called by a top-level example cell.
@@ -102,11 +102,11 @@ def build_class(d: Path) -> Path:
     the untouched notebook; zoë: a syntax error in the policy value's cell."""
     for who in ("alice", "bob", "grace", "hank", "ivy", "dan", "eve", "=1+2", "@SUM(1+1)", "o'brien, pat", "zoë"):
         (d / who).mkdir(parents=True)
-    notebook_from(EXERCISES / "02_policy_value.solution.md", d / "alice" / "02_policy_value.ipynb")
-    notebook_from(EXERCISES / "04_svm_analogy.solution.md", d / "alice" / "04_svm_analogy.ipynb")
+    notebook_from(SOLUTIONS / "02_policy_value.solution.md", d / "alice" / "02_policy_value.ipynb")
+    notebook_from(SOLUTIONS / "04_svm_analogy.solution.md", d / "alice" / "04_svm_analogy.ipynb")
     (d / "alice" / "02_policy_value-Copy1.ipynb").write_bytes((EXERCISES / "02_policy_value.ipynb").read_bytes())
     notebook_from(SUBMISSIONS / "wrong" / "occ_transposed.py", d / "bob" / "02_policy_value.ipynb")
-    notebook_from(EXERCISES / "02_policy_value.solution.md", d / "carol.ipynb")
+    notebook_from(SOLUTIONS / "02_policy_value.solution.md", d / "carol.ipynb")
     (d / "grace" / "02_policy_value.ipynb").write_bytes((EXERCISES / "01_imitation_learning.ipynb").read_bytes())
     _solution_with_occ(HANGING_OCC, d / "hank" / "02_policy_value.ipynb")
     (d / "ivy" / "02_policy_value.ipynb").write_bytes(b"")
@@ -257,7 +257,7 @@ def test_4_several_notebooks_of_one_student_are_tries_at_the_same_hidden_cases(t
     from irl_lab.grading import runner
 
     a, b = tmp_path / "02_policy_value.ipynb", tmp_path / "02_policy_value-2.ipynb"
-    notebook_from(EXERCISES / "02_policy_value.solution.md", a)
+    notebook_from(SOLUTIONS / "02_policy_value.solution.md", a)
     b.write_text(a.read_text().replace("import numpy as np", "import numpy as np  # try 2", 1))
     assert runner.submission_digest(runner.load_cells(a)[0]) != runner.submission_digest(runner.load_cells(b)[0])
     seen: dict = {}
@@ -372,7 +372,7 @@ def test_collusion_reports_exactly_the_shared_function(tmp_path):
     for who, code in (("dan", DAN_OCC), ("eve", EVE_OCC), ("frank", None)):
         nb = tmp_path / f"{who}.ipynb"
         if code is None:
-            notebook_from(EXERCISES / "02_policy_value.solution.md", nb)
+            notebook_from(SOLUTIONS / "02_policy_value.solution.md", nb)
         else:
             _solution_with_occ(code, nb, emp=EVE_EMP if who == "eve" else "")
         cells, _ = intake.load_cells(nb)
