@@ -366,10 +366,10 @@ def _print_edition(ex, f, ed) -> None:
 
 def _cmd_clean(args) -> int:
     from .edition import editions_dir, prune_editions, source_graph
-    from .edition import _version
+    from .edition import library_version
 
     base = editions_dir()
-    removed, freed, busy = prune_editions(base, keep=() if args.all else (_version(source_graph()),), legacy=True)
+    removed, freed, busy = prune_editions(base, keep=() if args.all else (library_version(source_graph()),), legacy=True)
     print(f"{base}: removed {len(removed)} editions ({freed / 1e6:.1f} MB)"
           + (f"; kept {len(busy)} library versions in use by a running grader" if busy else ""))
     return 0

@@ -587,7 +587,7 @@ def _write_edition(g: SourceGraph, base: Path, dest: Path, modules, included, me
     """Write the edition's package into a temporary directory of ``base``, then rename it to ``dest``."""
     tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=base))
     try:
-        (tmp / _VERSION_FILE).write_text(_version(g) + "\n", encoding="utf-8")
+        (tmp / _VERSION_FILE).write_text(library_version(g) + "\n", encoding="utf-8")
         pkg = tmp / PACKAGE
         for name in sorted(modules):
             mod = g.modules[name]
@@ -691,7 +691,7 @@ _LOCK_PREFIX = ".lock-"
 _HELD: dict = {}  # (directory, version) -> the open lock file, held for the process's lifetime
 
 
-def _version(g: SourceGraph) -> str:
+def library_version(g: SourceGraph) -> str:
     return f"{g.digest}-{_BUILDER}"
 
 
@@ -788,7 +788,7 @@ def _editions_dir() -> Path:
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o077:
             raise RuntimeError(f"{d} exists but is not a directory that only uid {os.geteuid()} can use")
         # On first use: say which version this process uses, then drop the unused others'.
-        version = _version(source_graph())
+        version = library_version(source_graph())
         _hold_version(d, version)
         prune_editions(d, keep=(version,))
         _DIR.append(d)

@@ -166,12 +166,12 @@ class GradedFunction:
     def to_data(self, ret: Any) -> Any:
         """A return value as the judge receives it from the sandbox (arrays, tuples or dicts of arrays).
 
-        Raises the sandbox's ``_BadOutput`` (with the message a student sees) when it is not numeric data.
+        Raises the sandbox's ``BadOutput`` (with the message a student sees) when it is not numeric data.
         """
-        from .sandbox.wire import _decode_output, _encode_output
+        from .sandbox.wire import decode_output, encode_output
 
-        tree, arrays = _encode_output(ret, self.output, 1 << 30)
-        return _decode_output(tree, arrays)
+        tree, arrays = encode_output(ret, self.output, 1 << 30)
+        return decode_output(tree, arrays)
 
     def expected(self, case: Case) -> Any:
         """The reference's answer for ``case`` (computed once per case)."""
@@ -374,6 +374,3 @@ def public_name(target: str) -> str:
     return target
 
 
-# The old private spellings, for code written against them (issue 18 made these public).
-_scale, _enough, _label, _seed, _visible_rng, _public_name = (answer_scale, enough_cases, case_label, case_seed,
-                                                             visible_rng, public_name)

@@ -98,7 +98,7 @@ class NotebookError(ValueError):
 
 
 
-_MAGIC = re.compile(r"^(\s*)[%!]")
+MAGIC = re.compile(r"^(\s*)[%!]")
 _PY_CELL_MAGICS = {"%%time", "%%timeit", "%%capture", "%%prun"}
 
 
@@ -109,7 +109,7 @@ def _strip_magics(source: str) -> Optional[str]:
         if lines[0].split()[0] not in _PY_CELL_MAGICS:
             return None
         lines[0] = ""
-    return "\n".join(_MAGIC.sub(r"\1pass  # magic removed: ", ln) if _MAGIC.match(ln) else ln for ln in lines)
+    return "\n".join(MAGIC.sub(r"\1pass  # magic removed: ", ln) if MAGIC.match(ln) else ln for ln in lines)
 
 
 class SubmissionCells(list):

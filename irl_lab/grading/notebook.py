@@ -112,7 +112,7 @@ def _trap_forbidden(targets: Sequence[str]):
     import builtins
     import contextlib
 
-    from .sandbox.traps import _trap_code
+    from .sandbox.traps import trap_code
 
     @contextlib.contextmanager
     def cm():
@@ -132,7 +132,7 @@ def _trap_forbidden(targets: Sequence[str]):
                 if fn is not None and id(fn) not in done:
                     done.add(id(fn))
                     saved.append((fn, fn.__code__))
-                    fn.__code__ = _trap_code(fn, t)
+                    fn.__code__ = trap_code(fn, t)
             yield hits
         finally:
             for fn, code in saved:
@@ -155,7 +155,7 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
     reference trapped as it is in grading. Passing here does not guarantee
     full marks: the hidden cases are other, random MDPs.
     """
-    from .sandbox.wire import _BadOutput
+    from .sandbox.wire import BadOutput
 
     if isinstance(function, str):
         name, f = function, fn
@@ -189,7 +189,7 @@ def check(function, fn: Optional[Callable] = None, *, quiet: bool = False) -> Ch
         if problem is None:
             try:
                 problem = gf.judge(case, gf.to_data(ret))
-            except _BadOutput as exc:
+            except BadOutput as exc:
                 problem = str(exc)
         if problem is None:
             passed += 1

@@ -84,7 +84,7 @@ def idle_sandbox_pids() -> list:
     from irl_lab.grading import sandbox as sb
 
     out = []
-    lock_dir = sb._slot_lock_dir()
+    lock_dir = sb.slot_lock_dir()
     for i in range(16):
         fd = os.open(lock_dir / f"slot{i}.lock", os.O_RDWR | os.O_CREAT, 0o600)
         try:
@@ -94,10 +94,10 @@ def idle_sandbox_pids() -> list:
             continue
         try:
             try:
-                uid = pwd.getpwnam(sb._user_name(i)).pw_uid
+                uid = pwd.getpwnam(sb.user_name(i)).pw_uid
             except KeyError:
                 continue
-            out += sb._uid_pids(uid)
+            out += sb.uid_pids(uid)
         finally:
             os.close(fd)
     return out

@@ -148,7 +148,7 @@ def test_editions_of_unused_library_versions_are_pruned_under_a_lock(tmp_path, m
 
 def test_a_real_edition_records_its_library_version(tmp_path):
     ed = build_edition(("MDP",), label="v", directory=tmp_path)
-    assert (tmp_path / os.path.basename(ed.path) / E._VERSION_FILE).read_text().strip() == E._version(E.source_graph())
+    assert (tmp_path / os.path.basename(ed.path) / E._VERSION_FILE).read_text().strip() == E.library_version(E.source_graph())
 
 
 def test_exercise_modules_use_the_frameworks_public_names_and_share_only_through_common():

@@ -50,7 +50,7 @@ def test_hidden_cases_are_secret_and_not_the_visible_ones():
 def test_demonstrations_cross_the_sandbox_boundary_as_data():
     case = C.hidden_cases(EX.name, "mmp_subgradient", "several weighted demonstrations", b"x")[0]
     tree, arrays = sb.encode_value(case.args)
-    theta, demos = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    theta, demos = sb.decode_value(tree, sb.unpack_arrays(sb.pack_arrays(arrays)))
     lam = case.kwargs["lam"]
     for a, b in zip(demos, case.args[1]):
         assert isinstance(a, irl_lab.Demonstration) and a is not b

@@ -311,7 +311,7 @@ def test_the_sandbox_sees_neither_the_checkout_nor_the_graders_command_line_nor_
 def test_every_process_of_a_sandbox_ends_with_it_also_without_root(monkeypatch):
     from irl_lab.grading import sandbox as sb
 
-    monkeypatch.setattr(sb.grader, "_is_root", lambda: False)
+    monkeypatch.setattr(sb.grader, "is_root", lambda: False)
     src = '''
         import os, time
         import numpy as np
@@ -336,8 +336,8 @@ def test_every_process_of_a_sandbox_ends_with_it_also_without_root(monkeypatch):
         assert res.status == "ok", res
         pid, left_session = res.value.tolist()
         assert left_session == 0
-        assert isolation._alive(pid)
-    assert not isolation._alive(pid)
+        assert isolation.pid_alive(pid)
+    assert not isolation.pid_alive(pid)
 
 
 def test_without_root_and_seccomp_grading_is_refused_unless_unsafe():
@@ -346,7 +346,7 @@ def test_without_root_and_seccomp_grading_is_refused_unless_unsafe():
         import json
         from irl_lab.grading import sandbox as sb
         from irl_lab.grading.sandbox import Cell, Limits, Session
-        sb.grader._is_root = lambda: False
+        sb.grader.is_root = lambda: False
         src = "def f():\\n    return 1\\n"
         res = []
         for unsafe in (False, True):

@@ -149,7 +149,7 @@ def test_object_payloads_are_refused_not_unpickled():
 
     head = json.dumps([["o0", len(blob)]]).encode()
     with pytest.raises(ValueError, match="allow_pickle"):
-        sb._unpack_arrays(struct.pack(">I", len(head)) + head + blob)
+        sb.unpack_arrays(struct.pack(">I", len(head)) + head + blob)
 
 
 @settings(max_examples=30, deadline=None)
@@ -162,7 +162,7 @@ def test_object_payloads_are_refused_not_unpickled():
     max_leaves=8))
 def test_encoding_round_trips(value):
     tree, arrays = sb.encode_value(value)
-    back = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    back = sb.decode_value(tree, sb.unpack_arrays(sb.pack_arrays(arrays)))
 
     def same(a, b):
         if isinstance(a, RngSeed):
@@ -183,7 +183,7 @@ def test_mdp_trajectories_and_demonstrations_cross_intact():
     eta = irl_lab.occupancy_measure(MDP, np.array([0, 0]))
     demo = irl_lab.Demonstration(MDP, eta, np.ones_like(eta), 0.5)
     tree, arrays = sb.encode_value((MDP, tr, demo))
-    mdp, tr2, demo2 = sb.decode_value(tree, sb._unpack_arrays(sb._pack_arrays(arrays)))
+    mdp, tr2, demo2 = sb.decode_value(tree, sb.unpack_arrays(sb.pack_arrays(arrays)))
     assert (mdp.P != MDP.P).nnz == 0 and np.array_equal(mdp.features, MDP.features)
     assert mdp.gamma == MDP.gamma and np.array_equal(mdp.initial, MDP.initial)
     assert np.array_equal(tr2.states, tr.states) and np.array_equal(tr2.actions, tr.actions)
@@ -231,7 +231,7 @@ def f():
 def test_without_root_the_sandbox_still_limits_and_isolates_the_process(monkeypatch):
     # The same uid as the grader: no privilege drop, but the limits, the fresh
     # directory, the clean environment and the process-tree memory watch remain.
-    monkeypatch.setattr(sb.grader, "_is_root", lambda: False)
+    monkeypatch.setattr(sb.grader, "is_root", lambda: False)
     src = "import os, resource\ndef f():\n    return [resource.getrlimit(resource.RLIMIT_AS)[0], len(os.listdir('.')),\n            sum('SECRET' in k for k in os.environ)]\n"
     rep, res, _ = run(src)
     assert rep.ok and res.status == "ok"

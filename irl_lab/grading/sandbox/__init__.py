@@ -13,9 +13,9 @@ A sandbox imports the edition of irl_lab made for the graded function
 their tests are in ``irl_lab/grading/README.md``.
 """
 from .grader import CallResult, Limits, Session, SlotPool, StartReport, zygote  # noqa: F401
-from .isolation import SANDBOX_ENV_FLAG, _slot_lock_dir, _uid_pids, _user_name  # noqa: F401
+from .isolation import SANDBOX_ENV_FLAG, slot_lock_dir, uid_pids, user_name  # noqa: F401
 from .traps import GradingTrapError  # noqa: F401
-from .wire import Cell, RngSeed, _pack_arrays, _unpack_arrays, decode_value, encode_value  # noqa: F401
+from .wire import Cell, RngSeed, pack_arrays, unpack_arrays, decode_value, encode_value  # noqa: F401
 
 __all__ = [
     "Limits",

@@ -10,14 +10,14 @@ import threading
 import types
 from typing import Optional
 
-from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _RESULT_FD, ANCHOR_FD_BASE, EDITION_FD, apply_seccomp,
+from .isolation import (EXIT_CHANNEL, EXIT_SETUP, RESULT_FD, ANCHOR_FD_BASE, EDITION_FD, apply_seccomp,
                         enter_namespaces, prepare_landlock, restrict_landlock)
-from .traps import _short_module
-from .wire import (_FRAME, _MAGIC, _bad_output_message, _encode_output, _frame, _pack_arrays, _unpack_arrays,
+from .traps import short_module
+from .wire import (FRAME, MAGIC, bad_output_message, encode_output, encode_frame, pack_arrays, unpack_arrays,
                    bind_classes, decode_value, encode_value)
 
 
-def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - runs in the sandbox
+def sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - runs in the sandbox
     """In a fresh fork of the zygote: isolate, limit, drop privileges, confine, then run the harness.
 
     Order matters: namespaces and the import-root anchors need root; Landlock and
@@ -35,10 +35,10 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     os.dup2(cmd_r, 0)
     os.dup2(out_w, 1)
     os.dup2(out_w, 2)
-    os.dup2(res_w, _RESULT_FD)
+    os.dup2(res_w, RESULT_FD)
     # Nothing of the zygote's stays open but its O_PATH anchors on the runtime's import roots.
     n_anchors = int(cfg.get("n_anchors", 0))
-    os.closerange(_RESULT_FD + 1, ANCHOR_FD_BASE)
+    os.closerange(RESULT_FD + 1, ANCHOR_FD_BASE)
     os.closerange(ANCHOR_FD_BASE + n_anchors, 1 << 16)
     for fd in range(ANCHOR_FD_BASE, ANCHOR_FD_BASE + n_anchors):
         os.set_inheritable(fd, True)  # a student's exec keeps its imports working too
@@ -58,7 +58,7 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     try:
         efd = os.open(cfg["edition"], os.O_PATH | os.O_DIRECTORY | os.O_CLOEXEC)
     except OSError:
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     os.dup2(efd, EDITION_FD, inheritable=True)
     os.close(efd)
     edition_path = f"/proc/self/fd/{EDITION_FD}"
@@ -72,13 +72,13 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
         os.setgid(gid)
         os.setuid(uid)
         if os.getuid() != uid or os.geteuid() != uid or os.getegid() != gid or os.getgroups():
-            os._exit(_EXIT_SETUP)
+            os._exit(EXIT_SETUP)
         try:
             os.setuid(0)
         except PermissionError:
             pass
         else:
-            os._exit(_EXIT_SETUP)  # privileges were not dropped for good
+            os._exit(EXIT_SETUP)  # privileges were not dropped for good
         layers.append("uid")
         try:  # setuid() made us non-dumpable: /proc/self/fd (the import roots) would be root's
             import ctypes
@@ -91,32 +91,32 @@ def _sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - ru
     if abi:
         layers.append(f"landlock{abi}")
     elif cfg.get("require_landlock"):
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     try:
         import irl_lab  # the edition: first on sys.path, nothing of the reference in memory
     except BaseException:
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     if not str(getattr(irl_lab, "__file__", "")).startswith(edition_path + "/"):
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     bind_classes(**{c: getattr(irl_lab, c) for c in ("MDP", "Trajectories", "Demonstration") if hasattr(irl_lab, c)})
     if apply_seccomp():
         layers.append("seccomp")
     elif cfg.get("require_seccomp"):
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     # Before the program is read, so before any student code: what the grader cannot see in
     # /proc (Landlock, which mounts held). Everything else it measures itself, from outside.
     try:
-        data = memoryview(_frame({"kind": "confined", "landlock": abi,
+        data = memoryview(encode_frame({"kind": "confined", "landlock": abi,
                                   "mounts": [x for x in layers if x in ("scratch", "edition", "nocheckout")]}))
         while data:
-            data = data[os.write(_RESULT_FD, data):]
+            data = data[os.write(RESULT_FD, data):]
     except OSError:
-        os._exit(_EXIT_SETUP)
+        os._exit(EXIT_SETUP)
     try:
-        _child_main(dict(cfg, result_fd=_RESULT_FD), irl_lab, layers)
+        _child_main(dict(cfg, result_fd=RESULT_FD), irl_lab, layers)
     except BaseException:
         # Student code has run by now: a harness failure means it broke the channel.
-        os._exit(_EXIT_CHANNEL)
+        os._exit(EXIT_CHANNEL)
     os._exit(0)
 
 
@@ -133,7 +133,7 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
     def send(header: dict, payload: bytes = b"") -> None:
         if _getpid() != harness_pid:
             return  # a fork of the student's: only the harness speaks
-        data = memoryview(_frame(header, payload))
+        data = memoryview(encode_frame(header, payload))
         with lock:
             while data:
                 n = _write(res_fd, data)
@@ -143,14 +143,14 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
 
     def recv() -> tuple[dict, bytes]:
         while True:
-            if len(buf) >= _FRAME.size:
-                magic, hl, pl = _FRAME.unpack_from(buf)
-                if magic != _MAGIC:
-                    _exit(_EXIT_CHANNEL)
-                total = _FRAME.size + hl + pl
+            if len(buf) >= FRAME.size:
+                magic, hl, pl = FRAME.unpack_from(buf)
+                if magic != MAGIC:
+                    _exit(EXIT_CHANNEL)
+                total = FRAME.size + hl + pl
                 if len(buf) >= total:
-                    head = json.loads(bytes(buf[_FRAME.size:_FRAME.size + hl]))
-                    payload = bytes(buf[_FRAME.size + hl:total])
+                    head = json.loads(bytes(buf[FRAME.size:FRAME.size + hl]))
+                    payload = bytes(buf[FRAME.size + hl:total])
                     del buf[:total]
                     return head, payload
             chunk = _read(0, 1 << 20)
@@ -180,15 +180,15 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
                             f"data (numbers, arrays, MDPs, Trajectories): {exc}") from None
         with upstream_lock:
             cid = state["call"]
-            send({"kind": "upstream", "id": cid, "function": name, "tree": tree}, _pack_arrays(arrays))
+            send({"kind": "upstream", "id": cid, "function": name, "tree": tree}, pack_arrays(arrays))
             head, payload = recv()
         if head.get("kind") != "upstream_result" or head.get("id") != cid:
-            _exit(_EXIT_CHANNEL)
+            _exit(EXIT_CHANNEL)
         err = head.get("error")
         if err is not None:
             exc_type = ValueError if err.get("type") == "ValueError" else RuntimeError
             raise exc_type(str(err.get("message", "")))
-        return decode_value(head.get("value"), _unpack_arrays(payload))
+        return decode_value(head.get("value"), unpack_arrays(payload))
 
     if upstream:
         edition._upstream_call = upstream_call  # the stubs in the edition look it up at call time
@@ -224,7 +224,7 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
         if last is not None:
             fn = last.tb_frame.f_code.co_filename
             if not fn.startswith("<cell "):
-                raised_in = _short_module(fn)
+                raised_in = short_module(fn)
         try:
             tname = type(exc).__name__
         except BaseException:
@@ -284,7 +284,7 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
             _exit(0)
         cid = head["id"]
         try:
-            arrays = _unpack_arrays(payload)
+            arrays = unpack_arrays(payload)
             call = decode_value(head["tree"], arrays)
         except Exception as exc:  # student code has run: it may have broken numpy or irl_lab
             send({"kind": "error", "id": cid, "error": {"type": "GraderError", "message": (
@@ -313,9 +313,9 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
         except BaseException:
             rtype = "object"
         try:
-            tree, out = _encode_output(ret, head.get("output", "array"), max_message)
-            payload = _pack_arrays(out)
+            tree, out = encode_output(ret, head.get("output", "array"), max_message)
+            payload = pack_arrays(out)
         except BaseException as exc:
-            send({"kind": "bad_output", "id": cid, "returned_type": str(rtype), "message": _bad_output_message(exc)})
+            send({"kind": "bad_output", "id": cid, "returned_type": str(rtype), "message": bad_output_message(exc)})
             continue
         send({"kind": "result", "id": cid, "returned_type": str(rtype), "value": tree}, payload)

@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
-from .isolation import (_EXIT_CHANNEL, _EXIT_SETUP, _clean_env, _is_root, _slot_lock_dir, _tree_rss, _uid_pids,
-                        _uid_rss, _user_name, confinement_roots, ensure_user, measure_layers, remove_sysv,
+from .isolation import (EXIT_CHANNEL, EXIT_SETUP, clean_env, is_root, slot_lock_dir, tree_rss, uid_pids,
+                        uid_rss, user_name, confinement_roots, ensure_user, measure_layers, remove_sysv,
                         remove_tree, remove_user_sysv, scrub_user_files, session_pids, sysv_objects)
-from .wire import (_FRAME, _MAGIC, _MAX_HEADER, _NUMERIC_KINDS, GiB, MiB, Cell, _decode_output, _frame,
-                   _pack_arrays, _unpack_arrays, encode_value)
+from .wire import (FRAME, MAGIC, MAX_HEADER, NUMERIC_KINDS, GiB, MiB, Cell, decode_output, encode_frame,
+                   pack_arrays, unpack_arrays, encode_value)
 from .upstream import Upstream
 
 
@@ -93,8 +93,8 @@ class SlotPool:
     def acquire(self, timeout: float = 600.0) -> Slot:
         import fcntl
 
-        root = _is_root()
-        lock_dir = _slot_lock_dir()
+        root = is_root()
+        lock_dir = slot_lock_dir()
         deadline = time.monotonic() + timeout
         while True:
             for i in range(self.max_slots):
@@ -106,7 +106,7 @@ class SlotPool:
                     continue
                 try:
                     if root:
-                        uid, gid = ensure_user(_user_name(i))
+                        uid, gid = ensure_user(user_name(i))
                         slot = Slot(i, uid, gid, fd)
                         zygote().kill_user(uid, gid)  # leftovers of a grader that died
                     else:
@@ -166,7 +166,7 @@ class Zygote:
 
         cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno(),
                "runtime": runtime_roots()}
-        env = _clean_env()
+        env = clean_env()
         # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
         # each sandbox gets its own empty HOME.
         env["HOME"] = os.environ.get("HOME", "/")
@@ -252,11 +252,11 @@ class Zygote:
         outrun. Repeated until /proc shows none alive.
         """
         for _ in range(50):
-            if not _uid_pids(uid):
+            if not uid_pids(uid):
                 return
             self.request({"op": "kill_user", "uid": uid, "gid": gid})
             time.sleep(0.01)
-        if _uid_pids(uid):
+        if uid_pids(uid):
             raise RuntimeError(f"could not stop the processes of sandbox uid {uid}")
 
     def close(self) -> None:
@@ -413,7 +413,7 @@ class Session:
         nproc = L.max_processes
         if self.slot is not None and self.slot.uid is None:
             # Same uid as the grader: RLIMIT_NPROC counts all of that user's processes.
-            nproc += len(_uid_pids(os.geteuid())) + 64
+            nproc += len(uid_pids(os.geteuid())) + 64
         return [
             ("RLIMIT_CPU", L.cpu_seconds, L.cpu_seconds + 5),
             ("RLIMIT_AS", L.memory_bytes, L.memory_bytes),
@@ -448,7 +448,7 @@ class Session:
             "uid": uid,
             "gid": gid,
             "workdir": self.workdir,
-            "env": _clean_env(self.workdir),
+            "env": clean_env(self.workdir),
             "edition": self.edition.path,
             "runtime": roots["runtime"],
             "read": roots["read"],
@@ -538,7 +538,7 @@ class Session:
         self._upstream.begin(function, self._call_id, tuple(args), dict(kwargs))
         try:
             self._send({"kind": "call", "id": self._call_id, "function": function,
-                        "tree": tree, "output": output}, _pack_arrays(arrays))
+                        "tree": tree, "output": output}, pack_arrays(arrays))
             while True:
                 header, payload = self._recv(deadline, phase="call")
                 if header.get("kind") != "upstream":
@@ -560,11 +560,11 @@ class Session:
             return CallResult("bad_output", returned_type=rtype,
                               error={"message": _clean_text(header.get("message", ""), 400)})
         try:
-            arrays_in = _unpack_arrays(payload)
+            arrays_in = unpack_arrays(payload)
             for a in arrays_in.values():
-                if a.dtype.kind not in _NUMERIC_KINDS:
+                if a.dtype.kind not in NUMERIC_KINDS:
                     raise ValueError(f"non-numeric dtype {a.dtype}")
-            value = _decode_output(header.get("value"), arrays_in)
+            value = decode_output(header.get("value"), arrays_in)
         except Exception as exc:  # malformed data from the child: refuse it
             return CallResult("bad_output", returned_type=rtype,
                               error={"message": f"the returned data could not be read ({type(exc).__name__})"})
@@ -663,7 +663,7 @@ class Session:
         self._kill()
 
     def _send(self, header: dict, payload: bytes = b"") -> None:
-        data = memoryview(_frame(header, payload))
+        data = memoryview(encode_frame(header, payload))
         try:
             while data:
                 n = os.write(self._cmd_w, data)
@@ -701,9 +701,9 @@ class Session:
                         "killer, or your own code)")
             return f"the process was killed by {_signal_name(sig)}"
         code = os.WEXITSTATUS(status)
-        if code == _EXIT_SETUP:
+        if code == EXIT_SETUP:
             return "the sandbox could not be set up (a grader problem, not yours)"
-        if code == _EXIT_CHANNEL:
+        if code == EXIT_CHANNEL:
             return ("the grader's channel to the sandbox was closed or corrupted "
                     "(did your code close or write to file descriptors it did not open?)")
         return (f"the process exited with status {code} (did your code call sys.exit/os._exit, "
@@ -713,40 +713,40 @@ class Session:
         if self.pid is None:
             return
         if self.slot is not None and self.slot.uid is not None:
-            rss = _uid_rss(self.slot.uid)
+            rss = uid_rss(self.slot.uid)
         else:
-            rss = _tree_rss(self.pid)
+            rss = tree_rss(self.pid)
         if rss > self.limits.memory_watch_bytes:
             raise _Dead(f"your code used more than {_bytes(self.limits.memory_watch_bytes)} of memory "
                         "across its processes and was stopped")
 
     def _recv(self, deadline: float, phase: str) -> tuple[dict, bytes]:
-        need = _FRAME.size
+        need = FRAME.size
         have_prefix = False
         payload_len = head_len = 0
         # Memory is only worth watching (~10 ms per look) once a call has run a while.
         last_watch = time.monotonic()
         while True:
             if not have_prefix and len(self._buf) >= need:
-                magic, head_len, payload_len = _FRAME.unpack_from(self._buf)
-                if magic != _MAGIC or head_len > _MAX_HEADER:
+                magic, head_len, payload_len = FRAME.unpack_from(self._buf)
+                if magic != MAGIC or head_len > MAX_HEADER:
                     raise _Dead("the sandbox broke the grading protocol "
                                 "(did your code write to the grader's file descriptors?)")
                 if payload_len > self.limits.message_bytes:
                     raise _Dead(f"your function's output is larger than "
                                 f"{self.limits.message_bytes // MiB} MiB")
                 have_prefix = True
-                need = _FRAME.size + head_len + payload_len
+                need = FRAME.size + head_len + payload_len
             if have_prefix and len(self._buf) >= need:
                 raw = bytes(self._buf[:need])
                 del self._buf[:need]
                 try:
-                    head = json.loads(raw[_FRAME.size:_FRAME.size + head_len].decode("utf-8"))
+                    head = json.loads(raw[FRAME.size:FRAME.size + head_len].decode("utf-8"))
                     if not isinstance(head, dict):
                         raise ValueError
                 except ValueError:
                     raise _Dead("the sandbox broke the grading protocol (unreadable message)")
-                return head, raw[_FRAME.size + head_len:]
+                return head, raw[FRAME.size + head_len:]
             now = time.monotonic()
             if now >= deadline:
                 self._drain_output()
@@ -787,14 +787,14 @@ class Session:
                     raise _Dead(self._exit_reason("the sandbox closed its result channel") + f" {what}")
                 if chunk:
                     self._buf += chunk
-                    if len(self._buf) > self.limits.message_bytes + _MAX_HEADER + _FRAME.size:
+                    if len(self._buf) > self.limits.message_bytes + MAX_HEADER + FRAME.size:
                         raise _Dead("your function's output is too large")
 
 
 def _alive_pid(pid: int) -> bool:
-    from .isolation import _alive
+    from .isolation import pid_alive
 
-    return pid > 0 and _alive(pid)
+    return pid > 0 and pid_alive(pid)
 
 
 def _bytes(n: int) -> str:

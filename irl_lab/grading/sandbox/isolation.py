@@ -28,20 +28,20 @@ _THREAD_VARS = (
 SANDBOX_ENV_FLAG = "IRL_LAB_GRADING_SANDBOX"
 
 
-_RESULT_FD = 3
+RESULT_FD = 3
 
 
-_EXIT_SETUP = 70  # the sandbox could not be set up: the grader's fault
+EXIT_SETUP = 70  # the sandbox could not be set up: the grader's fault
 
 
-_EXIT_CHANNEL = 71  # the harness lost its channels after student code ran
+EXIT_CHANNEL = 71  # the harness lost its channels after student code ran
 
 
-def _is_root() -> bool:
+def is_root() -> bool:
     return os.geteuid() == 0
 
 
-def _user_name(slot: int) -> str:
+def user_name(slot: int) -> str:
     return "irl_lab_student" if slot == 0 else f"irl_lab_student{slot}"
 
 
@@ -83,18 +83,18 @@ def _private_dir(path: Path) -> Path:
     return path
 
 
-def _slot_lock_dir() -> Path:
+def slot_lock_dir() -> Path:
     # /run is root's own tmpfs: a sandbox user cannot pre-create the directory there.
-    base = Path("/run") if _is_root() and os.access("/run", os.W_OK) else Path(tempfile.gettempdir())
+    base = Path("/run") if is_root() and os.access("/run", os.W_OK) else Path(tempfile.gettempdir())
     return _private_dir(base / f"irl_lab_grading_slots_{os.geteuid()}")
 
 
-def _uid_pids(uid: int) -> list[int]:
+def uid_pids(uid: int) -> list[int]:
     out = []
     for name in os.listdir("/proc"):
         if name.isdigit():
             try:
-                if os.stat(f"/proc/{name}").st_uid == uid and _alive(int(name)):
+                if os.stat(f"/proc/{name}").st_uid == uid and pid_alive(int(name)):
                     out.append(int(name))
             except OSError:
                 pass
@@ -181,7 +181,7 @@ def measure_layers(pid: int, uid: Optional[int], workdir: str, confined: dict) -
     return layers
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
             state = f.read().rsplit(")", 1)[1].split()[0]
@@ -207,11 +207,11 @@ def _pss(pid: int) -> int:
         return 0
 
 
-def _uid_rss(uid: int) -> int:
-    return sum(_pss(pid) for pid in _uid_pids(uid))
+def uid_rss(uid: int) -> int:
+    return sum(_pss(pid) for pid in uid_pids(uid))
 
 
-def _tree_rss(pid: int) -> int:
+def tree_rss(pid: int) -> int:
     try:
         import psutil
 
@@ -221,7 +221,7 @@ def _tree_rss(pid: int) -> int:
         return 0
 
 
-def _clean_env(workdir: str = "/") -> dict:
+def clean_env(workdir: str = "/") -> dict:
     env = {
         "PATH": "/usr/local/bin:/usr/bin:/bin",
         "HOME": workdir,

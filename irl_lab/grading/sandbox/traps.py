@@ -14,7 +14,7 @@ class GradingTrapError(RuntimeError):
     """Raised in the sandbox when code calls a reference that is being graded."""
 
 
-def _short_module(filename: str) -> str:
+def short_module(filename: str) -> str:
     parts = Path(filename).parts
     for anchor in ("site-packages", "irl_lab"):
         if anchor in parts:
@@ -24,7 +24,7 @@ def _short_module(filename: str) -> str:
     return Path(filename).name
 
 
-def _trap_code(fn: types.FunctionType, target: str) -> types.CodeType:  # pragma: no cover - child
+def trap_code(fn: types.FunctionType, target: str) -> types.CodeType:  # pragma: no cover - child
     """A code object with ``fn``'s name and free variables that only calls the trap handler."""
     free = fn.__code__.co_freevars
     name = fn.__code__.co_name

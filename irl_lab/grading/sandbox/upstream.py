@@ -29,7 +29,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from .wire import _NUMERIC_KINDS, _pack_arrays, _unpack_arrays, decode_value, encode_result
+from .wire import NUMERIC_KINDS, pack_arrays, unpack_arrays, decode_value, encode_result
 
 #: Call-backs answered per graded call (a correct downstream function makes one or a few).
 MAX_CALLS_PER_CASE = 64
@@ -133,8 +133,8 @@ class Upstream:
             return self._refuse(name, f"irl_lab.{name} is computed by the grader at most "
                                       f"{MAX_CALLS_PER_CASE} times per hidden case")
         try:
-            arrays = _unpack_arrays(payload)
-            if any(a.dtype.kind not in _NUMERIC_KINDS for a in arrays.values()):
+            arrays = unpack_arrays(payload)
+            if any(a.dtype.kind not in NUMERIC_KINDS for a in arrays.values()):
                 raise ValueError("non-numeric array")
             call = decode_value(header.get("tree"), arrays)
             args, kwargs = tuple(call["args"]), dict(call["kwargs"])
@@ -155,4 +155,4 @@ class Upstream:
                                                          "message": f"irl_lab.{name}: {str(exc)[:380]}"}}, b""
         tree, out = encode_result(ret)
         self.log[name]["answered"] += 1
-        return {"kind": "upstream_result", "value": tree}, _pack_arrays(out)
+        return {"kind": "upstream_result", "value": tree}, pack_arrays(out)

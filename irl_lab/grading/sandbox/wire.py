@@ -64,21 +64,21 @@ class RngSeed:
     seed: int
 
 
-_MAGIC = b"IRL1"
+MAGIC = b"IRL1"
 
 
-_FRAME = struct.Struct(">4sIQ")  # magic, header length, payload length
+FRAME = struct.Struct(">4sIQ")  # magic, header length, payload length
 
 
-_MAX_HEADER = 4 * MiB
+MAX_HEADER = 4 * MiB
 
 
-def _frame(header: dict, payload: bytes = b"") -> bytes:
+def encode_frame(header: dict, payload: bytes = b"") -> bytes:
     head = json.dumps(header, sort_keys=True).encode("utf-8")
-    return _FRAME.pack(_MAGIC, len(head), len(payload)) + head + payload
+    return FRAME.pack(MAGIC, len(head), len(payload)) + head + payload
 
 
-_NUMERIC_KINDS = "biuf"
+NUMERIC_KINDS = "biuf"
 
 
 def encode_value(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
@@ -97,7 +97,7 @@ def encode_value(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
 
     def arr(a) -> dict:
         a = np.asarray(a)
-        if a.dtype.kind not in _NUMERIC_KINDS:
+        if a.dtype.kind not in NUMERIC_KINDS:
             raise TypeError(f"cannot send an array of dtype {a.dtype}")
         key = f"a{len(arrays)}"
         arrays[key] = a
@@ -216,7 +216,7 @@ def encode_result(value: Any) -> tuple[Any, dict[str, np.ndarray]]:
             for f in dataclasses.fields(v):
                 x = getattr(v, f.name)
                 if x is None or isinstance(x, (bool, int, float, str, np.integer, np.floating)) or (
-                        isinstance(x, np.ndarray) and x.dtype.kind in _NUMERIC_KINDS):
+                        isinstance(x, np.ndarray) and x.dtype.kind in NUMERIC_KINDS):
                     fields[f.name] = x
             return _Fields(type(v).__name__, fields)
         if isinstance(v, tuple):
@@ -237,7 +237,7 @@ class _Fields:
     fields: dict
 
 
-def _pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
+def pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
     """Arrays as one payload: a JSON index (key, byte length) then ``.npy`` blobs.
 
     ``.npy`` rather than ``.npz`` keeps ``zipfile`` (and its codecs) out of the
@@ -253,7 +253,7 @@ def _pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
     return struct.pack(">I", len(head)) + head + b"".join(blobs)
 
 
-def _unpack_arrays(payload: bytes) -> dict[str, np.ndarray]:
+def unpack_arrays(payload: bytes) -> dict[str, np.ndarray]:
     if not payload:
         return {}
     (n,) = struct.unpack_from(">I", payload)
@@ -269,22 +269,22 @@ def _unpack_arrays(payload: bytes) -> dict[str, np.ndarray]:
     return out
 
 
-def _decode_output(tree: Any, arrays: dict) -> Any:
+def decode_output(tree: Any, arrays: dict) -> Any:
     if isinstance(tree, dict) and "$a" in tree:
         return arrays[tree["$a"]]
     if isinstance(tree, list):
-        return tuple(_decode_output(t, arrays) for t in tree)
+        return tuple(decode_output(t, arrays) for t in tree)
     if isinstance(tree, dict) and "$attrs" in tree:
-        return {str(k): _decode_output(v, arrays) for k, v in tree["$attrs"].items()}
+        return {str(k): decode_output(v, arrays) for k, v in tree["$attrs"].items()}
     raise ValueError("malformed output")
 
 
-class _BadOutput(Exception):
+class BadOutput(Exception):
     pass
 
 
-def _bad_output_message(exc: BaseException) -> str:
-    if isinstance(exc, _BadOutput):
+def bad_output_message(exc: BaseException) -> str:
+    if isinstance(exc, BadOutput):
         return str(exc)
     try:
         return f"your return value could not be turned into a numeric array ({type(exc).__name__}: {exc})"[:400]
@@ -292,18 +292,18 @@ def _bad_output_message(exc: BaseException) -> str:
         return "your return value could not be turned into a numeric array"
 
 
-def _encode_output(ret: Any, spec: Any, max_bytes: int) -> tuple[Any, dict]:  # pragma: no cover - child
+def encode_output(ret: Any, spec: Any, max_bytes: int) -> tuple[Any, dict]:  # pragma: no cover - child
     out: dict = {}
 
     def one(v: Any, what: str):
         if v is None:
-            raise _BadOutput(f"{what} is None (a missing `return`?)")
+            raise BadOutput(f"{what} is None (a missing `return`?)")
         a = np.asarray(v)
-        if a.dtype.kind not in _NUMERIC_KINDS:
+        if a.dtype.kind not in NUMERIC_KINDS:
             kind = "complex numbers" if a.dtype.kind == "c" else f"dtype {a.dtype} (not numbers)"
-            raise _BadOutput(f"{what} holds {kind}; return real numbers")
+            raise BadOutput(f"{what} holds {kind}; return real numbers")
         if a.nbytes > max_bytes:
-            raise _BadOutput(f"{what} is an array of {a.size} elements, far too large")
+            raise BadOutput(f"{what} is an array of {a.size} elements, far too large")
         key = f"o{len(out)}"
         out[key] = np.array(a, copy=True)
         return {"$a": key}
@@ -313,13 +313,13 @@ def _encode_output(ret: Any, spec: Any, max_bytes: int) -> tuple[Any, dict]:  # 
     if isinstance(spec, dict) and "tuple" in spec:
         n = int(spec["tuple"])
         if not isinstance(ret, (tuple, list)) or len(ret) != n:
-            raise _BadOutput(f"your function must return a tuple of {n} values, got {type(ret).__name__}")
+            raise BadOutput(f"your function must return a tuple of {n} values, got {type(ret).__name__}")
         return [one(v, f"item {i} of your return value") for i, v in enumerate(ret)], out
     if isinstance(spec, dict) and "attrs" in spec:
         tree = {}
         for name in spec["attrs"]:
             if not hasattr(ret, name):
-                raise _BadOutput(f"your return value has no attribute {name!r}")
+                raise BadOutput(f"your return value has no attribute {name!r}")
             tree[name] = one(getattr(ret, name), f"attribute {name!r} of your return value")
         return {"$attrs": tree}, out
-    raise _BadOutput(f"unknown output spec {spec!r}")
+    raise BadOutput(f"unknown output spec {spec!r}")

@@ -7,8 +7,8 @@ import select
 import signal
 import sys
 
-from .child import _sandbox_child
-from .isolation import _EXIT_SETUP, ANCHOR_FD_BASE, anchor_import_roots, seccomp_program
+from .child import sandbox_child
+from .isolation import EXIT_SETUP, ANCHOR_FD_BASE, anchor_import_roots, seccomp_program
 
 
 # Modules imported once by the zygote, so that a sandbox starts in ~10 ms
@@ -43,7 +43,7 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
         except Exception:
             pass
     if any(m == "irl_lab" or m.startswith("irl_lab.") for m in sys.modules):
-        os._exit(_EXIT_SETUP)  # the zygote must never hold the reference
+        os._exit(EXIT_SETUP)  # the zygote must never hold the reference
     seccomp_program()  # built once here, loaded by each sandbox
     try:
         import ctypes
@@ -99,9 +99,9 @@ def _zygote_main(cfg: dict) -> None:  # pragma: no cover - runs in the zygote
                 continue
             if pid == 0:
                 try:
-                    _sandbox_child(dict(msg["cfg"], n_anchors=n_anchors), sock, fds)
+                    sandbox_child(dict(msg["cfg"], n_anchors=n_anchors), sock, fds)
                 finally:
-                    os._exit(_EXIT_SETUP)
+                    os._exit(EXIT_SETUP)
             for fd in fds:
                 os.close(fd)
             children.add(pid)
