@@ -40,7 +40,7 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     out = []
     for seed in seeds:
-        w = abbeel_ng(size, macro, rng=np.random.default_rng(seed))
+        w = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed))
         mdp = w.mdp
         t0 = time.perf_counter()
         sol = irl_lab.soft_value_iteration(mdp, theta=100 * w.theta)
@@ -88,7 +88,7 @@ def maxent_one(size: int, seed: int, horizon: int) -> dict:
 
     from irl_lab import planning
 
-    w = abbeel_ng(size, max(size // 8, 1), rng=np.random.default_rng(seed))
+    w = abbeel_ng(size=size, macro=max(size // 8, 1), rng=np.random.default_rng(seed))
     mdp = w.mdp
     if horizon:
         sol = irl_lab.soft_value_iteration_finite(mdp, horizon, theta=100 * w.theta)
@@ -148,7 +148,7 @@ def bench_lpal(seeds, size=64, macro=8):
     print("| seed | HiGHS method | variables | equalities | inequalities | nnz | solve (s) | v* | min_i (mu(pi) - mu_E)_i exact |")
     print("|---|---|---|---|---|---|---|---|---|")
     for seed in seeds:
-        w = abbeel_ng(size, macro, rng=np.random.default_rng(seed))
+        w = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed))
         mdp = w.mdp
         mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=w.theta), normalize=True)
         for meth in ("highs-ipm", "highs-ds"):

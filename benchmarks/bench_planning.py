@@ -41,7 +41,7 @@ def run_one(size: int, seed: int, macro: int, tol_rel: float) -> dict:
     from irl_lab.worlds import abbeel_ng
 
     t0 = time.perf_counter()
-    world = abbeel_ng(size, macro=macro, rng=np.random.default_rng(seed))
+    world = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed))
     build = time.perf_counter() - t0
     mdp, theta = world.mdp, world.theta
     t0, c0 = time.perf_counter(), time.process_time()
@@ -79,7 +79,7 @@ def run_projection(size: int, seed: int, macro: int, n_iter: int) -> dict:
     import irl_lab
     from irl_lab.worlds import abbeel_ng
 
-    world = abbeel_ng(size, macro=macro, rng=np.random.default_rng(seed))
+    world = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed))
     mdp = world.mdp
     mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=world.theta), normalize=True)
     res = irl_lab.max_margin_irl(mdp, mu_e, method="projection", epsilon=1e-9, max_iter=n_iter, normalize=True)

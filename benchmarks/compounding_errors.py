@@ -27,7 +27,7 @@ def lane(cols: int):
     phi = np.stack([surface == "road", surface == "field"], axis=-1).astype(float)
     start = np.zeros((3, cols))
     start[0, 0] = 1.0
-    world = worlds.gridworld(3, cols, phi, slip=0.0, initial=start, feature_names=("road", "field"),
+    world = worlds.gridworld(3, cols, features=phi, slip=0.0, initial=start, feature_names=("road", "field"),
                              cell_labels=surface, name="lane")
     return world.mdp, np.where(world.state_cell[:, 0] == 0, 1, 0), world.mdp.features[:, 1]
 

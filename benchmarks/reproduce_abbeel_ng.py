@@ -67,7 +67,7 @@ def make_world(args, seed: int, size: int | None = None):
     """World, expert policy and exact normalised mu_E; returns timings too."""
     size = args.size if size is None else size
     clock = Clock()
-    world = abbeel_ng(size, size // 8 if args.macro is None else args.macro, slip=args.slip,
+    world = abbeel_ng(size=size, macro=size // 8 if args.macro is None else args.macro, slip=args.slip,
                       gamma=args.gamma, rng=np.random.default_rng(seed))
     t_build = clock.read()
     plan = il.policy_iteration(world.mdp, theta=world.theta)

@@ -130,9 +130,9 @@ def _interactive(which):
         per = max(1, m // n_iter)
         kw = {"fallback": "nearest", "nearest_by": ctx.world.state_cell}
         if which == "dagger":
-            res = dagger(mdp, ctx.expert, n_iter, per, ctx.horizon, rng, 0.5, **kw)
+            res = dagger(mdp, ctx.expert, n_iter=n_iter, n_trajectories=per, horizon=ctx.horizon, rng=rng, beta=0.5, **kw)
         else:
-            res = smile(mdp, ctx.expert, n_iter, per, ctx.horizon, rng, ctx.options.get("smile_alpha", 0.3), **kw)
+            res = smile(mdp, ctx.expert, n_iter=n_iter, n_trajectories=per, horizon=ctx.horizon, rng=rng, alpha=ctx.options.get("smile_alpha", 0.3), **kw)
         return {"policy": res.policy}
     return run
 
@@ -228,7 +228,7 @@ class BakeoffResult:
     expert_value: float
     world_name: str = ""
 
-    def summary(self, key: str = "fraction", how: Callable = np.median) -> dict:
+    def summary(self, *, key: str = "fraction", how: Callable = np.median) -> dict:
         """``{method: array over ms}`` of ``how`` (default: median) of ``key`` over repeats."""
         out = {}
         for meth in self.methods:
@@ -271,9 +271,9 @@ class BakeoffResult:
 
     def table(self) -> str:
         """A Markdown table: median fraction at each m, transfer at the largest m, median seconds."""
-        frac = self.summary("fraction")
-        tr = self.summary("transfer")
-        sec = self.summary("seconds")
+        frac = self.summary(key="fraction")
+        tr = self.summary(key="transfer")
+        sec = self.summary(key="seconds")
         head = "| method | " + " | ".join(f"m={m}" for m in self.ms) + f" | transfer (m={self.ms[-1]}) | seconds |"
         lines = [head, "|" + "---|" * (len(self.ms) + 3)]
         for meth in self.methods:
@@ -479,12 +479,12 @@ def bakeoff_world(family: str, w: int, held_out: int = 3):
     w = _check_int(w, "w", 0)
     held_out = _check_int(held_out, "held_out", 0)
     if family == "abbeel_ng":
-        return abbeel_ng(32, 8, rng=np.random.default_rng([1, w])), []
+        return abbeel_ng(size=32, macro=8, rng=np.random.default_rng([1, w])), []
     if family == "terrain":
         train = terrain(32, 32, rng=np.random.default_rng([2, w]), slip=0.2)
         return train, [terrain(32, 32, rng=np.random.default_rng([3, w, j]), slip=0.2) for j in range(held_out)]
     if family == "abbeel_ng_64":
-        return abbeel_ng(64, 16, rng=np.random.default_rng([4, w])), []
+        return abbeel_ng(size=64, macro=16, rng=np.random.default_rng([4, w])), []
     raise ValueError(f"unknown family {family!r}; choose from {tuple(BAKEOFF_FAMILIES)}")
 
 

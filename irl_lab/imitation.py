@@ -407,7 +407,7 @@ def dagger_step(
         A stochastic ``expert_policy``, ``counts`` of the wrong shape, negative
         or not integers, or bad trajectories (see :func:`behavior_cloning`).
     """
-    expert = validate_policy(mdp, expert_policy, "expert_policy")
+    expert = validate_policy(mdp, expert_policy, name="expert_policy")
     if expert.ndim != 1:
         raise ValueError("expert_policy must be deterministic, an int array of shape (S,): it labels states with actions")
     S, A = mdp.n_states, mdp.n_actions
@@ -426,12 +426,12 @@ def dagger_step(
 def dagger(
     mdp: MDP,
     expert_policy,
+    *,
     n_iter: int,
     n_trajectories: int,
     horizon: int,
     rng: np.random.Generator,
     beta: Union[float, Sequence[float], Callable[[int], float]] = 0.5,
-    *,
     theta=None,
     reward=None,
     demonstrations=None,
@@ -493,7 +493,7 @@ def dagger(
         The paper returns the best iterate on validation data; with a reward
         given, ``.best_index`` / ``.best_policy`` is that choice.
     """
-    expert = validate_policy(mdp, expert_policy, "expert_policy")
+    expert = validate_policy(mdp, expert_policy, name="expert_policy")
     if expert.ndim != 1:
         raise ValueError("expert_policy must be deterministic, an int array of shape (S,): it labels states with actions")
     n_iter = _check_int(n_iter, "n_iter", 1)
@@ -512,7 +512,7 @@ def dagger(
         ds, da = _demonstration_pairs(mdp, demonstrations)
         counts += _count(mdp, ds, da)
     if initial_policy is not None:
-        learner = validate_policy(mdp, initial_policy, "initial_policy")
+        learner = validate_policy(mdp, initial_policy, name="initial_policy")
         if learner.ndim == 1:
             learner = np.eye(A)[learner]
     elif counts.any():
@@ -619,12 +619,12 @@ def smile_weights(alpha: float, n_iter: int) -> SmileWeights:
 def smile(
     mdp: MDP,
     expert_policy,
+    *,
     n_iter: int,
     n_trajectories: int,
     horizon: int,
     rng: np.random.Generator,
     alpha: float = 0.1,
-    *,
     theta=None,
     reward=None,
     vote: str = "majority",
@@ -664,7 +664,7 @@ def smile(
     vote, fallback, default_action, nearest_by
         The cloning learner; see :func:`behavior_cloning`.
     """
-    expert = validate_policy(mdp, expert_policy, "expert_policy")
+    expert = validate_policy(mdp, expert_policy, name="expert_policy")
     if expert.ndim != 1:
         raise ValueError("expert_policy must be deterministic, an int array of shape (S,): it labels states with actions")
     N = _check_int(n_iter, "n_iter", 1)

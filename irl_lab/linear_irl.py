@@ -125,7 +125,7 @@ class LPIRLResult:
 
 
 def _deterministic_expert(mdp: MDP, expert_policy) -> np.ndarray:
-    pol = validate_policy(mdp, expert_policy, "expert_policy")
+    pol = validate_policy(mdp, expert_policy, name="expert_policy")
     if pol.ndim == 1:
         return pol
     one_hot = np.isclose(pol.max(axis=1), 1.0, atol=1e-12)

@@ -116,10 +116,10 @@ def hamming_loss(
         If ``expert_policy`` is not a valid policy of ``mdp``, ``states`` is out
         of range, or ``outside`` is negative or not finite.
     """
-    pi = validate_policy(mdp, expert_policy, "expert_policy")
+    pi = validate_policy(mdp, expert_policy, name="expert_policy")
     S, A = mdp.n_states, mdp.n_actions
     if merge_equivalent:
-        pi_sa = as_stochastic_policy(mdp, pi, "expert_policy")
+        pi_sa = as_stochastic_policy(mdp, pi, name="expert_policy")
         same = equivalent_actions(mdp)
         # Probability that the expert's action is equivalent to a: sum_b same[s,a,b] pi(b|s).
         loss = 1.0 - np.einsum("sab,sb->sa", same, pi_sa)

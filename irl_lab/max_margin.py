@@ -607,7 +607,7 @@ def max_margin_irl(
     start, cpu_start = time.perf_counter(), time.process_time()
     S, A = mdp.n_states, mdp.n_actions
     if initial_policy is not None:
-        pi0 = validate_policy(mdp, initial_policy, "initial_policy")
+        pi0 = validate_policy(mdp, initial_policy, name="initial_policy")
     elif rng is not None:
         pi0 = rng.integers(A, size=S).astype(np.int64)
     else:
@@ -716,7 +716,7 @@ def _satisficing_step(mdp: MDP, w: np.ndarray, pi_prev, ev_prev: PolicyEvaluator
         tol = 1e-9 * float(np.max(np.abs(Q)))
         improve = Q.max(axis=1) > Q[rows, pi] + tol
         if not improve.any():
-            final = greedy_policy(Q, tol)
+            final = greedy_policy(Q, tol=tol)
             if not np.array_equal(final, pi):
                 ev, n_fact = PolicyEvaluator(mdp, final), n_fact + 1
             return final, ev, n_fact
@@ -893,7 +893,7 @@ def mixture_policy(mdp: MDP, policies, weights) -> np.ndarray:
     eta = np.zeros((S, A))
     avg = np.zeros((S, A))
     for i, (wi, pol) in enumerate(zip(w, pols)):
-        pi = as_stochastic_policy(mdp, pol, f"policies[{i}]")
+        pi = as_stochastic_policy(mdp, pol, name=f"policies[{i}]")
         avg += wi * pi
         if wi > 0:
             d = PolicyEvaluator(mdp, pi).state_occupancy()

@@ -225,7 +225,7 @@ class Demonstration:
         return self.flow_residual <= 1e-8 * (1.0 + float(self.eta.sum()))
 
     @classmethod
-    def from_policy(cls, mdp: MDP, policy, loss=None, *, weight: float = 1.0) -> "Demonstration":
+    def from_policy(cls, mdp: MDP, policy, *, loss=None, weight: float = 1.0) -> "Demonstration":
         """Exact occupancy of an expert ``policy``.
 
         Default loss: ``hamming_loss(mdp, policy, merge_equivalent=True)``, the
@@ -238,7 +238,7 @@ class Demonstration:
         return cls(mdp, eta, loss, weight)
 
     @classmethod
-    def from_trajectories(cls, mdp: MDP, trajectories, loss=None, *, weight: float = 1.0) -> "Demonstration":
+    def from_trajectories(cls, mdp: MDP, trajectories, *, loss=None, weight: float = 1.0) -> "Demonstration":
         """Empirical occupancy ``(1/m) sum_i sum_t gamma^t 1[s_t=s, a_t=a]`` of expert trajectories.
 
         Default loss: ``1 - pi_hat(a|s)`` on visited states, where
@@ -285,14 +285,14 @@ def _as_demonstrations(mdp, demonstrations, loss, name: str = "demonstrations") 
         if (hasattr(demonstrations, "states") and hasattr(demonstrations, "actions")) or isinstance(
             demonstrations, (list, tuple)
         ):
-            demos = [Demonstration.from_trajectories(mdp, demonstrations, loss)]
+            demos = [Demonstration.from_trajectories(mdp, demonstrations, loss=loss)]
         else:
             arr = np.asarray(demonstrations)
             S, A = mdp.n_states, mdp.n_actions
             if arr.ndim == 1 and arr.shape == (S,) and (
                 arr.dtype.kind in "iu" or (arr.dtype.kind == "f" and np.all(arr == np.round(arr)) and arr.size)
             ):
-                demos = [Demonstration.from_policy(mdp, arr.astype(np.int64), loss)]
+                demos = [Demonstration.from_policy(mdp, arr.astype(np.int64), loss=loss)]
             elif arr.shape in ((S, A), (S * A,)) and arr.dtype.kind in "fiu":
                 eta = np.asarray(arr, dtype=float).reshape(S, A)
                 if loss is None:
@@ -747,7 +747,7 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, initi
         batch_size = check_int(batch_size, "batch_size", 1, D)
         if batch_size < D and not isinstance(rng, np.random.Generator):
             raise ValueError("rng (a numpy.random.Generator) is required when batch_size < number of demonstrations")
-    theta = np.zeros(k) if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, "initial_theta")
+    theta = np.zeros(k) if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, name="initial_theta")
     theta = _apply_projection(proj, theta)
 
     warm = [None] * D
@@ -1013,7 +1013,7 @@ def mmp(
             raise ValueError(f"method='cutting-plane' supports projection=None only, got {projection!r}")
         return mmp_cutting_plane(
             demos, lam, gap=1e-4 if gap is None else gap, n_iter=n_iter, solver=solver, time_limit=time_limit,
-            theta0=None if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, "initial_theta"),
+            theta0=None if initial_theta is None else validate_theta(demos[0].mdp, initial_theta, name="initial_theta"),
             evaluate=lambda th, warm: _evaluate(th, demos, lam, warm=warm, planner=planner),
             objective_from=lambda th, plans: _objective_from(th, demos, lam, plans),
             finish=lambda th, plans, hist, n, bi, last, st: _finish(th, demos, lam, plans, "cutting-plane",

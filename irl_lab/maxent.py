@@ -420,7 +420,7 @@ def _maxent_arguments(mdp, mu_expert, temperature, l2, normalize, initial_theta,
     c = (1 / _horizon_mass(g, horizon) if horizon is not None else 1 - g) if normalize else 1.0
     mu_e, demos = _as_demos(mdp, mu_expert, c, g, horizon)
     k = mdp.n_features
-    th0 = np.zeros(k) if initial_theta is None else validate_theta(mdp, initial_theta, "initial_theta")
+    th0 = np.zeros(k) if initial_theta is None else validate_theta(mdp, initial_theta, name="initial_theta")
     return tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0
 
 

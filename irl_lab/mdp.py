@@ -185,8 +185,8 @@ class MDP:
         features,
         gamma: float,
         initial,
-        n_actions: Optional[int] = None,
         *,
+        n_actions: Optional[int] = None,
         coordinates=None,
     ):
         features = _valid_features(features)
@@ -350,7 +350,7 @@ def repeat_features(mdp: "MDP"):
 
 
 # --------------------------------------------------------------------- policies
-def validate_policy(mdp: MDP, policy, name: str = "policy") -> np.ndarray:
+def validate_policy(mdp: MDP, policy, *, name: str = "policy") -> np.ndarray:
     """Check a policy against ``mdp`` and return it in its own form.
 
     A policy is deterministic, an integer array of shape (S,) with entries in
@@ -398,9 +398,9 @@ def validate_policy(mdp: MDP, policy, name: str = "policy") -> np.ndarray:
     raise ValueError(f"{name} must have shape ({S},) or ({S}, {A}), got shape {arr.shape}")
 
 
-def as_stochastic_policy(mdp: MDP, policy, name: str = "policy") -> np.ndarray:
+def as_stochastic_policy(mdp: MDP, policy, *, name: str = "policy") -> np.ndarray:
     """Validate ``policy`` and return it as a float array (S, A) of action probabilities."""
-    pi = validate_policy(mdp, policy, name)
+    pi = validate_policy(mdp, policy, name=name)
     if pi.ndim == 1:
         out = np.zeros((mdp.n_states, mdp.n_actions))
         out[np.arange(mdp.n_states), pi] = 1.0
@@ -449,7 +449,7 @@ def state_action_reward(mdp: MDP, *, theta=None, reward=None) -> np.ndarray:
     raise ValueError(f"reward must have shape ({S},) or ({S}, {A}), got shape {r.shape}")
 
 
-def validate_theta(mdp: MDP, theta, name: str = "theta") -> np.ndarray:
+def validate_theta(mdp: MDP, theta, *, name: str = "theta") -> np.ndarray:
     """Check reward weights ``theta`` of shape (k,) and return them as floats."""
     th = _as_float_array(theta, name)
     if th.shape != (mdp.n_features,):

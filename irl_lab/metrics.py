@@ -36,7 +36,7 @@ __all__ = [
 
 def _start_value(mdp: MDP, policy, R: np.ndarray, name: str) -> float:
     """``p0 . V^pi`` for the (S, A) reward ``R``."""
-    pol = validate_policy(mdp, policy, name)
+    pol = validate_policy(mdp, policy, name=name)
     return float(mdp.initial @ PolicyEvaluator(mdp, pol).values(R))
 
 
@@ -237,7 +237,7 @@ def feature_expectation_gap(
         ``0`` for the expert's own policy (or ``mu``), in the units given by ``normalize``.
     """
     k = mdp.n_features
-    mu_e = validate_theta(mdp, mu_expert, "mu_expert")
+    mu_e = validate_theta(mdp, mu_expert, name="mu_expert")
     x = np.asarray(policy_or_mu)
     if kind not in ("auto", "policy", "mu"):
         raise ValueError(f"kind must be 'auto', 'policy' or 'mu', got {kind!r}")
@@ -252,7 +252,7 @@ def feature_expectation_gap(
                 f"(int ({mdp.n_states},) or float ({mdp.n_states}, {mdp.n_actions})) nor mu (float ({k},))"
             )
     if kind == "policy":
-        mu = feature_expectations(mdp, validate_policy(mdp, x, "policy_or_mu"), normalize=normalize)
+        mu = feature_expectations(mdp, validate_policy(mdp, x, name="policy_or_mu"), normalize=normalize)
     else:
-        mu = validate_theta(mdp, x, "policy_or_mu")
+        mu = validate_theta(mdp, x, name="policy_or_mu")
     return float(np.linalg.norm(mu_e - mu))

@@ -26,7 +26,7 @@ from scipy.sparse import _sparsetools
 from ._sparse_kernels import as_kernel_csr as _as_kernel_csr, matvec as _matvec, rmatvec as _rmatvec
 from ._sparse_kernels import row_max as _row_max, select_rows as _select_rows
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
-from .mdp import MDP, as_stochastic_policy, policy_matrix, state_action_reward, validate_policy
+from .mdp import MDP, policy_matrix, state_action_reward, validate_policy
 
 __all__ = [
     "PlanningResult",
@@ -121,7 +121,7 @@ _LARGE_STATES = 16384
 _DISSECT_STATES = 1024
 
 
-def greedy_policy(q: np.ndarray, tol: Optional[float] = None) -> np.ndarray:
+def greedy_policy(q: np.ndarray, *, tol: Optional[float] = None) -> np.ndarray:
     """Greedy deterministic policy for Q-values (S, A).
 
     Among actions within ``tol`` of the best (default ``1e-9 max|Q|``),
@@ -561,7 +561,7 @@ class PolicyEvaluator:
         self.value_error_bound = res / (1.0 - self.mdp.gamma)
         return V
 
-    def state_occupancy(self, p0: Optional[np.ndarray] = None) -> np.ndarray:
+    def state_occupancy(self, *, p0: Optional[np.ndarray] = None) -> np.ndarray:
         """``d = (I - gamma P_pi^T)^{-1} p0``, with ``d(s) = sum_t gamma^t P(s_t = s)``.
 
         Sets :attr:`occupancy_error_bound`, a bound on ``||d - d^pi||_1``.
@@ -1012,7 +1012,7 @@ def policy_iteration(
     if initial_policy is None:
         pi = greedy_policy(R)
     else:
-        pi = validate_policy(mdp, initial_policy, "initial_policy")
+        pi = validate_policy(mdp, initial_policy, name="initial_policy")
         if pi.ndim != 1:
             pi = greedy_policy(pi)
     rounds = _warm_up_rounds(warm_start, S)

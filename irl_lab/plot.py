@@ -237,7 +237,7 @@ def plot_reward(
             if label is None and not same:
                 label = "reward, mean over actions"
     else:
-        r = world.reward(theta)
+        r = world.reward(theta=theta)
     ax = _prepare(world, ax, title, colorbar, background=False)
     _heatmap(ax, world, r, cmap=cmap, colorbar=colorbar, label=label or "reward $r(s)$", vmin=vmin, vmax=vmax)
     return ax
@@ -516,7 +516,7 @@ def plot_trajectories(
 
 
 # --------------------------------------------------------------------- labels
-def label_colors(labels: Sequence[str], colors: Optional[Mapping[str, str]] = None) -> list:
+def label_colors(labels: Sequence[str], *, colors: Optional[Mapping[str, str]] = None) -> list:
     """Colour of each label: ``colors``, then :data:`LABEL_COLORS`, then :data:`CATEGORICAL_PALETTE`."""
     table = dict(LABEL_COLORS)
     if colors:
@@ -560,7 +560,7 @@ def plot_labels(
     names = [str(flat[i]) for i in np.sort(first)]
     index = {n: i for i, n in enumerate(names)}
     codes = np.vectorize(index.__getitem__, otypes=[np.int64])(labels)
-    cols = label_colors(names, colors)
+    cols = label_colors(names, colors=colors)
     ax = _prepare(world, ax, title, colorbar=False, background=False)
     im = ax.imshow(
         codes,
@@ -592,7 +592,7 @@ _BAKEOFF_FAMILY = {
 _BAKEOFF_COLORS = CATEGORICAL_PALETTE[:7] + ("#882255", "#44aa99", "#999933", "#000000")
 
 
-def plot_bakeoff(result, key: str = "fraction", *, ax: Optional["Axes"] = None,
+def plot_bakeoff(result, *, key: str = "fraction", ax: Optional["Axes"] = None,
                  title: Optional[str] = None, methods: Optional[Sequence[str]] = None) -> "Axes":
     """Median ``key`` (``"fraction"``, ``"transfer"`` or ``"seconds"``) against m, one line per method.
 

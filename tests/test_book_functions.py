@@ -101,7 +101,7 @@ def test_equivalent_actions_in_a_corner():
 
 # --------------------------------------------------------------- closest_iterate
 def test_closest_iterate_matches_a_loop():
-    world = worlds.abbeel_ng(16, 4, rng=np.random.default_rng(0))
+    world = worlds.abbeel_ng(size=16, macro=4, rng=np.random.default_rng(0))
     mdp = world.mdp
     expert = irl_lab.optimal_policy(mdp, theta=world.theta)
     mu_E = irl_lab.feature_expectations(mdp, expert, normalize=True)

@@ -15,8 +15,8 @@ def test_value_fraction():
 
 
 def test_bakeoff_rows_and_values_are_exact(rng):
-    w = irl_lab.worlds.abbeel_ng(8, 4, rng=np.random.default_rng(0), gamma=0.9)
-    tests = [irl_lab.worlds.abbeel_ng(8, 4, rng=np.random.default_rng(0), gamma=0.9)]
+    w = irl_lab.worlds.abbeel_ng(size=8, macro=4, rng=np.random.default_rng(0), gamma=0.9)
+    tests = [irl_lab.worlds.abbeel_ng(size=8, macro=4, rng=np.random.default_rng(0), gamma=0.9)]
     res = irl_lab.bakeoff(w, [1, 3], rng, test_worlds=tests, repeats=2,
                           options={"mwal_iter": 10, "mm_max_iter": 10})
     assert len(res.rows) == len(irl_lab.METHODS) * 2 * 2
@@ -40,7 +40,7 @@ def test_bakeoff_rows_and_values_are_exact(rng):
 
 
 def test_bakeoff_bad_input(rng):
-    w = irl_lab.worlds.abbeel_ng(8, 4, rng=np.random.default_rng(0))
+    w = irl_lab.worlds.abbeel_ng(size=8, macro=4, rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match="unknown method"):
         irl_lab.bakeoff(w, [1], rng, methods=["GAIL"])
     with pytest.raises(ValueError, match="m must be"):

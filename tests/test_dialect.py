@@ -79,7 +79,7 @@ def test_no_module_is_shadowed_by_a_function():
 
 @pytest.fixture(scope="module")
 def world():
-    return abbeel_ng(8, 4, gamma=0.9, rng=np.random.default_rng(0))
+    return abbeel_ng(size=8, macro=4, gamma=0.9, rng=np.random.default_rng(0))
 
 
 def test_natural_first_call_of_max_margin_irl_works_in_either_unit(world):

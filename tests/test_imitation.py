@@ -242,7 +242,7 @@ def test_dagger_beats_behaviour_cloning_statistically(ditch):
         rng = np.random.default_rng(seed)
         demos = sample_trajectories(mdp, expert, n_iter * n_traj, horizon, rng)
         bc = behavior_cloning(mdp, demos)
-        da = dagger(mdp, expert, n_iter, n_traj, horizon, rng, beta=0.5)
+        da = dagger(mdp, expert, n_iter=n_iter, n_trajectories=n_traj, horizon=horizon, rng=rng, beta=0.5)
         gaps_bc.append(value_gap(mdp, bc.policy, expert, reward=R, normalize=True))
         gaps_da.append(value_gap(mdp, da.policy, expert, reward=R, normalize=True))
         # Equal budgets, as claimed.
@@ -263,7 +263,7 @@ def test_dagger_bookkeeping(data, case, n_iter, n_traj, horizon, seed, p):
     S, A = case.n_states, case.n_actions
     expert = data.draw(deterministic_policies(S, A))
     R = np.random.default_rng(seed).uniform(-1, 1, size=S)
-    res = dagger(case.mdp, expert, n_iter, n_traj, horizon, np.random.default_rng(seed), beta=p, reward=R)
+    res = dagger(case.mdp, expert, n_iter=n_iter, n_trajectories=n_traj, horizon=horizon, rng=np.random.default_rng(seed), beta=p, reward=R)
     assert res.n_iter == n_iter and len(res.values) == n_iter
     np.testing.assert_allclose(res.betas, [p ** i for i in range(n_iter)])
     assert res.dataset_sizes == [(i + 1) * n_traj * horizon for i in range(n_iter)]
@@ -289,7 +289,7 @@ def test_dagger_bookkeeping(data, case, n_iter, n_traj, horizon, seed, p):
 
 def test_dagger_with_beta_one_is_behaviour_cloning_on_expert_rollouts(ditch):
     mdp, T, R, expert = ditch
-    res = dagger(mdp, expert, 4, 3, 10, np.random.default_rng(5), beta=[1.0] * 4)
+    res = dagger(mdp, expert, n_iter=4, n_trajectories=3, horizon=10, rng=np.random.default_rng(5), beta=[1.0] * 4)
     rng = np.random.default_rng(5)
     pairs = []
     for _ in range(4):
@@ -308,18 +308,18 @@ def test_dagger_rolls_out_the_learner():
     mdp = MDP(T, np.eye(3), 0.9, [1.0, 0.0, 0.0])
     expert = np.array([0, 0, 0])
     stay = np.array([1, 1, 1])
-    one = dagger(mdp, expert, 1, 2, 5, np.random.default_rng(0), beta=[0.0], initial_policy=stay)
+    one = dagger(mdp, expert, n_iter=1, n_trajectories=2, horizon=5, rng=np.random.default_rng(0), beta=[0.0], initial_policy=stay)
     # Iteration 0 follows "stay": only state 0 is seen, 2 x 5 times, labelled "move" (the oracle).
     np.testing.assert_array_equal(one.counts, [[10, 0], [0, 0], [0, 0]])
     # So iteration 1's learner moves on to 1 (then acts uniformly), and state 1 gets labelled.
-    res = dagger(mdp, expert, 2, 2, 5, np.random.default_rng(0), beta=[0.0, 0.0], initial_policy=stay)
+    res = dagger(mdp, expert, n_iter=2, n_trajectories=2, horizon=5, rng=np.random.default_rng(0), beta=[0.0, 0.0], initial_policy=stay)
     assert res.new_states[0] == 1 and res.new_states[1] >= 1
     assert res.counts[1, 0] > 0
     # The expert alone (beta = 1) would have labelled all three states at once.
-    full = dagger(mdp, expert, 1, 1, 5, np.random.default_rng(0), beta=1.0)
+    full = dagger(mdp, expert, n_iter=1, n_trajectories=1, horizon=5, rng=np.random.default_rng(0), beta=1.0)
     assert full.new_states[0] == 3
     # Demonstrations seed the dataset (and the initial learner).
-    seeded = dagger(mdp, expert, 1, 1, 3, np.random.default_rng(0), beta=[0.0],
+    seeded = dagger(mdp, expert, n_iter=1, n_trajectories=1, horizon=3, rng=np.random.default_rng(0), beta=[0.0],
                     demonstrations=[(np.array([0, 1]), np.array([0, 0]))])
     assert seeded.counts[0, 0] >= 1 and seeded.dataset_sizes[0] == 2 + 3
 
@@ -328,11 +328,11 @@ def test_dagger_beta_schedules():
     mdp = MDP(np.full((3, 2, 3), 1 / 3), np.eye(3), 0.9, np.full(3, 1 / 3))
     expert = np.array([0, 1, 0])
     rng = np.random.default_rng(0)
-    assert dagger(mdp, expert, 3, 1, 2, rng, beta=0.0).betas == [1.0, 0.0, 0.0]
-    assert dagger(mdp, expert, 3, 1, 2, rng, beta=lambda i: 1.0 / (i + 1)).betas == [1.0, 0.5, 1 / 3]
-    assert dagger(mdp, expert, 2, 1, 2, rng, beta=(0.3, 0.2)).betas == [0.3, 0.2]
-    assert dagger(mdp, expert, 2, 1, 2, rng).values is None  # no reward: no values, no best
-    assert dagger(mdp, expert, 2, 1, 2, rng).best_index is None
+    assert dagger(mdp, expert, n_iter=3, n_trajectories=1, horizon=2, rng=rng, beta=0.0).betas == [1.0, 0.0, 0.0]
+    assert dagger(mdp, expert, n_iter=3, n_trajectories=1, horizon=2, rng=rng, beta=lambda i: 1.0 / (i + 1)).betas == [1.0, 0.5, 1 / 3]
+    assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng, beta=(0.3, 0.2)).betas == [0.3, 0.2]
+    assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng).values is None  # no reward: no values, no best
+    assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng).best_index is None
 
 
 @pytest.mark.parametrize(
@@ -355,17 +355,18 @@ def test_dagger_beta_schedules():
 def test_dagger_bad_arguments(args, kwargs, match):
     mdp = MDP(np.full((3, 2, 3), 1 / 3), np.eye(3), 0.9, np.full(3, 1 / 3))
     with pytest.raises(ValueError, match=match):
-        dagger(mdp, np.array([0, 1, 0]), *args, np.random.default_rng(0), **kwargs)
+        dagger(mdp, np.array([0, 1, 0]), **dict(zip(("n_iter", "n_trajectories", "horizon"), args)),
+               rng=np.random.default_rng(0), **kwargs)
 
 
 def test_dagger_bad_expert_and_rng():
     mdp = MDP(np.full((3, 2, 3), 1 / 3), np.eye(3), 0.9, np.full(3, 1 / 3))
     with pytest.raises(ValueError, match="deterministic"):
-        dagger(mdp, np.full((3, 2), 0.5), 1, 1, 1, np.random.default_rng(0))
+        dagger(mdp, np.full((3, 2), 0.5), n_iter=1, n_trajectories=1, horizon=1, rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match="expert_policy"):
-        dagger(mdp, np.array([0, 2, 0]), 1, 1, 1, np.random.default_rng(0))
+        dagger(mdp, np.array([0, 2, 0]), n_iter=1, n_trajectories=1, horizon=1, rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match="rng"):
-        dagger(mdp, np.array([0, 1, 0]), 1, 1, 1, 0)
+        dagger(mdp, np.array([0, 1, 0]), n_iter=1, n_trajectories=1, horizon=1, rng=0)
 
 
 # ------------------------------------------------------------ one DAgger round
@@ -373,7 +374,7 @@ def test_dagger_step_replays_dagger(ditch):
     """dagger_step, fed dagger's own rollouts (same generator draws), reproduces every learner."""
     mdp, T, R, expert = ditch
     S, A = mdp.n_states, mdp.n_actions
-    res = dagger(mdp, expert, 5, 2, 12, np.random.default_rng(11), beta=0.5)
+    res = dagger(mdp, expert, n_iter=5, n_trajectories=2, horizon=12, rng=np.random.default_rng(11), beta=0.5)
     rng = np.random.default_rng(11)
     counts, learner = np.zeros((S, A), dtype=np.int64), np.full((S, A), 1.0 / A)
     for i in range(5):

@@ -60,7 +60,7 @@ def is_optimal(T, phi, gamma, theta, policy, tol=1e-7) -> bool:
 
 def world_case(seed: int, size: int = 8, macro: int = 4, gamma: float = 0.9):
     """A small Abbeel-Ng world, its dense arrays, a sparse random theta_true and exact mu_E."""
-    w = abbeel_ng(size, macro, gamma=gamma, rng=np.random.default_rng(seed))
+    w = abbeel_ng(size=size, macro=macro, gamma=gamma, rng=np.random.default_rng(seed))
     mdp = w.mdp
     T = mdp.dense_transitions()
     expert = policy_iteration(mdp, theta=w.theta).policy

@@ -59,7 +59,7 @@ def random_demo(rng: np.random.Generator, S: int, A: int, k: int = 3, gamma: flo
     case = random_mdp_case(rng, S, A, k, gamma, density=0.4)
     th = rng.normal(size=k) if theta is None else theta
     expert = optimal_policy(case.mdp, theta=th)
-    return case, Demonstration.from_policy(case.mdp, expert, hamming_loss(case.mdp, expert))
+    return case, Demonstration.from_policy(case.mdp, expert, loss=hamming_loss(case.mdp, expert))
 
 
 def visited_disagreements(demo: Demonstration, policy: np.ndarray, absorbing=None) -> int:
@@ -419,7 +419,7 @@ def terrain_grid(rng: np.random.Generator, rows: int, cols: int, gamma: float = 
     f[goal] = 0.0
     init = np.zeros((rows, cols))
     init[0, 0] = 1.0
-    return gridworld(rows, cols, f, absorbing=[goal], gamma=gamma, initial=init, theta=-np.append(costs, 1.0))
+    return gridworld(rows, cols, features=f, absorbing=[goal], gamma=gamma, initial=init, theta=-np.append(costs, 1.0))
 
 
 def learnable_worlds(rng: np.random.Generator, n: int):

@@ -170,7 +170,7 @@ def test_feature_matching_recovers_a_soft_optimal_expert(case, seed):
 
 
 def test_maxent_on_a_gridworld_matches_and_records_history():
-    w = irl_lab.worlds.abbeel_ng(16, 4, rng=np.random.default_rng(3))
+    w = irl_lab.worlds.abbeel_ng(size=16, macro=4, rng=np.random.default_rng(3))
     mdp = w.mdp
     expert = irl_lab.soft_value_iteration(mdp, theta=30 * w.theta)
     mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
@@ -189,7 +189,7 @@ def test_maxent_on_a_gridworld_matches_and_records_history():
 
 
 def test_maxent_l2_stationarity_and_trajectories(rng):
-    w = irl_lab.worlds.abbeel_ng(16, 8, rng=np.random.default_rng(5))
+    w = irl_lab.worlds.abbeel_ng(size=16, macro=8, rng=np.random.default_rng(5))
     mdp = w.mdp
     pi = irl_lab.optimal_policy(mdp, theta=w.theta)
     tr = irl_lab.sample_trajectories(mdp, pi, 10, 60, rng)

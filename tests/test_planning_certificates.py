@@ -60,7 +60,7 @@ def test_evaluator_error_bounds_hold():
 
 
 def test_evaluator_reusing_a_base_factorisation_matches_a_fresh_one():
-    w = abbeel_ng(32, 8, rng=np.random.default_rng(4))
+    w = abbeel_ng(size=32, macro=8, rng=np.random.default_rng(4))
     mdp = w.mdp
     R = np.broadcast_to(w.reward()[:, None], (mdp.n_states, mdp.n_actions))
     res = policy_iteration(mdp, theta=w.theta)
@@ -88,7 +88,7 @@ def test_evaluator_reusing_a_base_factorisation_matches_a_fresh_one():
 
 
 def test_evaluator_falls_back_to_a_factorisation(monkeypatch):
-    w = abbeel_ng(16, 4, rng=np.random.default_rng(0))
+    w = abbeel_ng(size=16, macro=4, rng=np.random.default_rng(0))
     mdp = w.mdp
     R = np.broadcast_to(w.reward()[:, None], (mdp.n_states, mdp.n_actions))
     base = PolicyEvaluator(mdp, np.zeros(mdp.n_states, dtype=np.int64))
@@ -106,4 +106,4 @@ def test_evaluator_falls_back_to_a_factorisation(monkeypatch):
     with pytest.raises(ValueError, match="base must be a PolicyEvaluator"):
         PolicyEvaluator(mdp, pi, base="lu")
     with pytest.raises(ValueError, match="base was built for a different MDP"):
-        PolicyEvaluator(abbeel_ng(16, 4, rng=np.random.default_rng(1)).mdp, pi, base=base)
+        PolicyEvaluator(abbeel_ng(size=16, macro=4, rng=np.random.default_rng(1)).mdp, pi, base=base)

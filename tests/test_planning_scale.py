@@ -24,7 +24,7 @@ def _random_grid(rng: np.random.Generator, rows: int, cols: int, slip: float, ga
     cells = sorted(set(cells))[: max(0, rows * cols - 2)]
     k = 3
     phi = rng.random((rows, cols, k))
-    world = gridworld(rows, cols, phi, slip=slip, walls=cells, gamma=gamma)
+    world = gridworld(rows, cols, features=phi, slip=slip, walls=cells, gamma=gamma)
     theta = rng.normal(size=k)
     return world, theta
 
@@ -55,7 +55,7 @@ def test_lumping_averages_the_member_rows(seed, rows, cols, n_actions):
     rng = np.random.default_rng(seed)
     walls = [(int(r), int(c)) for r, c in zip(rng.integers(0, rows, 3), rng.integers(0, cols, 3))]
     walls = sorted(set(walls))[: rows * cols - 1]
-    world = gridworld(rows, cols, rng.random((rows, cols, 2)), n_actions=n_actions, slip=0.3, walls=walls)
+    world = gridworld(rows, cols, features=rng.random((rows, cols, 2)), n_actions=n_actions, slip=0.3, walls=walls)
     mdp = world.mdp
     R = rng.normal(size=(mdp.n_states, n_actions))
     Pc, Rc, cc, label = planning._aggregate(mdp.P, R, mdp.coordinates)
@@ -154,7 +154,7 @@ def test_large_world_is_certified():
     must be those of textbook Howard PI to the certified bound, and theta . mu = p0 . V."""
     from irl_lab import feature_expectations
 
-    world = abbeel_ng(160, 20, rng=np.random.default_rng(5))
+    world = abbeel_ng(size=160, macro=20, rng=np.random.default_rng(5))
     mdp, theta = world.mdp, world.theta
     res = policy_iteration(mdp, theta=theta)
     R = state_action_reward(mdp, theta=theta)
@@ -183,7 +183,7 @@ def test_canonical_ties_choice_keeps_the_certificate():
     phi = np.zeros((12, 12, 2))
     phi[..., 0] = 1.0  # a step cost everywhere ...
     phi[11, 11, 1] = 1.0  # ... and a prize in one corner: every monotone staircase route ties
-    world = gridworld(12, 12, phi, slip=0.0, walls=[(3, 4), (7, 2)], gamma=0.95)
+    world = gridworld(12, 12, features=phi, slip=0.0, walls=[(3, 4), (7, 2)], gamma=0.95)
     theta = np.array([-1.0, 10.0])
     mdp = world.mdp
     R = state_action_reward(mdp, theta=theta)

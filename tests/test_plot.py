@@ -217,7 +217,7 @@ def test_plot_policy_stay_and_stochastic(world):
 
 
 def test_plot_policy_subsamples_large_grids():
-    w = gridworld(100, 60, np.ones((100, 60, 1)))
+    w = gridworld(100, 60, features=np.ones((100, 60, 1)))
     ax = plot.plot_policy(w, np.zeros(w.n_states, dtype=int))
     xy, _ = _arrows(ax)
     stride = 4  # ceil(100 / 25)

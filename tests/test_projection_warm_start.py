@@ -12,7 +12,7 @@ from irl_lab.worlds import abbeel_ng
 
 @pytest.mark.parametrize("size, seed", [(16, 0), (16, 1), (16, 2), (32, 0)])  # 32^2: the warm-up path
 def test_warm_started_projection_equals_cold(size, seed, monkeypatch):
-    w = abbeel_ng(size, macro=size // 4, rng=np.random.default_rng(seed))
+    w = abbeel_ng(size=size, macro=size // 4, rng=np.random.default_rng(seed))
     mdp = w.mdp
     mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=w.theta), normalize=True)
     warm = irl_lab.max_margin_irl(mdp, mu_e, method="projection", epsilon=1e-6, max_iter=15, normalize=True)

@@ -39,10 +39,10 @@ def test_smile_weights_bad_input():
 
 
 def test_smile_policy_is_the_weighted_mixture_and_improves(rng):
-    w = irl_lab.worlds.abbeel_ng(16, 4, rng=np.random.default_rng(2))
+    w = irl_lab.worlds.abbeel_ng(size=16, macro=4, rng=np.random.default_rng(2))
     mdp = w.mdp
     expert = irl_lab.optimal_policy(mdp, theta=w.theta)
-    res = irl_lab.smile(mdp, expert, 8, 4, 50, rng, alpha=0.3, theta=w.theta)
+    res = irl_lab.smile(mdp, expert, n_iter=8, n_trajectories=4, horizon=50, rng=rng, alpha=0.3, theta=w.theta)
     assert res.n_iter == 8 and len(res.values) == 8
     mix = np.einsum("j,jsa->sa", res.weights, np.asarray(res.learners))
     assert np.allclose(res.policy, mix)
@@ -58,16 +58,16 @@ def test_smile_policy_is_the_weighted_mixture_and_improves(rng):
 
 def test_smile_alpha_one_is_behaviour_cloning_of_the_last_round(rng):
     """alpha = 1: pi_n = pi_hat_n, and round 1 clones the expert's own rollouts."""
-    w = irl_lab.worlds.abbeel_ng(8, 4, rng=np.random.default_rng(4))
+    w = irl_lab.worlds.abbeel_ng(size=8, macro=4, rng=np.random.default_rng(4))
     mdp = w.mdp
     expert = irl_lab.optimal_policy(mdp, theta=w.theta)
     seed = np.random.default_rng(11)
-    res = irl_lab.smile(mdp, expert, 1, 3, 20, seed, alpha=1.0)
+    res = irl_lab.smile(mdp, expert, n_iter=1, n_trajectories=3, horizon=20, rng=seed, alpha=1.0)
     tr = irl_lab.sample_trajectories(mdp, expert, 3, 20, np.random.default_rng(11))
     bc = irl_lab.behavior_cloning(mdp, tr)
     assert np.allclose(res.policy, bc.policy)
     assert res.expert_weight == 0.0
     with pytest.raises(ValueError, match="deterministic"):
-        irl_lab.smile(mdp, np.full((mdp.n_states, mdp.n_actions), 0.25), 2, 2, 5, rng)
+        irl_lab.smile(mdp, np.full((mdp.n_states, mdp.n_actions), 0.25), n_iter=2, n_trajectories=2, horizon=5, rng=rng)
     with pytest.raises(ValueError, match="rng"):
-        irl_lab.smile(mdp, expert, 2, 2, 5, 0)
+        irl_lab.smile(mdp, expert, n_iter=2, n_trajectories=2, horizon=5, rng=0)

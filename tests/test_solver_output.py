@@ -31,7 +31,7 @@ def test_lp_irl_prints_nothing_in_a_fresh_process():
 
 
 def test_lp_irl_prints_nothing_in_process(capfd):
-    w = abbeel_ng(8, macro=4, rng=np.random.default_rng(1))
+    w = abbeel_ng(size=8, macro=4, rng=np.random.default_rng(1))
     pi = irl_lab.optimal_policy(w.mdp, theta=w.theta)
     capfd.readouterr()
     irl_lab.lp_irl(w.mdp, pi)

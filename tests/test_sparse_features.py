@@ -16,8 +16,8 @@ from irl_lab.worlds import abbeel_ng, terrain
 
 
 def _pair(size=16, macro=4, seed=0):
-    dense = abbeel_ng(size, macro, rng=np.random.default_rng(seed), sparse_features=False)
-    sparse = abbeel_ng(size, macro, rng=np.random.default_rng(seed), sparse_features=True)
+    dense = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed), sparse_features=False)
+    sparse = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(seed), sparse_features=True)
     return dense, sparse
 
 
@@ -96,8 +96,8 @@ def test_lp_irl_and_behavior_cloning_accept_sparse_features():
 
 
 def test_abbeel_ng_goes_sparse_only_when_dense_features_would_be_large():
-    assert not abbeel_ng(64, 8, rng=np.random.default_rng(0)).mdp.sparse_features      # 4096 x 64
-    big = abbeel_ng(128, 4, rng=np.random.default_rng(0))                               # 16384 x 1024
+    assert not abbeel_ng(size=64, macro=8, rng=np.random.default_rng(0)).mdp.sparse_features      # 4096 x 64
+    big = abbeel_ng(size=128, macro=4, rng=np.random.default_rng(0))                               # 16384 x 1024
     assert big.mdp.sparse_features and big.mdp.features.nnz == big.n_states
 
 

@@ -184,7 +184,7 @@ def test_large_world_rows_match_definition():
     walls = gen.random((rows, cols)) < 0.2
     absorbing = (gen.random((rows, cols)) < 0.01) & ~walls
     feats = np.ones((rows, cols, 1))
-    w = gridworld(rows, cols, feats, n_actions=5, slip=0.35, walls=walls, absorbing=absorbing)
+    w = gridworld(rows, cols, features=feats, n_actions=5, slip=0.35, walls=walls, absorbing=absorbing)
     P = w.mdp.P
     for s in gen.integers(w.n_states, size=300):
         for a in range(5):
@@ -204,7 +204,7 @@ def test_features_initial_labels_and_grid_helpers():
     p0 = np.zeros((rows, cols))
     p0[1, 1], p0[2, 3] = 0.25, 0.75
     labels = np.array([["a"] * cols] * rows)
-    w = gridworld(rows, cols, f, walls=walls, initial=p0, cell_labels=labels, theta=[1.0, -1.0],
+    w = gridworld(rows, cols, features=f, walls=walls, initial=p0, cell_labels=labels, theta=[1.0, -1.0],
                   feature_names=["x", "y"])
     for s in range(w.n_states):
         r, c = w.cell(s)
@@ -227,7 +227,7 @@ def test_features_initial_labels_and_grid_helpers():
     np.testing.assert_allclose(d.mdp.initial, 1.0 / d.n_states)
     # Per-state (S, k) features are taken as given.
     per_state = np.arange(d.n_states, dtype=float)[:, None]
-    np.testing.assert_array_equal(gridworld(rows, cols, per_state, walls=walls).mdp.features, per_state)
+    np.testing.assert_array_equal(gridworld(rows, cols, features=per_state, walls=walls).mdp.features, per_state)
 
 
 def test_world_arrays_are_read_only():
@@ -285,7 +285,7 @@ def test_one_hot_default_refuses_huge_grids():
 # ------------------------------------------------------------ abbeel_ng
 @pytest.mark.parametrize("size, macro", [(16, 4), (32, 8), (24, 6), (8, 8)])
 def test_abbeel_ng_size_features_and_dynamics(size, macro):
-    w = abbeel_ng(size, macro, rng=np.random.default_rng(0))
+    w = abbeel_ng(size=size, macro=macro, rng=np.random.default_rng(0))
     m = size // macro
     assert w.n_states == size * size and w.mdp.n_features == m * m
     assert w.n_actions == 4 and w.mdp.gamma == 0.99 and w.slip == 0.3
@@ -312,9 +312,9 @@ def test_abbeel_ng_size_features_and_dynamics(size, macro):
 
 
 def test_abbeel_ng_is_reproducible_and_seed_dependent():
-    a = abbeel_ng(32, 4, rng=np.random.default_rng(7))
-    b = abbeel_ng(32, 4, rng=np.random.default_rng(7))
-    c = abbeel_ng(32, 4, rng=np.random.default_rng(8))
+    a = abbeel_ng(size=32, macro=4, rng=np.random.default_rng(7))
+    b = abbeel_ng(size=32, macro=4, rng=np.random.default_rng(7))
+    c = abbeel_ng(size=32, macro=4, rng=np.random.default_rng(8))
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(a.mdp.features, b.mdp.features)
     assert (a.mdp.P != b.mdp.P).nnz == 0
@@ -328,7 +328,7 @@ def test_abbeel_ng_theta_density_across_seeds():
     # least one non-zero shifts the mean by a factor 1/(1 - 0.9^64) = 1.0012).
     # Over n worlds the count is ~ Binomial(64 n, 0.1): allow 5 standard deviations.
     n, k = 150, 64
-    counts = np.array([(abbeel_ng(32, 4, rng=np.random.default_rng(seed)).theta > 0).sum() for seed in range(n)])
+    counts = np.array([(abbeel_ng(size=32, macro=4, rng=np.random.default_rng(seed)).theta > 0).sum() for seed in range(n)])
     assert (counts >= 1).all()
     mean = 0.1 * k * n / (1 - 0.9**k)
     sd = np.sqrt(k * n * 0.1 * 0.9)
@@ -551,7 +551,7 @@ def test_worlds_plan_with_the_core_library():
     # The worlds are ordinary MDPs to the rest of the library: mu from eta
     # gives the same policy value as p0 . V (eq. 9 / 38).
     for w in (parking_lot(), ng_russell(), terrain(8, 9, rng=np.random.default_rng(0)),
-              abbeel_ng(16, 4, rng=np.random.default_rng(0))):
+              abbeel_ng(size=16, macro=4, rng=np.random.default_rng(0))):
         res = irl_lab.policy_iteration(w.mdp, theta=w.theta)
         mu = irl_lab.feature_expectations(w.mdp, res.policy)
         assert w.theta @ mu == pytest.approx(w.mdp.initial @ res.values, rel=1e-9, abs=1e-9)

@@ -143,11 +143,46 @@ class _Out:
                 pass
 
 
+def _write_outputs(args, results: list, students: list, assigned: list, pairs: list, roster) -> tuple:
+    """Write results.json (``--out``), the gradebook and collusion.csv (``--csv``) and the feedback
+    pages (``--feedback``), each atomically: ``(failures, pages)``, failures as messages."""
+    from . import gradebook, runner
+    from .host import write_atomic
+
+    failures = []
+    if args.out:
+        if len(results) == 1 and not Path(args.paths[0]).is_dir():
+            obj = runner.results_json(results[0])
+        else:
+            obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
+        try:
+            write_atomic(Path(args.out), runner.dumps(obj))
+        except OSError as exc:
+            failures.append(f"results not written: {exc}")
+    book = gradebook.Gradebook(results, students, exercises=assigned or None)
+    if args.csv:
+        try:
+            if roster is not None:
+                gradebook.write_canvas_csv(book, Path(args.csv), roster)
+            else:
+                gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
+            _write_collusion(Path(args.csv).parent / "collusion.csv", pairs, write_atomic, gradebook.csv_cell)
+        except (OSError, ValueError) as exc:
+            failures.append(f"gradebook not written: {exc}")
+    pages = []
+    if args.feedback:
+        try:
+            pages = gradebook.write_feedback(results, Path(args.feedback), book)
+        except OSError as exc:
+            failures.append(f"feedback not written: {exc}")
+    return failures, pages
+
+
 def _cmd_grade(args) -> int:
     from . import gradebook, intake, runner, similarity
     from .exercises import exercise as get_exercise
     from .exercises import exercises
-    from .host import bound_memory, write_atomic
+    from .host import bound_memory
     from .sandbox.isolation import isolation_refusal
     from .sandbox import Limits
 
@@ -222,32 +257,7 @@ def _cmd_grade(args) -> int:
     # Students' code compared with each other's: for the instructor only, never in a score.
     pairs = _collusion(results, paths, students, assigned, get_exercise, similarity)
     # Every file first; only then the console (a closed pipe must cost nothing).
-    failures = []
-    if args.out:
-        if len(results) == 1 and not Path(args.paths[0]).is_dir():
-            obj = runner.results_json(results[0])
-        else:
-            obj = {"submissions": {r.submission: runner.results_json(r) for r in results}}
-        try:
-            write_atomic(Path(args.out), runner.dumps(obj))
-        except OSError as exc:
-            failures.append(f"results not written: {exc}")
-    book = gradebook.Gradebook(results, students, exercises=assigned or None)
-    if args.csv:
-        try:
-            if roster is not None:
-                gradebook.write_canvas_csv(book, Path(args.csv), roster)
-            else:
-                gradebook.write_csv(results, Path(args.csv), per_function=args.per_function, gb=book)
-            _write_collusion(Path(args.csv).parent / "collusion.csv", pairs, write_atomic, gradebook.csv_cell)
-        except (OSError, ValueError) as exc:
-            failures.append(f"gradebook not written: {exc}")
-    pages = []
-    if args.feedback:
-        try:
-            pages = gradebook.write_feedback(results, Path(args.feedback), book)
-        except OSError as exc:
-            failures.append(f"feedback not written: {exc}")
+    failures, pages = _write_outputs(args, results, students, assigned, pairs, roster)
     out = _Out()
     for res in results:
         out(runner.format_table(res))

@@ -375,6 +375,46 @@ def not_assigned_result(display: str, name: str, assigned: Sequence[str]) -> Sub
     return res
 
 
+def _load_all(paths: list, names: list, exercise: Optional[str], assigned: list, is_practice: bool,
+              students: Optional[Sequence[str]]) -> tuple:
+    """Read every submission: ``(results, pending, tasks)``: a result already for each that cannot
+    be graded, the state of each that can (its hidden cases' digest shared within a student's
+    notebooks of one exercise), and one (submission, graded function) task per function."""
+    results: list = [None] * len(paths)
+    pending: dict = {}
+    tasks = []
+    for i, (p, display) in enumerate(zip(paths, names)):
+        try:
+            cells, ex = _load(p, exercise, assigned)
+        except (NotebookError, KeyError, WrongExerciseError) as exc:
+            ex = _exercise_of_unreadable(p, exercise, assigned)
+            msg = str(exc) if isinstance(exc, WrongExerciseError) else f"could not read the submission {p.name}: {exc}"
+            results[i] = failed_result(display, ex, msg)
+            if isinstance(exc, WrongExerciseError):
+                results[i].warnings.append(f"{display}: {msg}")
+            results[i].practice = is_practice
+            continue
+        if assigned and ex.name not in assigned:
+            results[i] = not_assigned_result(display, ex.name, assigned)
+            results[i].practice = is_practice
+            continue
+        pending[i] = {"ex": ex, "parts": [None] * len(ex.functions), "left": len(ex.functions),
+                      "t0": None, "display": display, "sub": None, "cells": cells}
+        for j, gf in enumerate(ex.functions):
+            tasks.append((i, j, cells, ex, gf))
+    if students is not None:
+        if len(students) != len(paths):
+            raise ValueError(f"students has {len(students)} entries for {len(paths)} paths")
+        groups: dict = {}
+        for i, st in pending.items():
+            groups.setdefault((students[i], st["ex"].name), []).append(i)
+        for members in groups.values():
+            digest = group_digest([submission_digest(pending[i]["cells"]) for i in members])
+            for i in members:
+                pending[i]["digest"] = digest
+    return results, pending, tasks
+
+
 def grade_paths(
     paths: Sequence,
     *,
@@ -425,38 +465,7 @@ def grade_paths(
     if len(names) != len(paths):
         raise ValueError(f"names has {len(names)} entries for {len(paths)} paths")
     pool = SlotPool(max_slots=max(16, jobs))
-    results: list = [None] * len(paths)
-    pending: dict = {}
-    tasks = []
-    for i, (p, display) in enumerate(zip(paths, names)):
-        try:
-            cells, ex = _load(p, exercise, assigned)
-        except (NotebookError, KeyError, WrongExerciseError) as exc:
-            ex = _exercise_of_unreadable(p, exercise, assigned)
-            msg = str(exc) if isinstance(exc, WrongExerciseError) else f"could not read the submission {p.name}: {exc}"
-            results[i] = failed_result(display, ex, msg)
-            if isinstance(exc, WrongExerciseError):
-                results[i].warnings.append(f"{display}: {msg}")
-            results[i].practice = is_practice
-            continue
-        if assigned and ex.name not in assigned:
-            results[i] = not_assigned_result(display, ex.name, assigned)
-            results[i].practice = is_practice
-            continue
-        pending[i] = {"ex": ex, "parts": [None] * len(ex.functions), "left": len(ex.functions),
-                      "t0": None, "display": display, "sub": None, "cells": cells}
-        for j, gf in enumerate(ex.functions):
-            tasks.append((i, j, cells, ex, gf))
-    if students is not None:
-        if len(students) != len(paths):
-            raise ValueError(f"students has {len(students)} entries for {len(paths)} paths")
-        groups: dict = {}
-        for i, st in pending.items():
-            groups.setdefault((students[i], st["ex"].name), []).append(i)
-        for members in groups.values():
-            digest = group_digest([submission_digest(pending[i]["cells"]) for i in members])
-            for i in members:
-                pending[i]["digest"] = digest
+    results, pending, tasks = _load_all(paths, names, exercise, assigned, is_practice, students)
     for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
         for gf in ex.functions:
             edition_for(ex, gf)

@@ -57,9 +57,9 @@ def abbeel_ng_theta(n_features: int, rng: np.random.Generator, *, density: float
 
 
 def abbeel_ng(
+    *,
     size: int = 128,
     macro: int = 16,
-    *,
     slip: float = 0.3,
     gamma: float = 0.99,
     rng: np.random.Generator = None,
@@ -124,7 +124,7 @@ def abbeel_ng(
     return gridworld(
         size,
         size,
-        phi,
+        features=phi,
         n_actions=n_actions,
         slip=slip,
         gamma=gamma,
@@ -134,7 +134,7 @@ def abbeel_ng(
     )
 
 
-def ng_russell(size: int = 5, *, slip: float = 0.3, gamma: float = 0.9, n_actions: int = 4) -> GridWorld:
+def ng_russell(*, size: int = 5, slip: float = 0.3, gamma: float = 0.9, n_actions: int = 4) -> GridWorld:
     """The 5 x 5 gridworld of Ng & Russell (2000), Sec. 5.1.
 
     Reward 1 in the upper-right cell ``(0, size - 1)`` and 0 elsewhere; the
@@ -156,7 +156,7 @@ def ng_russell(size: int = 5, *, slip: float = 0.3, gamma: float = 0.9, n_action
     return gridworld(
         size,
         size,
-        np.eye(S),
+        features=np.eye(S),
         n_actions=n_actions,
         slip=slip,
         gamma=gamma,

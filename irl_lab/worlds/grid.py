@@ -128,7 +128,7 @@ class GridWorld:
         return self.cell_state < 0
 
     # ------------------------------------------------------- conversions
-    def to_grid(self, values, fill: float = np.nan) -> np.ndarray:
+    def to_grid(self, values, *, fill: float = np.nan) -> np.ndarray:
         """Lay per-state values out on the grid.
 
         Parameters
@@ -175,7 +175,7 @@ class GridWorld:
         r, c = self.state_cell[s]
         return int(r), int(c)
 
-    def reward(self, theta=None) -> np.ndarray:
+    def reward(self, *, theta=None) -> np.ndarray:
         """State reward ``r(s) = theta . phi(s)`` (eq. 7), shape (S,); default: the true theta."""
         if theta is None:
             if self.theta is None:
@@ -372,8 +372,8 @@ def _grid_initial(initial, shape: tuple, wall_mask: np.ndarray, state_cell: np.n
 def gridworld(
     rows: int,
     cols: int,
-    features=None,
     *,
+    features=None,
     n_actions: int = 4,
     slip: float = 0.0,
     walls: Optional[Cells] = (),

@@ -118,7 +118,7 @@ def parking_lot(
     return gridworld(
         rows,
         cols,
-        phi,
+        features=phi,
         n_actions=n_actions,
         slip=slip,
         absorbing=[goal],

@@ -167,7 +167,7 @@ def terrain(
     return gridworld(
         rows,
         cols,
-        phi,
+        features=phi,
         n_actions=n_actions,
         slip=slip,
         absorbing=[goal],

@@ -141,7 +141,7 @@ def test_subgradient_judge(seed, n):
         expert = rng.integers(0, mdp.n_actions, size=mdp.n_states)
         loss = np.ones((mdp.n_states, mdp.n_actions))
         loss[np.arange(mdp.n_states), expert] = 0
-        demos.append(irl_lab.Demonstration(mdp, dense_eta(mdp, expert), loss, float(rng.uniform(0.5, 2))))
+        demos.append(irl_lab.Demonstration(mdp, dense_eta(mdp, expert), loss, weight=float(rng.uniform(0.5, 2))))
     theta, lam = rng.normal(size=k), 0.3
     data, plain_data = np.zeros(k), np.zeros(k)
     for d in demos:

@@ -181,7 +181,7 @@ def test_encoding_round_trips(value):
 def test_mdp_trajectories_and_demonstrations_cross_intact():
     tr = irl_lab.sample_trajectories(MDP, np.array([0, 0]), 3, 4, np.random.default_rng(1))
     eta = irl_lab.occupancy_measure(MDP, np.array([0, 0]))
-    demo = irl_lab.Demonstration(MDP, eta, np.ones_like(eta), 0.5)
+    demo = irl_lab.Demonstration(MDP, eta, np.ones_like(eta), weight=0.5)
     tree, arrays = sb.encode_value((MDP, tr, demo))
     mdp, tr2, demo2 = sb.decode_value(tree, sb.unpack_arrays(sb.pack_arrays(arrays)))
     assert (mdp.P != MDP.P).nnz == 0 and np.array_equal(mdp.features, MDP.features)

@@ -104,7 +104,7 @@ def _terrain() -> MDP:
     phi = np.zeros((2, 3, 2))
     phi[:, :, 0] = 1.0           # every cell costs
     phi[1, 2] = [0.0, 1.0]       # the goal
-    return worlds.gridworld(2, 3, phi, slip=0.1, gamma=0.9, absorbing=[(1, 2)]).mdp
+    return worlds.gridworld(2, 3, features=phi, slip=0.1, gamma=0.9, absorbing=[(1, 2)]).mdp
 
 
 def _ham_visible() -> list:

@@ -120,6 +120,129 @@ def sandbox_child(cfg: dict, sock, fds: list) -> None:  # pragma: no cover - run
     os._exit(0)
 
 
+def student_location(tb_or_frame) -> Optional[dict]:  # pragma: no cover - runs in the sandbox
+    """Where in the student's cells ``tb_or_frame`` (a traceback, or a frame) is: cell, line, function."""
+    loc = None
+    if isinstance(tb_or_frame, types.TracebackType):
+        tb = tb_or_frame
+        while tb is not None:
+            co = tb.tb_frame.f_code
+            if co.co_filename.startswith("<cell "):
+                loc = {"cell": int(co.co_filename[6:-1]), "line": tb.tb_lineno, "function": co.co_name}
+            tb = tb.tb_next
+    else:
+        f = tb_or_frame
+        while f is not None:
+            co = f.f_code
+            if co.co_filename.startswith("<cell "):
+                return {"cell": int(co.co_filename[6:-1]), "line": f.f_lineno, "function": co.co_name}
+            f = f.f_back
+    return loc
+
+def describe(exc: BaseException) -> dict:  # pragma: no cover - runs in the sandbox
+    """An exception as data for the grader: type, message, where in the student's cells, where raised."""
+    try:
+        msg = str(exc)
+    except BaseException:
+        msg = "<the exception's message could not be printed>"
+    tb = exc.__traceback__
+    raised_in = ""
+    last = tb
+    while last is not None and last.tb_next is not None:
+        last = last.tb_next
+    if last is not None:
+        fn = last.tb_frame.f_code.co_filename
+        if not fn.startswith("<cell "):
+            raised_in = short_module(fn)
+    try:
+        tname = type(exc).__name__
+    except BaseException:
+        tname = "Exception"
+    return {
+        "type": str(tname),
+        "message": msg[:2000],
+        "location": student_location(tb),
+        "raised_in": raised_in,
+        "not_implemented": isinstance(exc, NotImplementedError),
+    }
+
+
+def run_top_level(cells: list, ns: dict, send, harness_pid: int, getpid,
+                  exit_) -> list:  # pragma: no cover - runs in the sandbox
+    """Run the notebook's cells in ``ns``, each after a "cell" frame (so a timeout names it);
+    a cell that fails to compile or raises is a note, and the next one runs."""
+    notes = []
+    for index, source in cells:
+        try:
+            code = compile(source, f"<cell {index}>", "exec")
+        except BaseException as exc:  # SyntaxError, or worse
+            err = describe(exc)
+            if isinstance(exc, SyntaxError) and exc.lineno:
+                err["location"] = {"cell": index, "line": int(exc.lineno), "function": "<module>"}
+            notes.append({"cell": index, "error": err})
+            continue
+        send({"kind": "cell", "index": index})  # so a timeout can name the cell that was running
+        try:
+            exec(code, ns)
+        except BaseException as exc:  # SystemExit, KeyboardInterrupt: keep going
+            if getpid() != harness_pid:
+                exit_(0)
+            notes.append({"cell": index, "error": describe(exc)})
+        if getpid() != harness_pid:
+            exit_(0)
+    return notes
+
+
+def serve_calls(ns: dict, recv, send, state: dict, max_message: int, harness_pid: int, getpid,
+                exit_) -> None:  # pragma: no cover - runs in the sandbox
+    """Serve the grader's graded calls on the notebook's namespace ``ns`` until told to stop.
+
+    ``recv``/``send`` speak the frame protocol; ``getpid``/``exit_`` are the harness's own
+    copies (captured before student code ran); ``state["call"]`` names the call in progress.
+    """
+    while True:
+        head, payload = recv()
+        if head.get("kind") != "call":
+            exit_(0)
+        cid = head["id"]
+        try:
+            arrays = unpack_arrays(payload)
+            call = decode_value(head["tree"], arrays)
+        except Exception as exc:  # student code has run: it may have broken numpy or irl_lab
+            send({"kind": "error", "id": cid, "error": {"type": "GraderError", "message": (
+                f"the sandbox could not build this hidden case's inputs ({type(exc).__name__}: {exc}); "
+                "if your code modifies numpy or irl_lab, that is why, otherwise tell your instructor")[:400]}})
+            continue
+        fn = ns.get(head["function"])
+        if not callable(fn):
+            send({"kind": "error", "id": cid, "error": {
+                "type": "NameError", "message": f"{head['function']} is not defined in your notebook"}})
+            continue
+        state["call"] = cid
+        try:
+            ret = fn(*call["args"], **call["kwargs"])
+        except BaseException as exc:
+            state["call"] = None
+            if getpid() != harness_pid:
+                exit_(0)
+            send({"kind": "error", "id": cid, "error": describe(exc)})
+            continue
+        state["call"] = None
+        if getpid() != harness_pid:
+            exit_(0)
+        try:
+            rtype = type(ret).__name__
+        except BaseException:
+            rtype = "object"
+        try:
+            tree, out = encode_output(ret, head.get("output", "array"), max_message)
+            payload = pack_arrays(out)
+        except BaseException as exc:
+            send({"kind": "bad_output", "id": cid, "returned_type": str(rtype), "message": bad_output_message(exc)})
+            continue
+        send({"kind": "result", "id": cid, "returned_type": str(rtype), "value": tree}, payload)
+
+
 def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover - runs in the sandbox
     """The harness: run the notebook's cells, then serve graded calls until told to exit."""
     # Capture what the harness needs before student code can monkeypatch it.
@@ -193,75 +316,13 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
     if upstream:
         edition._upstream_call = upstream_call  # the stubs in the edition look it up at call time
 
-    def student_location(tb_or_frame) -> Optional[dict]:
-        loc = None
-        if isinstance(tb_or_frame, types.TracebackType):
-            tb = tb_or_frame
-            while tb is not None:
-                co = tb.tb_frame.f_code
-                if co.co_filename.startswith("<cell "):
-                    loc = {"cell": int(co.co_filename[6:-1]), "line": tb.tb_lineno, "function": co.co_name}
-                tb = tb.tb_next
-        else:
-            f = tb_or_frame
-            while f is not None:
-                co = f.f_code
-                if co.co_filename.startswith("<cell "):
-                    return {"cell": int(co.co_filename[6:-1]), "line": f.f_lineno, "function": co.co_name}
-                f = f.f_back
-        return loc
-
-    def describe(exc: BaseException) -> dict:
-        try:
-            msg = str(exc)
-        except BaseException:
-            msg = "<the exception's message could not be printed>"
-        tb = exc.__traceback__
-        raised_in = ""
-        last = tb
-        while last is not None and last.tb_next is not None:
-            last = last.tb_next
-        if last is not None:
-            fn = last.tb_frame.f_code.co_filename
-            if not fn.startswith("<cell "):
-                raised_in = short_module(fn)
-        try:
-            tname = type(exc).__name__
-        except BaseException:
-            tname = "Exception"
-        return {
-            "type": str(tname),
-            "message": msg[:2000],
-            "location": student_location(tb),
-            "raised_in": raised_in,
-            "not_implemented": isinstance(exc, NotImplementedError),
-        }
-
     # -- the notebook's top level ----------------------------------------------
     main = types.ModuleType("__main__")
     main.__dict__["__builtins__"] = builtins
     main.__dict__["display"] = lambda *a, **k: None
     sys.modules["__main__"] = main
     ns = main.__dict__
-    notes = []
-    for index, source in cells:
-        try:
-            code = compile(source, f"<cell {index}>", "exec")
-        except BaseException as exc:  # SyntaxError, or worse
-            err = describe(exc)
-            if isinstance(exc, SyntaxError) and exc.lineno:
-                err["location"] = {"cell": index, "line": int(exc.lineno), "function": "<module>"}
-            notes.append({"cell": index, "error": err})
-            continue
-        send({"kind": "cell", "index": index})  # so a timeout can name the cell that was running
-        try:
-            exec(code, ns)
-        except BaseException as exc:  # SystemExit, KeyboardInterrupt: keep going
-            if _getpid() != harness_pid:
-                _exit(0)
-            notes.append({"cell": index, "error": describe(exc)})
-        if _getpid() != harness_pid:
-            _exit(0)
+    notes = run_top_level(cells, ns, send, harness_pid, _getpid, _exit)
     defined = {}
     for name in program.get("functions", []):
         obj = ns.get(name, None)
@@ -277,45 +338,4 @@ def _child_main(cfg: dict, edition, layers: list) -> None:  # pragma: no cover -
             ns[name] = ref
     send({"kind": "ready", "notes": notes, "defined": defined, "replaced": replaced, "layers": layers})
 
-    # -- graded calls ------------------------------------------------------------
-    while True:
-        head, payload = recv()
-        if head.get("kind") != "call":
-            _exit(0)
-        cid = head["id"]
-        try:
-            arrays = unpack_arrays(payload)
-            call = decode_value(head["tree"], arrays)
-        except Exception as exc:  # student code has run: it may have broken numpy or irl_lab
-            send({"kind": "error", "id": cid, "error": {"type": "GraderError", "message": (
-                f"the sandbox could not build this hidden case's inputs ({type(exc).__name__}: {exc}); "
-                "if your code modifies numpy or irl_lab, that is why, otherwise tell your instructor")[:400]}})
-            continue
-        fn = ns.get(head["function"])
-        if not callable(fn):
-            send({"kind": "error", "id": cid, "error": {
-                "type": "NameError", "message": f"{head['function']} is not defined in your notebook"}})
-            continue
-        state["call"] = cid
-        try:
-            ret = fn(*call["args"], **call["kwargs"])
-        except BaseException as exc:
-            state["call"] = None
-            if _getpid() != harness_pid:
-                _exit(0)
-            send({"kind": "error", "id": cid, "error": describe(exc)})
-            continue
-        state["call"] = None
-        if _getpid() != harness_pid:
-            _exit(0)
-        try:
-            rtype = type(ret).__name__
-        except BaseException:
-            rtype = "object"
-        try:
-            tree, out = encode_output(ret, head.get("output", "array"), max_message)
-            payload = pack_arrays(out)
-        except BaseException as exc:
-            send({"kind": "bad_output", "id": cid, "returned_type": str(rtype), "message": bad_output_message(exc)})
-            continue
-        send({"kind": "result", "id": cid, "returned_type": str(rtype), "value": tree}, payload)
+    serve_calls(ns, recv, send, state, max_message, harness_pid, _getpid, _exit)
