@@ -81,7 +81,7 @@ def collect(out: Path, settings: dict) -> None:
         wr.writerow(["family", "method", "m", "key", "n", "mean", "lo95", "hi95"])
         for family, res in results.items():
             for key in ("fraction", "transfer", "seconds"):
-                iv = res.interval(key)
+                iv = res.interval(key=key)
                 for meth in res.methods:
                     for i, m in enumerate(res.ms):
                         mean, lo, hi, n = (iv[meth][j][i] for j in range(4))

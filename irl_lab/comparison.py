@@ -73,7 +73,7 @@ def value_fraction(value: float, expert_value: float) -> float:
     return float("nan")
 
 
-def mean_interval(xs, level: float = 0.95) -> tuple[float, float, float, int]:
+def mean_interval(xs, *, level: float = 0.95) -> tuple[float, float, float, int]:
     """Mean of the finite values of ``xs`` and its two-sided Student-t confidence interval.
 
     Returns ``(mean, lo, hi, n)``; ``lo = hi = mean`` when ``n = 1`` and all
@@ -240,7 +240,7 @@ class BakeoffResult:
             out[meth] = np.array(vals)
         return out
 
-    def values(self, method: str, m: int, key: str = "fraction") -> dict:
+    def values(self, method: str, m: int, *, key: str = "fraction") -> dict:
         """``{repeat: value}`` of ``key`` for one method at one m (finite values only)."""
         if method not in self.methods:
             raise ValueError(f"method {method!r} is not in this result; it has {self.methods}")
@@ -249,15 +249,15 @@ class BakeoffResult:
         return {r["repeat"]: float(r[key]) for r in self.rows
                 if r["method"] == method and r["m"] == m and np.isfinite(r[key])}
 
-    def interval(self, key: str = "fraction", level: float = 0.95) -> dict:
+    def interval(self, *, key: str = "fraction", level: float = 0.95) -> dict:
         """``{method: (mean, lo, hi, n)}``, each an array over ``ms``: :func:`mean_interval` over repeats."""
         out = {}
         for meth in self.methods:
-            cols = [mean_interval(list(self.values(meth, m, key).values()), level) for m in self.ms]
+            cols = [mean_interval(list(self.values(meth, m, key=key).values()), level=level) for m in self.ms]
             out[meth] = tuple(np.array(c, dtype=float) for c in zip(*cols))
         return out
 
-    def paired_difference(self, a: str, b: str, m: int, key: str = "fraction",
+    def paired_difference(self, a: str, b: str, m: int, *, key: str = "fraction",
                           level: float = 0.95) -> tuple[float, float, float, int]:
         """Mean of ``a - b`` over the repeats both have, with its t-interval (:func:`mean_interval`).
 
@@ -265,9 +265,9 @@ class BakeoffResult:
         demonstrations, so the paired difference removes the spread the two
         share; ``lo > 0`` says that ``a`` beats ``b`` at this level.
         """
-        va, vb = self.values(a, m, key), self.values(b, m, key)
+        va, vb = self.values(a, m, key=key), self.values(b, m, key=key)
         common = sorted(set(va) & set(vb))
-        return mean_interval([va[r] - vb[r] for r in common], level)
+        return mean_interval([va[r] - vb[r] for r in common], level=level)
 
     def table(self) -> str:
         """A Markdown table: median fraction at each m, transfer at the largest m, median seconds."""
@@ -427,7 +427,7 @@ def interval_table(columns: Sequence[tuple], methods: Sequence[str] = METHODS, *
         raise ValueError("columns must name at least one column")
     cells = {}
     for j, (header, res, key, m) in enumerate(columns):
-        iv = res.interval(key, level)
+        iv = res.interval(key=key, level=level)
         for meth in methods:
             if meth not in iv:
                 cells[meth, j] = "–"

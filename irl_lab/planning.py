@@ -515,7 +515,7 @@ class PolicyEvaluator:
             res = norm(self._residual(b, x, trans))
         return x, res
 
-    def solve(self, b, transpose: bool = False, *, tol: Optional[float] = None) -> np.ndarray:
+    def solve(self, b, *, transpose: bool = False, tol: Optional[float] = None) -> np.ndarray:
         """``x = M^{-1} b`` (or ``M^{-T} b`` with ``transpose=True``), ``M = I - gamma P_pi``.
 
         Certified like every solve here: sets :attr:`solve_error_bound`, a bound on

@@ -642,7 +642,7 @@ def plot_bakeoff(result, *, key: str = "fraction", ax: Optional["Axes"] = None,
 _INTERVAL_STYLES = (("#0072b2", "o"), ("#e69f00", "s"), ("#009e73", "D"), ("#d55e00", "^"), ("#cc79a7", "v"))
 
 
-def plot_bakeoff_intervals(result, key: str = "fraction", *, ms: Optional[Sequence[int]] = None,
+def plot_bakeoff_intervals(result, *, key: str = "fraction", ms: Optional[Sequence[int]] = None,
                            ax: Optional["Axes"] = None, title: Optional[str] = None,
                            methods: Optional[Sequence[str]] = None, level: float = 0.95,
                            control_m: Optional[int] = 1) -> "Axes":
@@ -665,7 +665,7 @@ def plot_bakeoff_intervals(result, key: str = "fraction", *, ms: Optional[Sequen
             raise ValueError(f"m={m!r} is not in the result; it has {tuple(result.ms)}")
     if len(ms) > len(_INTERVAL_STYLES):
         raise ValueError(f"at most {len(_INTERVAL_STYLES)} values of m, got {len(ms)}")
-    iv = result.interval(key, level)
+    iv = result.interval(key=key, level=level)
     names = [mt for mt in (result.methods if methods is None else methods)
              if np.isfinite(iv[mt][0][[result.ms.index(m) for m in ms]]).any()]
     if ax is None:

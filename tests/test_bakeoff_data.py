@@ -92,7 +92,7 @@ def test_every_cell_has_twenty_worlds(raw, bake):
 
 # ------------------------------------------------------------------ the claims
 def _diff(res, a, b, m, key="fraction"):
-    return res.paired_difference(a, b, m, key)
+    return res.paired_difference(a, b, m, key=key)
 
 
 def beats(res, a, b, m, key="fraction"):
@@ -107,7 +107,7 @@ def tie(res, a, b, m, key="fraction"):
 
 
 def mean(res, meth, m, key="fraction"):
-    return res.interval(key)[meth][0][res.ms.index(m)]
+    return res.interval(key=key)[meth][0][res.ms.index(m)]
 
 
 CLAIMS: list = []
@@ -220,7 +220,7 @@ def _mmp_fails(b):
        "mean, but MMP, projection and max-margin are within its interval")
 def _transfer(b):
     res = b["terrain"]
-    learners = [mt for mt in res.methods if res.values(mt, res.ms[0], "transfer")]
+    learners = [mt for mt in res.methods if res.values(mt, res.ms[0], key="transfer")]
     if sorted(learners) != sorted(REWARD_LEARNERS):
         return False
     small = all(beats(res, "MMP", o, m, "transfer") for o in learners if o != "MMP" for m in (1, 5))

@@ -67,9 +67,9 @@ def test_mean_interval_is_the_student_t_interval():
     assert irl_lab.mean_interval([np.nan, 2.0]) == (2.0, 2.0, 2.0, 1)
     assert irl_lab.mean_interval([])[3] == 0 and np.isnan(irl_lab.mean_interval([])[0])
     # A wider level gives a wider interval.
-    assert irl_lab.mean_interval(xs, 0.99)[1] < lo
+    assert irl_lab.mean_interval(xs, level=0.99)[1] < lo
     with pytest.raises(ValueError, match="level"):
-        irl_lab.mean_interval(xs, 1.5)
+        irl_lab.mean_interval(xs, level=1.5)
 
 
 def test_paired_difference_removes_the_shared_spread():

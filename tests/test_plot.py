@@ -335,7 +335,7 @@ def test_plot_bakeoff_intervals_draws_mean_and_interval_per_m():
             for r in range(4)]
     res = irl_lab.BakeoffResult(rows, ("BC (uniform)", "LPAL"), (1, 5), float("nan"))
     fig, ax = plt.subplots()
-    irl_lab.plot.plot_bakeoff_intervals(res, "fraction", ax=ax, title="t")
+    irl_lab.plot.plot_bakeoff_intervals(res, key="fraction", ax=ax, title="t")
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels == ["m = 1 (control)", "m = 5"]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["BC (uniform)", "LPAL"]
@@ -346,7 +346,7 @@ def test_plot_bakeoff_intervals_draws_mean_and_interval_per_m():
     seg = ax.containers[0].lines[2][0].get_segments()[0]
     assert np.allclose(sorted(seg[:, 0]), [lo, hi])
     with pytest.raises(ValueError, match="key"):
-        irl_lab.plot.plot_bakeoff_intervals(res, "value")
+        irl_lab.plot.plot_bakeoff_intervals(res, key="value")
     with pytest.raises(ValueError, match="m=2"):
         irl_lab.plot.plot_bakeoff_intervals(res, ms=(2,))
     plt.close("all")

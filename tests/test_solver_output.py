@@ -17,7 +17,7 @@ from irl_lab.worlds import abbeel_ng
 _SCRIPT = """
 import numpy as np, irl_lab
 from irl_lab.worlds import abbeel_ng
-w = abbeel_ng(8, macro=4, rng=np.random.default_rng(0))
+w = abbeel_ng(size=8, macro=4, rng=np.random.default_rng(0))
 pi = irl_lab.optimal_policy(w.mdp, theta=w.theta)
 for formulation in ("payoff", "q"):
     irl_lab.lp_irl(w.mdp, pi, formulation=formulation)

@@ -7,7 +7,7 @@ grade PATH... [--exercise NAME] [--out results.json] [--csv gradebook.csv [--per
     submission, and progress on stderr: a progress line on a terminal, one line
     per finished submission otherwise (piped, or $CI set); --quiet drops it.
     A submission's student is the folder holding it (a loose notebook in a
-    class folder: its file's name), whatever path names it; two notebooks that
+    class folder: its file's name), whatever path names it; two submissions that
     would land on one name are an error (exit 2). The exercises set
     (--assigned, else course.toml's [assignment] exercises, else --exercise,
     else what the file names name) makes the columns and totals; a notebook of
