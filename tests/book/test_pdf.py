@@ -79,8 +79,11 @@ def test_pdf_pages_are_not_blank(text_pages, tmp_path):
     """The first pages, one page per tenth of the book and the last one all carry ink."""
     n = _n_pages()
     pages = sorted({1, 2, n} | {max(1, n * k // 10) for k in range(1, 10)})
-    blank = {p: ink for p in pages if (ink := _ink(p, tmp_path)) < 0.01}
-    assert not blank, f"pages with (almost) no ink: {blank}"
+    # A page with a line of text is not blank, however little ink it takes (the index's last page
+    # may hold one entry); a page with nothing but its number is.
+    words = {p: [w for w in text_pages[p - 1].split() if w != str(p)] for p in pages}
+    blank = {p: ink for p in pages if (ink := _ink(p, tmp_path)) < 0.01 and not words[p]}
+    assert not blank, f"pages with (almost) no ink and no text: {blank}"
 
 
 def test_pdf_math_is_typeset(text_pages, tmp_path):

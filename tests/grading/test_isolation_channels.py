@@ -146,7 +146,16 @@ def test_each_sandbox_has_its_own_ipc_namespace_and_scratch_directories():
             for d in ("/dev/shm", "/var/tmp", "/run/lock"):
                 if os.path.isdir(d) and not os.path.islink(d):
                     assert points.get(d) == "tmpfs", (d, points.get(d))
-        assert {"ipcns", "scratch"} <= set(r1.layers) & set(r2.layers)
+        # A scratch directory that holds the interpreter's import roots (a checkout and venv
+        # under /tmp, as in a CI clone there) is kept, and then "scratch" is honestly not claimed.
+        from irl_lab.grading.sandbox.isolation import SCRATCH_DIRS
+
+        import sysconfig
+
+        roots = {os.path.realpath(sysconfig.get_paths()[k]) for k in ("stdlib", "platstdlib", "purelib", "platlib")}
+        held = any(r == d or r.startswith(d + "/") for d in SCRATCH_DIRS for r in roots)
+        assert "ipcns" in set(r1.layers) & set(r2.layers)
+        assert ("scratch" in set(r1.layers) & set(r2.layers)) is not held, (r1.layers, held)
 
 
 @root_only
