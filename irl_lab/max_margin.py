@@ -172,14 +172,6 @@ class MaxMarginResult:
 
 
 # --------------------------------------------------------------------- checks
-def _check_vector(x, name: str, k: int) -> np.ndarray:
-    return check_vector(x, name, k)
-
-
-def _check_mus(mus, name: str = "mus") -> np.ndarray:
-    return check_rows(mus, name)
-
-
 def _check_units(mdp: MDP, mu: np.ndarray, normalize: bool) -> None:
     # Any (1-gamma)-normalised mu, exact or a truncated empirical estimate, is a
     # sub-convex combination of the rows phi(s): each entry lies in
@@ -321,8 +313,8 @@ def max_margin_step(mu_expert, mus, *, solver: str = "CLARABEL") -> MarginStep:
     irl_lab.SolverError
         If the solve fails or does not end ``optimal``.
     """
-    M = _check_mus(mus)
-    mu_E = _check_vector(mu_expert, "mu_expert", M.shape[1])
+    M = check_rows(mus, "mus")
+    mu_E = check_vector(mu_expert, "mu_expert", M.shape[1])
     return MarginStep(*_max_margin_qp(mu_E[None, :] - M, _check_solver(solver)))
 
 
@@ -359,9 +351,9 @@ def projection_step(mu_expert, mu_bar, mu_new) -> ProjectionStep:
     mu_E = np.asarray(mu_expert, dtype=float)
     if mu_E.ndim != 1 or mu_E.size < 1:
         raise ValueError(f"mu_expert must be a vector of shape (k,), got shape {mu_E.shape}")
-    mu_E = _check_vector(mu_E, "mu_expert", mu_E.size)
-    bar = _check_vector(mu_bar, "mu_bar", mu_E.size)
-    new = _check_vector(mu_new, "mu_new", mu_E.size)
+    mu_E = check_vector(mu_E, "mu_expert", mu_E.size)
+    bar = check_vector(mu_bar, "mu_bar", mu_E.size)
+    new = check_vector(mu_new, "mu_new", mu_E.size)
     bar, theta, _ = _projection_update(mu_E, bar, new)
     return ProjectionStep(bar, theta)
 
@@ -601,7 +593,7 @@ def max_margin_irl(
     rng = check_rng(rng, optional=True)
     check_choice(rl_step, "rl_step", RL_STEPS)
     solver = _check_solver(solver)
-    mu_E = _check_vector(mu_expert, "mu_expert", mdp.n_features)
+    mu_E = check_vector(mu_expert, "mu_expert", mdp.n_features)
     _check_units(mdp, mu_E, normalize)
 
     start, cpu_start = time.perf_counter(), time.process_time()
@@ -763,8 +755,8 @@ def mix_policies(mu_expert, mus, *, solver: str = "CLARABEL") -> MixtureResult:
     irl_lab.SolverError
         If the solve fails or does not end ``optimal``.
     """
-    M = _check_mus(mus)
-    mu_E = _check_vector(mu_expert, "mu_expert", M.shape[1])
+    M = check_rows(mus, "mus")
+    mu_E = check_vector(mu_expert, "mu_expert", M.shape[1])
     solver = _check_solver(solver)
     n = M.shape[0]
     D = M - mu_E[None, :]
@@ -848,13 +840,13 @@ def mixture_feature_expectations(mus, weights) -> np.ndarray:
     ValueError
         If ``weights`` is not a distribution over the rows of ``mus``.
     """
-    M = _check_mus(mus)
+    M = check_rows(mus, "mus")
     w = _check_weights(weights, M.shape[0])
     return w @ M
 
 
 def _check_weights(weights, n: int) -> np.ndarray:
-    w = _check_vector(weights, "weights", n)
+    w = check_vector(weights, "weights", n)
     if (w < -1e-12).any():
         i = int(np.flatnonzero(w < -1e-12)[0])
         raise ValueError(f"weights[{i}] = {w[i]:g} is negative")

@@ -45,7 +45,7 @@ import numpy as np
 import scipy.optimize
 from scipy.special import logsumexp
 
-from ._validation import check_finite as _check_finite, check_int as _check_int, check_number
+from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
 from .mdp import MDP, state_action_reward, validate_theta
 from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
@@ -261,14 +261,8 @@ def soft_feature_expectations(mdp: MDP, *, theta=None, reward=None, temperature:
 
 # ------------------------------------------------------------------------- dual
 def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
-    try:
-        arr = np.asarray(mu, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a feature-expectation vector or trajectories, got {type(mu).__name__}") from None
-    if arr.shape != (mdp.n_features,):
-        raise ValueError(f"{name} must have shape ({mdp.n_features},), got shape {arr.shape}")
-    _check_finite(arr, name)
-    return arr
+    """``mu`` as the world's feature-expectation vector (k,): finite, of the world's k."""
+    return check_vector(mu, name, mdp.n_features)
 
 
 def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, initial_values=None,
@@ -405,12 +399,7 @@ def _maxent_arguments(mdp, mu_expert, temperature, l2, normalize, initial_theta,
     tau = _check_positive(temperature, "temperature")
     tol = _check_positive(tol, "tol")
     max_iter = _check_int(max_iter, "max_iter", 1)
-    try:
-        l2 = float(l2)
-    except (TypeError, ValueError):
-        raise ValueError(f"l2 must be a non-negative number, got {l2!r}") from None
-    if not (np.isfinite(l2) and l2 >= 0):
-        raise ValueError(f"l2 must be a non-negative finite number, got {l2!r}")
+    l2 = check_number(l2, "l2", minimum=0.0)
     g = mdp.gamma
     if horizon is not None:
         horizon = _check_int(horizon, "horizon", 1)
