@@ -323,7 +323,7 @@ class MaxEntResult:
     values, q_values : ndarray
         Its soft values and soft Q-values.
     mu : ndarray (k,)
-        ``mu(policy)``, in the units of ``mu_expert`` (normalised by default).
+        ``mu(policy)``, in the units of ``mu_expert``: unnormalised by default; with ``normalize=True`` divided by the discounted horizon mass (``1 / (1 - gamma)`` for the infinite horizon).
     mu_expert : ndarray (k,)
     objective : list of float
         The dual objective at ``initial_theta``, then at every accepted L-BFGS
