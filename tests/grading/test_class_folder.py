@@ -123,7 +123,11 @@ def build_class(d: Path) -> Path:
     return d
 
 
-STARTUP = 5.0  # seconds per top-level cell in these runs
+# Seconds per top-level cell and per graded call in these runs: generous, so that a correct
+# notebook never loses a point to a loaded CI machine (two test workers on two cores); the
+# hanging student still costs one STARTUP and then a CALL per later hanging cell and check.
+STARTUP = 20.0
+CALL = 8.0
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +139,7 @@ def graded():
         out.mkdir()
         proc = subprocess.run(CLI + ["grade", str(klass), "--jobs", "2", "--csv", str(out / "gb.csv"),
                                      "--feedback", str(out / "fb"), "--out", str(out / "r.json"),
-                                     "--timeout", str(LIMITS.call_timeout), "--startup-timeout", str(STARTUP)],
+                                     "--timeout", str(CALL), "--startup-timeout", str(STARTUP)],
                               capture_output=True, text=True, timeout=900,
                               env=_env(IRL_LAB_GRADING_SECRET=SECRET.decode()))
         assert proc.returncode == 0, proc.stderr
@@ -287,7 +291,7 @@ def test_5_a_hanging_top_level_cell_is_skipped_and_the_other_functions_are_grade
                      res["output"]), res["output"]
     assert "skipped it and ran the rest of your notebook" in res["output"]
     # The later example cells call the same function: each costs a graded call's time, not the full limit.
-    assert f"did not finish within {LIMITS.call_timeout:g} s" in res["output"], res["output"]
+    assert f"did not finish within {CALL:g} s" in res["output"], res["output"]
     assert res["output"].count(f"did not finish within {STARTUP:g} s") == 1, res["output"]
     assert "skipped it" in (out / "fb" / "hank.html").read_text()
 
