@@ -464,7 +464,8 @@ def main(argv=None) -> int:
     g.add_argument("--jobs", type=int, default=1, help="sandboxes run in parallel (default 1)")
     g.add_argument("--timeout", type=float, default=10.0, help="seconds per graded call (default 10)")
     g.add_argument("--startup-timeout", type=float, default=60.0,
-                   help="seconds for a notebook's top-level code (default 60)")
+                   help="seconds per top-level cell (default 60); a cell that runs out is skipped, "
+                        "and --budget bounds the whole submission")
     g.add_argument("--budget", type=float, default=300.0,
                    help="seconds for everything of one submission (default 300)")
     g.add_argument("--practice", action="store_true",
