@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import signal
 import socket
 import statistics
@@ -29,6 +30,8 @@ import jupytext
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 CLI = [PY, "-m", "irl_lab.grading", "grade"]
+# Grading refuses to run without a secret: a fresh one per run, as an instructor's would be.
+ENV = dict(os.environ, IRL_LAB_GRADING_SECRET=secrets.token_hex(16))
 
 
 def _free_port() -> int:
@@ -83,7 +86,7 @@ def make_class(root: Path, n: int) -> None:
 
 def timed(cmd) -> float:
     t0 = time.monotonic()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=REPO)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=REPO, env=ENV)
     return time.monotonic() - t0
 
 

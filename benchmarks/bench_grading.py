@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import secrets
 import statistics
 import subprocess
 import sys
@@ -32,12 +31,7 @@ from pathlib import Path
 import jupytext
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_course import make_class  # noqa: E402  the same class as the course bench
-
-REPO = Path(__file__).resolve().parents[1]
-PY = sys.executable
-CLI = [PY, "-m", "irl_lab.grading", "grade"]
-ENV = dict(os.environ, IRL_LAB_GRADING_SECRET=secrets.token_hex(16))
+from bench_course import CLI, ENV, PY, REPO, make_class, timed  # noqa: E402,F401  the course bench's class and clock
 
 HANGING = '''def occupancy_measure(mdp, policy):
     pi = irl_lab.as_stochastic_policy(mdp, policy)
@@ -55,12 +49,6 @@ def add_hanging_student(root: Path) -> None:
     src = root / "_src" / "hanging.md"
     src.write_text(md)
     jupytext.write(jupytext.read(src), d / "02_policy_value.ipynb", fmt="ipynb")
-
-
-def timed(cmd) -> float:
-    t0 = time.monotonic()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=REPO, env=ENV)
-    return time.monotonic() - t0
 
 
 _PARTS = r'''
@@ -138,7 +126,7 @@ def main() -> int:
     print(f"| what one hanging student costs (difference, run by run) | {statistics.median(cost):.1f} s | "
           f"{max(cost):.1f} s |")
     names = ["importing the grader (irl_lab, numpy, scipy, cvxpy)", "starting the zygote (its own imports)",
-             "building the 8 editions (cached in /run/irl_lab_editions)", "generating the hidden cases",
+             "building the 8 editions (cached in /run/irl_lab_editions_sealed)", "generating the hidden cases",
              None, "collusion: every pair of the class's submissions", None, None]
     print("\n| part of a cold start (fresh process) | median | worst |\n|---|---|---|")
     for k, name in enumerate(names):
