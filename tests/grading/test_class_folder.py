@@ -186,7 +186,10 @@ def test_2_a_notebook_of_another_exercise_warns_and_changes_no_one_elses_columns
     header = (out / "gb.csv").read_text(encoding="utf-8-sig").splitlines()[0].split(",")
     assert header == ["student", E2.name, E4.name, "total", "copied_code", "similar_to", "warnings"]
     rows = _rows(out)
-    assert rows["alice"]["total"] == f"{E2.points + E4.points:g}"
+    subs = json.loads((out / "r.json").read_text())["submissions"]
+    lost = [(k, t["name"], t.get("output", "")[:300]) for k, v in subs.items() if k.startswith("alice/")
+            and "Copy1" not in k for t in v["tests"] if t.get("score") != t.get("max_score")]
+    assert rows["alice"]["total"] == f"{E2.points + E4.points:g}", lost
     alice = (out / "fb" / "alice.html").read_text()
     assert f"Total: {E2.points + E4.points:g} / {E2.points + E4.points:g} points" in alice
     assert "01_imitation_learning" not in alice

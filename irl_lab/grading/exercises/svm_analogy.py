@@ -14,6 +14,10 @@ the returned result, against eq. 18 *as written* (``||w||^2 + C sum xi``, no
 * ``xi`` must be the slacks of the returned ``(w, b)`` and ``objective`` the
   optimal value.
 
+Every hidden case is one that the students' solvers solve to status "optimal" at their
+default settings (``student_solvable``), so that a correct notebook never pays for OSQP's
+iteration limit.
+
 Tolerances. The student solves with cvxpy's default QP solver (OSQP here,
 with polishing), Clarabel, or SCS. Measured on data sets like these against
 the reference (Clarabel): ``w`` within 9e-6 (OSQP, Clarabel) and 2e-5 (SCS) of
@@ -26,6 +30,7 @@ generators reject data sets where it would not.
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any, Optional
 
 import numpy as np
@@ -60,6 +65,52 @@ def _solve(X: np.ndarray, y: np.ndarray, C: float, *, bias: bool = True, slack: 
     if prob.status != "optimal":
         return None
     return np.asarray(w.value, dtype=float), float(b.value) if bias else 0.0
+
+
+OSQP_MAX_ITER = 10_000  # cvxpy's default for OSQP
+
+
+def student_solvable(X: np.ndarray, y: np.ndarray, C: float) -> bool:
+    """Whether a correct notebook passes this data set whatever solver it leaves cvxpy to pick.
+
+    Eq. 18-19, written as the exercise writes it, is solved with cvxpy's default solver and with
+    OSQP at its default settings (Clarabel is the reference's own solver). Each must end with
+    status "optimal" within half of OSQP's iteration limit, give ``w`` within half of ``W_TOL`` of
+    the reference's, and reach the optimal objective within half of ``OBJ_TOL``. OSQP, cvxpy's
+    default for this QP, stopped at its iteration limit on about one C = 1000 edge case in twenty
+    and missed ``W_TOL`` on about one small edge case in a hundred; a correct notebook must not lose
+    a point to that, so the generators draw again.
+    """
+    import cvxpy as cp
+
+    n, d = X.shape
+    ref = irl_lab.soft_svm(X, y, C)
+    w_scale, f_scale = max(1.0, float(np.abs(ref.w).max())), max(1.0, float(ref.objective))
+    tried: set = set()
+    for solver in (None, "OSQP"):
+        if solver in tried:
+            continue
+        w, b, xi = cp.Variable(d), cp.Variable(), cp.Variable(n)
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(w) + C * cp.sum(xi)),
+                          [cp.multiply(y, X @ w + b) >= 1 - xi, xi >= 0])
+        try:
+            with warnings.catch_warnings():  # "solution may be inaccurate": the status says so
+                warnings.simplefilter("ignore")
+                prob.solve() if solver is None else prob.solve(solver=solver)
+        except cp.error.SolverError:
+            return False
+        name, iters = prob.solver_stats.solver_name, prob.solver_stats.num_iters
+        tried.add(name)
+        if prob.status != cp.OPTIMAL or w.value is None or b.value is None:
+            return False
+        if name == "OSQP" and iters is not None and iters > OSQP_MAX_ITER // 2:
+            return False
+        w_s, b_s = np.asarray(w.value, dtype=float), float(b.value)
+        if float(np.abs(w_s - ref.w).max()) > 0.5 * W_TOL * w_scale:
+            return False
+        if _objective(X, y, C, w_s, b_s) > ref.objective + 0.5 * OBJ_TOL * f_scale:
+            return False
+    return True
 
 
 def _objective(X, y, C, w, b) -> float:
@@ -163,7 +214,8 @@ def _svm_overlap_cases(rng) -> list:
         X, y = _blobs(rng, n, d, gap=float(rng.uniform(1.0, 2.5)), spread=1.0)
         C = float(np.exp(rng.uniform(np.log(0.1), np.log(10.0))))
         ref = irl_lab.soft_svm(X, y, C)
-        if ref.xi.max() > 1.0 and _separated(X, y, C, ref, hard=False):  # a misclassified point
+        if (ref.xi.max() > 1.0 and _separated(X, y, C, ref, hard=False)  # a misclassified point
+                and student_solvable(X, y, C)):
             out.append(Case((X, y, C), label=f"n={n} points in d={d}, overlapping classes, C={C:.3g}"))
     if len(out) < 5:
         raise RuntimeError("hidden-case generator found too few overlapping data sets")
@@ -181,21 +233,31 @@ def _svm_separable_cases(rng) -> list:
         if _solve(X, y, C, slack="none") is None:
             continue  # not separable after all
         ref = irl_lab.soft_svm(X, y, C)
-        if _separated(X, y, C, ref, hard=True):
+        if _separated(X, y, C, ref, hard=True) and student_solvable(X, y, C):
             out.append(Case((X, y, C), label=f"n={n} points in d={d}, separable classes, small C={C:.3g}"))
     if len(out) < 4:
         raise RuntimeError("hidden-case generator found too few separable data sets")
     return out
 
 
+def _solvable_draw(draw, C: float, what: str):
+    for _ in range(50):
+        X, y = draw()
+        if student_solvable(X, y, C):
+            return X, y
+    raise RuntimeError(f"hidden-case generator found no {what} that the students' solvers solve")
+
+
+def _repeated(rng):
+    X, y = _blobs(rng, 14, 2, gap=2.0, spread=1.0)
+    return np.vstack([X, X[:3]]), np.concatenate([y, -y[:3]])  # three points repeated, labels flipped
+
+
 def _svm_edge_cases(rng) -> list:
-    X1, y1 = _blobs(rng, 16, 1, gap=1.5, spread=1.0)
-    X2 = rng.normal(size=(2, 3))
-    y2 = np.array([1.0, -1.0])
-    X3, y3 = _blobs(rng, 20, 2, gap=1.0, spread=1.0)
-    X4, y4 = _blobs(rng, 14, 2, gap=2.0, spread=1.0)
-    X4 = np.vstack([X4, X4[:3]])                 # three points repeated with the opposite label
-    y4 = np.concatenate([y4, -y4[:3]])
+    X1, y1 = _solvable_draw(lambda: _blobs(rng, 16, 1, gap=1.5, spread=1.0), 1.0, "single-feature data set")
+    X2, y2 = _solvable_draw(lambda: (rng.normal(size=(2, 3)), np.array([1.0, -1.0])), 0.5, "two-point data set")
+    X3, y3 = _solvable_draw(lambda: _blobs(rng, 20, 2, gap=1.0, spread=1.0), 1000.0, "overlapping data set")
+    X4, y4 = _solvable_draw(lambda: _repeated(rng), 2.0, "data set with repeated points")
     return [
         Case((X1, y1, 1.0), label="a single feature, C=1"),
         Case((X2, y2, 0.5), label="two points, C=0.5"),
@@ -225,7 +287,7 @@ def _svm_mirrored_cases(rng) -> list:
         # Slack becomes worth buying once C is of the order of ||w_hard||^2 / n.
         C = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5)))) * float(hard[0] @ hard[0]) / len(D)
         ref = irl_lab.soft_svm(X, y, C)
-        if _separated(X, y, C, ref, hard=True, bias=False):
+        if _separated(X, y, C, ref, hard=True, bias=False) and student_solvable(X, y, C):
             out.append(Case((X, y, C), label=f"mirrored feature-expectation differences of {len(D)} policies "
                                              f"(k={D.shape[1]}), C={C:.3g}"))
     if len(out) < 3:
