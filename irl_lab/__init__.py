@@ -25,7 +25,15 @@ The dialect (one convention for every function)
   ``lam`` (the SVM's ``C`` of eq. 18 is its own symbol, weighting the slacks);
   the loss-augmented maximiser is ``eta_tilde`` (the book's eta-tilde_d).
 * **Results.** A function that returns more than one array returns a named
-  result (a dataclass, or a NamedTuple where tuple unpacking is natural).
+  result (a dataclass, or a NamedTuple where tuple unpacking is natural). Its
+  fields follow one vocabulary (:mod:`irl_lab.history` gives it in full):
+  ``values`` is ``V(s)``, shape (S,), always (per-round policy values are
+  ``policy_values``; a finite horizon's are ``values_by_step``); ``q_values``
+  is ``Q(s, a)``, (S, A); ``objective`` is the final objective value, a
+  ``float``; ``history`` is always a :class:`History`, a frozen dataclass of
+  per-iteration arrays with one row per iteration, read as
+  ``result.history.<key>`` (``len(history)``, ``history.as_dict()``). An LP or
+  QP, with no outer iterations, reports ``solver_stats`` (a dict) instead.
 * **Errors.** Bad input raises ``ValueError`` naming the argument; a convex
   solver that fails or ends non-optimal raises :class:`SolverError`.
 * **Modules** are named after lecture concepts and never after a function
@@ -33,11 +41,13 @@ The dialect (one convention for every function)
   ``mmp``).
 """
 from ._cvx import SolverError
+from .history import History, ResidualHistory
 from .mdp import MDP, as_stochastic_policy, state_action_reward, validate_policy, validate_theta
 from .planning import (
     ConvergenceError,
     PlanningResult,
     PolicyEvaluator,
+    PolicyIterationHistory,
     greedy_policy,
     optimal_policy,
     policy_iteration,
@@ -66,9 +76,12 @@ from .svm import SVMResult, hinge_objective, soft_svm
 from .max_margin import (
     ClosestIterate,
     MarginStep,
+    MaxMarginHistory,
     MaxMarginResult,
     MixtureResult,
+    ProjectionHistory,
     ProjectionStep,
+    SoftMarginHistory,
     closest_iterate,
     max_margin_irl,
     max_margin_step,
@@ -79,10 +92,12 @@ from .max_margin import (
 )
 from .losses import equivalent_actions, hamming_loss, trajectory_distance_loss
 from .max_margin_planning import (
+    CuttingPlaneHistory,
     Demonstration,
     LossAugmentedResult,
     MMPHistory,
     MMPResult,
+    MMPStepHistory,
     loss_augmented_planning,
     loss_augmented_policy,
     loss_augmented_reward,
@@ -94,6 +109,7 @@ from .max_margin_planning import (
 # Beyond the lecture (chapter "After max-margin"): maximum entropy IRL and the game-theoretic methods.
 from .maxent import (
     FiniteSoftResult,
+    MaxEntHistory,
     MaxEntResult,
     SoftPlanningResult,
     maxent_gradient,
@@ -103,7 +119,7 @@ from .maxent import (
     soft_value_iteration,
     soft_value_iteration_finite,
 )
-from .apprenticeship_game import FlowConstraints, LPALResult, MWALResult, bellman_flow_constraints, lpal, mwal, mwal_round
+from .apprenticeship_game import FlowConstraints, LPALResult, MWALHistory, MWALResult, bellman_flow_constraints, lpal, mwal, mwal_round
 from .comparison import METHODS, BakeoffResult, bakeoff, bakeoff_results_from_rows, mean_interval, value_fraction
 # Submodules: worlds (gridworlds), plot (figures; imports matplotlib only when drawing)
 # and compounding (behaviour cloning against DAgger over the horizon, chapter 1).
@@ -113,6 +129,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "SolverError",
+    "History",
+    "ResidualHistory",
     "MDP",
     "as_stochastic_policy",
     "state_action_reward",
@@ -121,6 +139,7 @@ __all__ = [
     "ConvergenceError",
     "PlanningResult",
     "PolicyEvaluator",
+    "PolicyIterationHistory",
     "greedy_policy",
     "optimal_policy",
     "policy_iteration",
@@ -157,7 +176,10 @@ __all__ = [
     "soft_svm",
     "ClosestIterate",
     "MarginStep",
+    "MaxMarginHistory",
     "MaxMarginResult",
+    "ProjectionHistory",
+    "SoftMarginHistory",
     "MixtureResult",
     "ProjectionStep",
     "closest_iterate",
@@ -172,7 +194,9 @@ __all__ = [
     "trajectory_distance_loss",
     "Demonstration",
     "LossAugmentedResult",
+    "CuttingPlaneHistory",
     "MMPHistory",
+    "MMPStepHistory",
     "MMPResult",
     "loss_augmented_planning",
     "loss_augmented_policy",
@@ -182,6 +206,7 @@ __all__ = [
     "mmp_subgradient",
     "mmp_subgradient_step",
     "FiniteSoftResult",
+    "MaxEntHistory",
     "MaxEntResult",
     "SoftPlanningResult",
     "maxent_gradient",
@@ -194,6 +219,7 @@ __all__ = [
     "LPALResult",
     "bellman_flow_constraints",
     "lpal",
+    "MWALHistory",
     "MWALResult",
     "mwal",
     "mwal_round",

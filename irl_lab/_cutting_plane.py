@@ -78,7 +78,7 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
     ``evaluate(theta, warm) -> {d: LossAugmentedResult}``, ``objective_from(theta, plans)`` and
     ``finish(theta, plans, history, n_iter, best_iter, theta_last, status)`` are the mmp
     module's own helpers, passed in so this module does not import it; ``history`` is a dict
-    of the per-iteration arrays (the fields of ``MMPHistory``).
+    of the per-iteration arrays (the fields of ``CuttingPlaneHistory``).
     """
     if not lam > 0:
         raise ValueError(f"method='cutting-plane' needs lam > 0 (the dual bound divides by lam), got {lam!r}")
@@ -138,15 +138,13 @@ def mmp_cutting_plane(demos, lam: float, *, evaluate, objective_from, finish, ga
         iteration=np.array(it_hist, dtype=np.int64),
         objective=np.array(c_hist),
         theta=np.array(th_hist),
-        step_size=np.zeros(0),
-        subgradient_norm=np.zeros(0),
+        # Per iteration, the certified bounds in force after it: U_t = min_{s<=t} (c(theta_s) + slack_s).
+        lower_bound=np.array(lb_hist),
+        upper_bound=np.array(ub_hist),
     )
     res = finish(best_theta, best_plans, history, t + 1, best_t, theta.copy(), status)
     res.upper_bound = float(upper)
     res.lower_bound = float(lower)
     res.gap = float((upper - lower) / max(abs(upper), 1e-300))
     res.n_cuts = len(cuts_b)
-    res.lower_bound_history = np.array(lb_hist)
-    # Per iteration, the certified bounds in force after it: U_t = min_{s<=t} (c(theta_s) + slack_s).
-    res.upper_bound_history = np.array(ub_hist)
     return res

@@ -76,11 +76,13 @@ import scipy.sparse as sp
 from ._cvx import SolverError
 from ._validation import check_int as _check_int, check_vector as _check_vector
 from .demos import Trajectories, empirical_feature_expectations
+from .history import History, empty_rows
 from .mdp import MDP
 from .occupancy import feature_expectations, occupancy_measure
 from .planning import policy_iteration
 
-__all__ = ["FlowConstraints", "bellman_flow_constraints", "LPALResult", "lpal", "MWALResult", "mwal", "mwal_round"]
+__all__ = ["FlowConstraints", "bellman_flow_constraints", "LPALResult", "lpal", "MWALHistory", "MWALResult", "mwal",
+           "mwal_round"]
 
 
 class FlowConstraints(NamedTuple):
@@ -161,9 +163,10 @@ class LPALResult:
         ``n_variables``, ``n_equalities``, ``n_inequalities``, ``nnz``.
     solve_time : float
         Seconds in HiGHS (``linprog``), excluding the model build.
-    history : dict
-        ``{"simplex_iterations": ..., "message": ...}`` from HiGHS (an LP has no
-        outer iterations).
+    solver_stats : dict
+        ``{"simplex_iterations": ..., "message": ...}`` from HiGHS. An LP has no
+        outer iterations, hence no ``history`` (the field vocabulary:
+        :mod:`irl_lab.history`).
     """
 
     policy: np.ndarray
@@ -174,7 +177,7 @@ class LPALResult:
     mu_expert: np.ndarray
     lp_size: dict = field(default_factory=dict)
     solve_time: float = 0.0
-    history: dict = field(default_factory=dict)
+    solver_stats: dict = field(default_factory=dict)
 
 
 def lpal(
@@ -259,7 +262,7 @@ def lpal(
         mu_expert=mu_e,
         lp_size={"n_variables": n + 1, "n_equalities": S, "n_inequalities": k, "nnz": nnz},
         solve_time=solve_time,
-        history={"simplex_iterations": int(getattr(res, "nit", 0)), "message": str(res.message)},
+        solver_stats={"simplex_iterations": int(getattr(res, "nit", 0)), "message": str(res.message)},
     )
 
 
@@ -298,6 +301,25 @@ def mwal_round(log_weights, mu, mu_expert, *, beta: float, signs=None) -> np.nda
     return out - out.max()  # a constant shift leaves w unchanged and keeps exp() in range
 
 
+@dataclass(frozen=True, eq=False)
+class MWALHistory(History):
+    """History of :func:`mwal`, one row per round ``t = 1..T``.
+
+    Attributes
+    ----------
+    w : float ndarray (T, k)
+        The adversary's weights ``w_t`` in the simplex.
+    payoff : float ndarray (T,)
+        ``w_t . signs (mu_t - mu_E)``, in the units of ``mu_expert``.
+    mu : float ndarray (T, k)
+        ``mu(psi_t)``, in the units of ``mu_expert``.
+    """
+
+    w: np.ndarray = empty_rows()
+    payoff: np.ndarray = empty_rows()
+    mu: np.ndarray = empty_rows()
+
+
 @dataclass
 class MWALResult:
     """What :func:`mwal` returns.
@@ -326,8 +348,9 @@ class MWALResult:
         ``(1/T) sum_t w_t . signs (mu_t - mu_E)``.
     guarantee : float
         ``average_payoff - 4 Delta_T``; ``value >= guarantee`` always.
-    history : dict of lists
-        Per round: ``w`` (k,), ``payoff`` ``w_t . signs (mu_t - mu_E)``, ``mu`` (k,).
+    history : MWALHistory
+        Per round ``t = 1..T``: ``w``, ``payoff``, ``mu`` (the field vocabulary:
+        :mod:`irl_lab.history`).
     """
 
     policy: np.ndarray
@@ -340,7 +363,7 @@ class MWALResult:
     value_upper: float
     average_payoff: float
     guarantee: float
-    history: dict = field(default_factory=dict)
+    history: MWALHistory = field(default_factory=MWALHistory)
 
     @property
     def n_iter(self) -> int:
@@ -416,5 +439,5 @@ def mwal(mdp: MDP, mu_expert, *, n_iter: int = 100, signs=None, normalize: bool 
         value_upper=float(np.min(payoffs)) * unit,
         average_payoff=avg * unit,
         guarantee=(avg - 4.0 * delta) * unit,
-        history={"w": ws, "payoff": [p * unit for p in payoffs], "mu": [m * unit for m in mus]},
+        history=MWALHistory(w=ws, payoff=np.array(payoffs) * unit, mu=np.array(mus) * unit),
     )

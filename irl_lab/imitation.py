@@ -261,6 +261,14 @@ def behavior_cloning(
 
 
 # ----------------------------------------------------------------------- DAgger
+def _deprecated_values(result) -> Optional[list]:
+    import warnings
+
+    warnings.warn(f"{type(result).__name__}.values is deprecated: read .policy_values (p0 . V per round); "
+                  "values means V(s) in every result", DeprecationWarning, stacklevel=3)
+    return result.policy_values
+
+
 @dataclass
 class DaggerResult:
     """What :func:`dagger` returns.
@@ -283,9 +291,11 @@ class DaggerResult:
         States visited for the first time in iteration ``i``.
     coverage : list of float
         Fraction of states labelled so far, after iteration ``i``.
-    values : list of float or None
-        ``V(policies[i])`` from ``p0`` under the reward given by ``theta=`` or
-        ``reward=``; ``None`` when no reward was given.
+    policy_values : list of float or None
+        ``p0 . V(policies[i])`` under the reward given by ``theta=`` or
+        ``reward=``, one per round; ``None`` when no reward was given. (Not
+        ``values``, which in every result is ``V(s)`` of shape (S,): the
+        field vocabulary of :mod:`irl_lab.history`.)
     expert_value : float or None
         ``V(expert_policy)`` under that reward.
     best_index : int or None
@@ -303,10 +313,15 @@ class DaggerResult:
     dataset_sizes: list = field(default_factory=list)
     new_states: list = field(default_factory=list)
     coverage: list = field(default_factory=list)
-    values: Optional[list] = None
+    policy_values: Optional[list] = None
     expert_value: Optional[float] = None
     best_index: Optional[int] = None
     counts: Optional[np.ndarray] = None
+
+    @property
+    def values(self) -> Optional[list]:
+        """Deprecated: :attr:`policy_values` (``values`` means ``V(s)`` everywhere else)."""
+        return _deprecated_values(self)
 
     @property
     def n_iter(self) -> int:
@@ -524,7 +539,7 @@ def dagger(
         return float(mdp.initial @ PolicyEvaluator(mdp, pi).values(R))
 
     out = DaggerResult(policy=learner, actions=np.argmax(learner, axis=1), counts=counts)
-    out.values = [] if R is not None else None
+    out.policy_values = [] if R is not None else None
     out.expert_value = value(expert) if R is not None else None
     labelled = counts.sum(axis=1) > 0
     for i, b in enumerate(betas):
@@ -543,10 +558,10 @@ def dagger(
         out.coverage.append(float(now.mean()))
         labelled = now
         if R is not None:
-            out.values.append(value(learner))
+            out.policy_values.append(value(learner))
         out.policy, out.actions = learner, greedy
     if R is not None:
-        out.best_index = int(np.argmax(out.values))
+        out.best_index = int(np.argmax(out.policy_values))
     out.counts = counts
     return out
 
@@ -568,8 +583,10 @@ class SmileResult:
         ``(1 - alpha)^N``: the expert's share of the last executed mixture ``pi_N``.
     learners : list of float ndarray (S, A)
         ``pi_hat_1..pi_hat_N``, each cloned from its own round's data only.
-    values : list of float or None
-        ``V(pi_tilde_n)`` after each round under the given reward.
+    policy_values : list of float or None
+        ``p0 . V(pi_tilde_n)`` after each round ``n`` under the given reward;
+        ``None`` without a reward (not ``values``, which is ``V(s)``: see
+        :mod:`irl_lab.history`).
     expert_value : float or None
     dataset_sizes : list of int
         Labelled pairs collected in each round.
@@ -579,9 +596,14 @@ class SmileResult:
     weights: np.ndarray
     expert_weight: float
     learners: list = field(default_factory=list)
-    values: Optional[list] = None
+    policy_values: Optional[list] = None
     expert_value: Optional[float] = None
     dataset_sizes: list = field(default_factory=list)
+
+    @property
+    def values(self) -> Optional[list]:
+        """Deprecated: :attr:`policy_values` (``values`` means ``V(s)`` everywhere else)."""
+        return _deprecated_values(self)
 
     @property
     def n_iter(self) -> int:
@@ -703,7 +725,7 @@ def smile(
         weights=weights,
         expert_weight=expert_w,
         learners=learners,
-        values=values,
+        policy_values=values,
         expert_value=value(expert) if R is not None else None,
         dataset_sizes=sizes,
     )

@@ -34,6 +34,7 @@ import numpy as np
 
 from ._cvx import check_solver as _check_solver, cp, solve
 from ._validation import check_bool, check_choice, check_int, check_number, check_rng, check_rows, check_vector
+from .history import History, empty_rows
 from .mdp import MDP, as_stochastic_policy, feature_range, validate_policy
 from .occupancy import feature_expectations
 from .planning import PolicyEvaluator, greedy_policy, policy_iteration
@@ -41,7 +42,10 @@ from .planning import PolicyEvaluator, greedy_policy, policy_iteration
 __all__ = [
     "ClosestIterate",
     "MarginStep",
+    "MaxMarginHistory",
     "MaxMarginResult",
+    "ProjectionHistory",
+    "SoftMarginHistory",
     "MixtureResult",
     "ProjectionStep",
     "max_margin_irl",
@@ -87,6 +91,82 @@ class MixtureResult:
     solver: str = "CLARABEL"
 
 
+@dataclass(frozen=True, eq=False)
+class MaxMarginHistory(History):
+    """History of :func:`max_margin_irl`, one row per iteration ``i = 1..n_iter``.
+
+    Attributes
+    ----------
+    margin : float ndarray (n_iter,)
+        ``t_i`` (= :attr:`MaxMarginResult.margins`).
+    distance : float ndarray (n_iter,)
+        Distance of the method's current best mixture to ``mu_E``: ``t_i`` for
+        max-margin, ``||mu_E - mu_bar_{i-1}||`` for projection, the exact hull
+        distance for soft-margin.
+    gap : float ndarray (n_iter,)
+        ``theta_i . (mu_E - mu_i) / ||theta_i||``: how much the expert beats the
+        new policy ``pi_i`` under the reward it was planned for; ``<= 0`` when
+        ``mu_E`` is exact, since ``pi_i`` is optimal. NaN where no RL step ran.
+    reward_seconds : float ndarray (n_iter,)
+        The reward step (QP or projection update).
+    t_elapsed : float ndarray (n_iter,)
+        Seconds since the call started when ``t_i`` was known (the time to reach
+        a given distance).
+    t_cpu : float ndarray (n_iter,)
+        The same in CPU seconds of this process, robust to a loaded machine.
+    plan_seconds, mu_seconds : float ndarray (n_iter,)
+        The RL step; NaN where no RL step ran.
+    pi_steps : int ndarray (n_iter,)
+        LU factorisations in the RL step (the :attr:`~irl_lab.PlanningResult.n_iter`
+        of policy iteration for ``rl_step="optimal"``); 0 where no RL step ran.
+    elapsed : float ndarray (n_iter,)
+        Seconds since the call started, at the end of the iteration.
+    """
+
+    margin: np.ndarray = empty_rows()
+    distance: np.ndarray = empty_rows()
+    gap: np.ndarray = empty_rows()
+    reward_seconds: np.ndarray = empty_rows()
+    t_elapsed: np.ndarray = empty_rows()
+    t_cpu: np.ndarray = empty_rows()
+    plan_seconds: np.ndarray = empty_rows()
+    mu_seconds: np.ndarray = empty_rows()
+    pi_steps: np.ndarray = empty_rows(np.int64)
+    elapsed: np.ndarray = empty_rows()
+
+
+@dataclass(frozen=True, eq=False)
+class ProjectionHistory(MaxMarginHistory):
+    """History of ``max_margin_irl(method="projection")``: :class:`MaxMarginHistory` and
+
+    Attributes
+    ----------
+    mu_bar : float ndarray (n_iter, k)
+        ``mu_bar_{i-1}``, the projection the iteration starts from.
+    alpha : float ndarray (n_iter,)
+        The projection step lengths; NaN at ``i = 1``.
+    """
+
+    mu_bar: np.ndarray = empty_rows()
+    alpha: np.ndarray = empty_rows()
+
+
+@dataclass(frozen=True, eq=False)
+class SoftMarginHistory(MaxMarginHistory):
+    """History of ``max_margin_irl(method="soft-margin")``: :class:`MaxMarginHistory` and
+
+    Attributes
+    ----------
+    slack_sum : float ndarray (n_iter,)
+        ``sum(xi)`` of the iteration's SOCP.
+    """
+
+    slack_sum: np.ndarray = empty_rows()
+
+
+_HISTORIES = {"max-margin": MaxMarginHistory, "projection": ProjectionHistory, "soft-margin": SoftMarginHistory}
+
+
 @dataclass
 class MaxMarginResult:
     """What :func:`max_margin_irl` returns.
@@ -117,25 +197,12 @@ class MaxMarginResult:
         ``t_i = 0``), ``mu_E - mu_bar_{i-1}`` of norm ``t_i`` (projection), the
         SOCP's solution (soft-margin). The RL step plans with
         ``theta_i / ||theta_i||_2``; the optimal policy does not depend on the scale.
-    history : dict of ndarray
-        Per iteration, length ``n_iter`` unless noted:
-        ``"margin"`` (= ``margins``), ``"distance"`` (distance of the method's
-        current best mixture to ``mu_E``: ``t_i`` for max-margin,
-        ``||mu_E - mu_bar_{i-1}||`` for projection, the exact hull distance for
-        soft-margin), ``"mu_bar"`` (projection only, shape (n_iter, k)),
-        ``"alpha"`` (projection step lengths; NaN at ``i = 1``),
-        ``"slack_sum"`` (soft-margin), ``"gap"`` (``theta_i . (mu_E - mu_i) /
-        ||theta_i||``: how much the expert beats the new policy ``pi_i`` under
-        the reward it was planned for; ``<= 0`` when ``mu_E`` is exact, since
-        ``pi_i`` is optimal), ``"reward_seconds"`` (QP or projection
-        update), ``"t_elapsed"`` (seconds since the call started when
-        ``t_i`` was known: the time to reach a given distance), ``"t_cpu"``
-        (the same in CPU seconds of this process, robust to a loaded machine),
-        ``"plan_seconds"`` and ``"mu_seconds"`` (RL step; NaN where no RL
-        step ran), ``"pi_steps"`` (LU factorisations in the RL step: the
-        :attr:`~irl_lab.PlanningResult.n_iter` of policy iteration for
-        ``rl_step="optimal"``; 0 where no RL step ran), ``"elapsed"``
-        (seconds since the call started, at the end of the iteration).
+    history : MaxMarginHistory
+        Per iteration (``len(history) == n_iter``): a :class:`MaxMarginHistory`
+        for ``"max-margin"``, a :class:`ProjectionHistory` (adds ``mu_bar`` and
+        ``alpha``) for ``"projection"``, a :class:`SoftMarginHistory` (adds
+        ``slack_sum``) for ``"soft-margin"``; keys in their docstrings, the
+        field vocabulary in :mod:`irl_lab.history`.
     converged : bool
         ``t_{n_iter} <= epsilon``.
     n_iter : int
@@ -157,7 +224,7 @@ class MaxMarginResult:
     mus: np.ndarray
     margins: np.ndarray
     thetas: np.ndarray
-    history: dict
+    history: MaxMarginHistory
     converged: bool
     n_iter: int
     method: str
@@ -641,11 +708,11 @@ def max_margin_irl(
             stop_reason = "stalled"
             break
 
-    history = {key: np.asarray(val, dtype=float) for key, val in hist.items()}
-    history["pi_steps"] = history["pi_steps"].astype(np.int64)
+    history = _HISTORIES[method](**{key: np.asarray(val, dtype=np.int64 if key == "pi_steps" else float)
+                                    for key, val in hist.items()})
     mus_arr = np.asarray(mus)
     return MaxMarginResult(
-        theta=thetas[-1], policies=policies, mus=mus_arr, margins=history["margin"].copy(),
+        theta=thetas[-1], policies=policies, mus=mus_arr, margins=history.margin.copy(),
         thetas=np.asarray(thetas), history=history, converged=stop_reason == "converged",
         n_iter=len(thetas), method=method, epsilon=epsilon, normalize=normalize, mu_expert=mu_E,
         stop_reason=stop_reason, mixture=mix_policies(mu_E, mus_arr, solver=solver), rl_step=rl_step,

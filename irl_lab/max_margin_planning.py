@@ -85,6 +85,7 @@ import scipy.sparse as sp
 from ._cvx import SolverError, check_solver, cp, solve
 from ._validation import check_int, check_number, check_rng
 from .demos import parse_trajectories
+from .history import History, empty_rows
 from .losses import hamming_loss
 from .mdp import MDP, repeat_features, validate_theta
 from .occupancy import occupancy_measure
@@ -93,8 +94,10 @@ from .planning import PlanningResult, policy_iteration, value_iteration
 __all__ = [
     "Demonstration",
     "LossAugmentedResult",
+    "CuttingPlaneHistory",
     "MMPHistory",
     "MMPResult",
+    "MMPStepHistory",
     "loss_augmented_planning",
     "loss_augmented_policy",
     "loss_augmented_reward",
@@ -581,31 +584,60 @@ def mmp_subgradient_step(theta, demonstrations, *, lam: float, step_size: float,
 
 
 # --------------------------------------------------------------------- results
-@dataclass
-class MMPHistory:
-    """Per-iteration record of an MMP run.
+@dataclass(frozen=True, eq=False)
+class MMPHistory(History):
+    """Per-evaluation record of an MMP run, one row per exact evaluation of ``c``.
 
     Attributes
     ----------
     iteration : int ndarray (n_eval,)
         Iterations ``t`` at which the exact objective was evaluated (0 is the
         initial ``theta``; the subgradient method evaluates every
-        ``eval_every`` steps and at the end).
+        ``eval_every`` steps and at the end; the QP has one row).
     objective : ndarray (n_eval,)
         ``c(theta_t)``, exact (loss-augmented planning).
     theta : ndarray (n_eval, k)
         ``theta_t``.
-    step_size : ndarray (n_steps,)
-        ``alpha_t`` of step ``t = 1..n_steps`` (empty for the QP).
-    subgradient_norm : ndarray (n_steps,)
-        ``||g_t||_2`` at each step (empty for the QP).
     """
 
-    iteration: np.ndarray
-    objective: np.ndarray
-    theta: np.ndarray
-    step_size: np.ndarray
-    subgradient_norm: np.ndarray
+    iteration: np.ndarray = empty_rows(np.int64)
+    objective: np.ndarray = empty_rows()
+    theta: np.ndarray = empty_rows()
+
+
+@dataclass(frozen=True, eq=False)
+class CuttingPlaneHistory(MMPHistory):
+    """History of ``mmp(method="cutting-plane")``: :class:`MMPHistory` (every iteration
+    is evaluated) and the certified bounds in force after each iteration.
+
+    Attributes
+    ----------
+    lower_bound : float ndarray (n_iter,)
+        The best dual value so far (non-decreasing).
+    upper_bound : float ndarray (n_iter,)
+        The best certified ``c(theta_s)`` so far (non-increasing). Their last
+        entries are :attr:`MMPResult.lower_bound` and :attr:`MMPResult.upper_bound`.
+    """
+
+    lower_bound: np.ndarray = empty_rows()
+    upper_bound: np.ndarray = empty_rows()
+
+
+@dataclass(frozen=True, eq=False)
+class MMPStepHistory(History):
+    """Per-step record of ``mmp(method="subgradient")``, one row per step ``t = 1..n_iter``
+    (no rows for the other methods).
+
+    Attributes
+    ----------
+    step_size : float ndarray (n_iter,)
+        ``alpha_t``.
+    subgradient_norm : float ndarray (n_iter,)
+        ``||g_t||_2``.
+    """
+
+    step_size: np.ndarray = empty_rows()
+    subgradient_norm: np.ndarray = empty_rows()
 
 
 @dataclass
@@ -621,6 +653,8 @@ class MMPResult:
         ``c(theta)`` evaluated exactly by :func:`mmp_objective`'s planning.
     method : str
     history : MMPHistory
+        One row per exact evaluation of ``c`` (a :class:`CuttingPlaneHistory`
+        for the cutting plane); the field vocabulary is :mod:`irl_lab.history`.
     policies : list of int ndarray (S_d,)
         Per demonstration, an optimal policy for the learned reward
         ``theta . phi_d(s)`` (no loss): what the learner would do.
@@ -650,10 +684,11 @@ class MMPResult:
         a bound on the relative suboptimality of ``theta``.
     n_cuts : int or None
         ``method="cutting-plane"`` only: cuts in the working set (one per iteration).
+    steps : MMPStepHistory
+        ``method="subgradient"``: the step sizes and subgradient norms of every step
+        (empty for the other methods).
     lower_bound_history, upper_bound_history : ndarray (n_iter,) or None
-        ``method="cutting-plane"`` only: the bounds in force after each iteration, the best
-        dual value and the best certified ``c(theta_s)`` so far (monotone; their last entries
-        are ``lower_bound`` and ``upper_bound``). ``history.objective`` holds ``c(theta_t)``.
+        Deprecated: ``history.lower_bound`` and ``history.upper_bound`` of the cutting plane.
     """
 
     theta: np.ndarray
@@ -673,8 +708,23 @@ class MMPResult:
     lower_bound: Optional[float] = None
     gap: Optional[float] = None
     n_cuts: Optional[int] = None
-    lower_bound_history: Optional[np.ndarray] = None
-    upper_bound_history: Optional[np.ndarray] = None
+    steps: MMPStepHistory = field(default_factory=MMPStepHistory)
+
+    @property
+    def lower_bound_history(self) -> Optional[np.ndarray]:
+        """Deprecated: ``history.lower_bound`` (cutting plane; None for the other methods)."""
+        return self._deprecated_bound("lower_bound")
+
+    @property
+    def upper_bound_history(self) -> Optional[np.ndarray]:
+        """Deprecated: ``history.upper_bound`` (cutting plane; None for the other methods)."""
+        return self._deprecated_bound("upper_bound")
+
+    def _deprecated_bound(self, key: str) -> Optional[np.ndarray]:
+        import warnings
+
+        warnings.warn(f"MMPResult.{key}_history is deprecated: read history.{key}", DeprecationWarning, stacklevel=3)
+        return getattr(self.history, key, None)
 
 
 # ------------------------------------------------------------------------- mmp
@@ -781,15 +831,10 @@ def _mmp_subgradient(demos, lam, *, n_iter, step_size, projection, radius, initi
         gnorms.append(float(np.linalg.norm(g)))
         theta = _apply_projection(proj, theta - alpha * g)
 
-    history = MMPHistory(
-        iteration=np.array(it_hist, dtype=np.int64),
-        objective=np.array(obj_hist),
-        theta=np.array(th_hist),
-        step_size=np.array(steps),
-        subgradient_norm=np.array(gnorms),
-    )
+    history = MMPHistory(iteration=np.array(it_hist, dtype=np.int64), objective=obj_hist, theta=th_hist)
     _, best_theta, best_t, best_plans = best
     res = _finish(best_theta, demos, lam, best_plans, "subgradient", history, n_iter, best_t, theta.copy(), None, "max_iter")
+    res.steps = MMPStepHistory(step_size=steps, subgradient_norm=gnorms)
     res.radius = radius
     return res
 
@@ -837,13 +882,7 @@ def _mmp_qp(demos, lam, *, projection, solver, planner, solver_options):
         raise SolverError(f"mmp(method='qp'): solver {solver} reported optimal but returned no finite theta")
     plans = _evaluate(th, demos, lam, planner=planner)
     obj_val = _objective_from(th, demos, lam, plans)
-    history = MMPHistory(
-        iteration=np.array([0], dtype=np.int64),
-        objective=np.array([obj_val]),
-        theta=th[None, :].copy(),
-        step_size=np.zeros(0),
-        subgradient_norm=np.zeros(0),
-    )
+    history = MMPHistory(iteration=np.array([0], dtype=np.int64), objective=[obj_val], theta=th[None, :])
     return _finish(th, demos, lam, plans, "qp", history, 0, 0, th.copy(), float(prob.value), "optimal")
 
 
@@ -1017,7 +1056,7 @@ def mmp(
             evaluate=lambda th, warm: _evaluate(th, demos, lam, warm=warm, planner=planner),
             objective_from=lambda th, plans: _objective_from(th, demos, lam, plans),
             finish=lambda th, plans, hist, n, bi, last, st: _finish(th, demos, lam, plans, "cutting-plane",
-                                                                    MMPHistory(**hist), n, bi, last, None, st),
+                                                                    CuttingPlaneHistory(**hist), n, bi, last, None, st),
         )
     if method == "qp":
         return _mmp_qp(demos, lam, projection=projection, solver=solver, planner=planner, solver_options=solver_options)

@@ -49,6 +49,7 @@ from ._validation import check_finite as _check_finite, check_int as _check_int,
 from .demos import Trajectories, parse_trajectories
 from .mdp import MDP, state_action_reward, validate_theta
 from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
+from .history import History, ResidualHistory, empty_rows
 from .planning import ConvergenceError, PolicyEvaluator
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "maxent_gradient",
     "maxent_objective",
     "MaxEntResult",
+    "MaxEntHistory",
     "maxent_irl",
     "FiniteSoftResult",
     "soft_value_iteration_finite",
@@ -81,8 +83,9 @@ class SoftPlanningResult:
     temperature : float
     n_iter : int
         Newton steps (sparse LU solves) or sweeps.
-    history : list of float
-        Bellman residual ``||T(V) - V||_inf`` before each step.
+    history : ResidualHistory
+        ``residual``: the soft Bellman residual ``||T(V) - V||_inf`` after each
+        sweep or Newton step (the field vocabulary: :mod:`irl_lab.history`).
     evaluator : PolicyEvaluator or None
         Certified solves with ``I - gamma P_pi`` for :attr:`policy` (Newton
         only), reusable by :func:`irl_lab.feature_expectations` (``evaluator=``).
@@ -95,7 +98,7 @@ class SoftPlanningResult:
     policy: np.ndarray
     temperature: float = 1.0
     n_iter: int = 0
-    history: list = field(default_factory=list)
+    history: History = field(default_factory=ResidualHistory)
     evaluator: Optional[PolicyEvaluator] = field(default=None, repr=False)
 
 
@@ -160,7 +163,7 @@ def soft_value_iteration(
     SoftPlanningResult
         Newton returns the evaluated policy, its exact entropy-regularised
         value and ``Q = r + gamma P V``; these satisfy the soft Bellman
-        equation to the residual in ``history[-1]``.
+        equation to the residual in ``history.residual[-1]``.
 
     Raises
     ------
@@ -198,7 +201,7 @@ def soft_value_iteration(
             V = TV
             if res <= threshold:
                 Q, TV, pi, _ = _soft_backup(mdp, R, V, tau)
-                return SoftPlanningResult(TV, Q, pi, tau, it, history)
+                return SoftPlanningResult(TV, Q, pi, tau, it, ResidualHistory(residual=history))
         raise ConvergenceError(
             f"soft_value_iteration(method='sweeps') did not converge in max_iter={max_iter} sweeps "
             f"(last residual {history[-1]:.3g} > {threshold:.3g})"
@@ -237,7 +240,7 @@ def _newton(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, threshold: float
             # (the evaluated pi came from the previous Q, one residual away), and solve for it
             # through the factorisation just used: refinement converges at once.
             out_ev = PolicyEvaluator(mdp, pi_next, base=ev, strategy="nearby")
-            return SoftPlanningResult(V, Q, pi_next, tau, it, history, evaluator=out_ev)
+            return SoftPlanningResult(V, Q, pi_next, tau, it, ResidualHistory(residual=history), evaluator=out_ev)
         pi, logpi = pi_next, logpi_next
     raise ConvergenceError(
         f"soft_value_iteration(method='newton') did not converge in max_iter={max_iter} steps "
@@ -310,9 +313,33 @@ def maxent_gradient(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, nor
     return _dual_parts(mdp, th, mu_e, _check_positive(temperature, "temperature"), normalize)[1]
 
 
+@dataclass(frozen=True, eq=False)
+class MaxEntHistory(History):
+    """History of :func:`maxent_irl`: the initial ``theta``, every accepted L-BFGS
+    iterate, and last the returned ``theta``.
+
+    Attributes
+    ----------
+    objective : float ndarray (n,)
+        The dual objective.
+    gap : float ndarray (n,)
+        ``||mu(pi_theta) - mu_E||_2``.
+    log_likelihood : float ndarray (n,)
+        With trajectories, their mean discounted log-likelihood (see
+        :attr:`MaxEntResult.log_likelihood`); NaN without.
+    """
+
+    objective: np.ndarray = empty_rows()
+    gap: np.ndarray = empty_rows()
+    log_likelihood: np.ndarray = empty_rows()
+
+
 @dataclass
 class MaxEntResult:
     """What :func:`maxent_irl` returns.
+
+    The field vocabulary (``values``, ``objective``, ``history``) is that of
+    :mod:`irl_lab.history`.
 
     Attributes
     ----------
@@ -320,16 +347,16 @@ class MaxEntResult:
         The maximiser of the dual (the best iterate by objective).
     policy : ndarray (S, A), or (H, S, A) for the finite-horizon variant
         The soft-optimal policy of ``theta``; stochastic.
-    values, q_values : ndarray
-        Its soft values and soft Q-values.
+    values, q_values : ndarray (S,), (S, A)
+        Its soft values and soft Q-values; for the finite-horizon variant those
+        of step 0 (:attr:`FiniteSoftResult.values_by_step` ``[0]``).
     mu : ndarray (k,)
         ``mu(policy)``, in the units of ``mu_expert``: unnormalised by default; with ``normalize=True`` divided by the discounted horizon mass (``1 / (1 - gamma)`` for the infinite horizon).
     mu_expert : ndarray (k,)
-    objective : list of float
-        The dual objective at ``initial_theta``, then at every accepted L-BFGS
-        iterate, and last at the returned ``theta`` (history).
-    gap : list of float
-        ``||mu(pi_theta) - mu_E||_2`` at the same points.
+    objective : float
+        The dual objective at the returned ``theta`` (``history.objective[-1]``).
+    gap : float
+        ``||mu(pi_theta) - mu_E||_2`` at the returned ``theta`` (``history.gap[-1]``).
     n_evaluations : int
         Soft planning solves (dual evaluations).
     stop_reason : str
@@ -338,15 +365,20 @@ class MaxEntResult:
         message (e.g. a line search that can make no more progress, which
         happens when ``mu_E`` lies outside the achievable set and no L2 term
         bounds ``theta``).
-    log_likelihood : list of float or None
+    log_likelihood : float or None
         With trajectories: their mean discounted log-likelihood
-        ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the same points, a
-        diagnostic. The dual is its expectation only for untruncated
+        ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the returned
+        ``theta`` (``history.log_likelihood[-1]``), a diagnostic; ``None`` without. The dual is its expectation only for untruncated
         trajectories from ``p0``; short trajectories truncate ``mu_hat_E``
         (:func:`irl_lab.empirical_feature_expectations`), and the two can then
         move apart.
     planning_time : float
         Seconds spent in soft planning and occupancy solves.
+    temperature : float
+    horizon : int or None
+    history : MaxEntHistory
+        ``objective``, ``gap`` and ``log_likelihood`` at ``initial_theta``,
+        every accepted L-BFGS iterate and the returned ``theta``.
     """
 
     theta: np.ndarray
@@ -355,18 +387,20 @@ class MaxEntResult:
     q_values: np.ndarray
     mu: np.ndarray
     mu_expert: np.ndarray
-    objective: list = field(default_factory=list)
-    gap: list = field(default_factory=list)
+    objective: float = float("nan")
+    gap: float = float("nan")
     n_evaluations: int = 0
     stop_reason: str = ""
-    log_likelihood: Optional[list] = None
+    log_likelihood: Optional[float] = None
     planning_time: float = 0.0
     temperature: float = 1.0
     horizon: Optional[int] = None
+    history: MaxEntHistory = field(default_factory=MaxEntHistory)
 
     @property
     def n_iter(self) -> int:
-        return len(self.objective)
+        """Recorded points (rows of :attr:`history`)."""
+        return len(self.history)
 
 
 class _Converged(Exception):
@@ -503,7 +537,7 @@ def maxent_irl(
         else:
             sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
             mu = c * sol.feature_expectations(mdp)
-            val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values[0])) / tau
+            val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values_by_step[0])) / tau
             grad = (mu_e - mu) / tau
         state["t"] += time.perf_counter() - t0
         state["n"] += 1
@@ -546,21 +580,24 @@ def maxent_irl(
     if state["best"] is not state["last"] or not objective or objective[-1] != state["best"][0]:
         record(state["best"])
     val, th, sol, mu, gap, _ = state["best"]
+    history = MaxEntHistory(objective=objective, gap=gaps,
+                            log_likelihood=lls if lls is not None else np.full(len(objective), np.nan))
     return MaxEntResult(
         theta=th,
         policy=sol.policy,
-        values=sol.values,
-        q_values=sol.q_values,
+        values=sol.values if horizon is None else sol.values_by_step[0],
+        q_values=sol.q_values if horizon is None else sol.q_values_by_step[0],
         mu=mu,
         mu_expert=mu_e,
-        objective=objective,
-        gap=gaps,
+        objective=float(history.objective[-1]),
+        gap=float(history.gap[-1]),
         n_evaluations=state["n"],
         stop_reason=stop,
-        log_likelihood=lls,
+        log_likelihood=None if lls is None else float(history.log_likelihood[-1]),
         planning_time=state["t"],
         temperature=tau,
         horizon=horizon,
+        history=history,
     )
 
 
@@ -582,19 +619,24 @@ def _log_likelihood(sol, demos, g: float, horizon) -> float:
 class FiniteSoftResult:
     """What :func:`soft_value_iteration_finite` returns.
 
+    The values depend on the step, so they are ``values_by_step`` and
+    ``q_values_by_step``, not the ``values`` (S,) and ``q_values`` (S, A) of
+    the field vocabulary (:mod:`irl_lab.history`).
+
     Attributes
     ----------
-    values : ndarray (H + 1, S)
-        ``values[t]`` is the soft value-to-go at step ``t``; ``values[H] = 0``.
-    q_values : ndarray (H, S, A)
+    values_by_step : ndarray (H + 1, S)
+        ``values_by_step[t]`` is the soft value-to-go at step ``t``; ``values_by_step[H] = 0``.
+    q_values_by_step : ndarray (H, S, A)
     policy : ndarray (H, S, A)
         The time-varying soft policy ``pi_t(a|s) = exp((Q_t - V_t) / tau)``.
     horizon : int
     temperature : float
+    discount : float
     """
 
-    values: np.ndarray
-    q_values: np.ndarray
+    values_by_step: np.ndarray
+    q_values_by_step: np.ndarray
     policy: np.ndarray
     horizon: int
     temperature: float

@@ -26,10 +26,12 @@ from scipy.sparse import _sparsetools
 from ._sparse_kernels import as_kernel_csr as _as_kernel_csr, matvec as _matvec, rmatvec as _rmatvec
 from ._sparse_kernels import row_max as _row_max, select_rows as _select_rows
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
+from .history import History, ResidualHistory, empty_rows
 from .mdp import MDP, policy_matrix, state_action_reward, validate_policy
 
 __all__ = [
     "PlanningResult",
+    "PolicyIterationHistory",
     "ConvergenceError",
     "PolicyEvaluator",
     "q_values",
@@ -43,6 +45,20 @@ __all__ = [
 
 class ConvergenceError(RuntimeError):
     """Raised when an iterative solver stops at its iteration cap unconverged."""
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyIterationHistory(History):
+    """History of :func:`policy_iteration`.
+
+    Attributes
+    ----------
+    n_changed : int ndarray (n_iter,)
+        States whose action the improvement step of each iteration changed
+        (0 at the last).
+    """
+
+    n_changed: np.ndarray = empty_rows(np.int64)
 
 
 @dataclass
@@ -64,9 +80,11 @@ class PlanningResult:
         (``canonical_ties``).
     n_iter : int
         Sweeps (value iteration) or improvement steps (policy iteration).
-    history : list of float
-        Per iteration: the Bellman residual (VI) or the number of states whose
-        action changed (PI).
+    history : History
+        Per iteration (see :mod:`irl_lab.history` for the field vocabulary):
+        a :class:`~irl_lab.history.ResidualHistory` (``residual``, the Bellman
+        residual of each sweep) from value iteration, a
+        :class:`PolicyIterationHistory` (``n_changed``) from policy iteration.
     evaluator : PolicyEvaluator or None
         Policy iteration: the evaluator of :attr:`policy`.
     bellman_residual : float
@@ -85,7 +103,7 @@ class PlanningResult:
     q_values: np.ndarray
     policy: np.ndarray
     n_iter: int
-    history: list = field(default_factory=list)
+    history: History = field(default_factory=History)
     evaluator: Optional["PolicyEvaluator"] = field(default=None, repr=False)
     bellman_residual: float = float("nan")
     value_error_bound: float = float("nan")
@@ -657,7 +675,7 @@ def value_iteration(
     _check_finite(V, "initial_values")
     if g == 0.0:
         Q = R.copy()
-        return PlanningResult(Q.max(axis=1), Q, greedy_policy(Q), 1, [0.0])
+        return PlanningResult(Q.max(axis=1), Q, greedy_policy(Q), 1, ResidualHistory(residual=[0.0]))
     scale = max(1.0, float(np.abs(R).max()) / (1 - g))
     threshold = tol * (1 - g) / g
     if max_iter is None:
@@ -676,7 +694,7 @@ def value_iteration(
         V = V_new
         if res <= threshold:
             Q = _backup(mdp, R, V)
-            return PlanningResult(Q.max(axis=1), Q, greedy_policy(Q), it, history)
+            return PlanningResult(Q.max(axis=1), Q, greedy_policy(Q), it, ResidualHistory(residual=history))
     raise ConvergenceError(
         f"value_iteration did not converge in max_iter={max_iter} sweeps "
         f"(last residual {history[-1]:.3g} > {threshold:.3g})"
@@ -997,8 +1015,8 @@ def policy_iteration(
     Returns
     -------
     PlanningResult
-        ``n_iter`` counts exact steps; ``history`` holds the number of states
-        changed at each; ``evaluator`` holds the evaluation of the returned
+        ``n_iter`` counts exact steps; ``history.n_changed`` holds the number of
+        states changed at each; ``evaluator`` holds the evaluation of the returned
         policy, which :func:`irl_lab.occupancy.occupancy_measure` reuses;
         ``bellman_residual`` and ``value_error_bound`` certify it.
     """
@@ -1053,7 +1071,7 @@ def policy_iteration(
         threshold = tol if tol is not None else (_improve_tol(Q) if rounds else _tie_tol(Q))
         improve = best > current + threshold
         n_changed = int(improve.sum())
-        history.append(float(n_changed))
+        history.append(n_changed)
         greedy = greedy_policy(Q)
         if n_changed == 0:
             if not np.array_equal(greedy, pi):
@@ -1065,7 +1083,8 @@ def policy_iteration(
                     Q = _backup(mdp, R, V)
                 else:
                     greedy = pi
-            res = PlanningResult(V, Q, greedy, it, history, evaluator=ev)
+            res = PlanningResult(V, Q, greedy, it, PolicyIterationHistory(n_changed=np.array(history, dtype=np.int64)),
+                                 evaluator=ev)
             res.n_factorizations, res.n_base_solves = n_fact, n_solves
             res.bellman_residual = float(np.max(_row_max(Q) - V))
             res.value_error_bound = (max(res.bellman_residual, 0.0) + ev.value_error_bound) / (1.0 - mdp.gamma)
