@@ -67,7 +67,7 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
                 PolicyEvaluator.__init__ = orig
             total, cpu = time.perf_counter() - t0, time.process_time() - c0
             print(f"| {seed} | {name} | {t_sv:.2f} | {sol.n_iter} | {total:.1f} | {cpu:.1f} | {res.planning_time:.1f} | "
-                  f"{res.n_iter - 1} | {res.n_evaluations} | {n_lu[0]} | {res.gap[-1]:.2e} | {res.stop_reason} | "
+                  f"{res.n_iter - 1} | {res.n_evaluations} | {n_lu[0]} | {res.gap:.2e} | {res.stop_reason} | "
                   f"{np.linalg.norm(res.theta):.3g} |", flush=True)
             out.append((seed, name, total, cpu))
     for name in ("soft", "optimal"):
@@ -110,7 +110,7 @@ def maxent_one(size: int, seed: int, horizon: int) -> dict:
     res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=500, normalize=True, horizon=horizon or None)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"size": size, "seed": seed, "horizon": horizon, "wall_s": wall, "cpu_s": cpu,
-            "evaluations": res.n_evaluations, "lus": n_lu[0], "gap": res.gap[-1], "stop": res.stop_reason,
+            "evaluations": res.n_evaluations, "lus": n_lu[0], "gap": res.gap, "stop": res.stop_reason,
             "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "python": sys.executable}
 
 

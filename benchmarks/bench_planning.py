@@ -84,10 +84,10 @@ def run_projection(size: int, seed: int, macro: int, n_iter: int) -> dict:
     mu_e = irl_lab.feature_expectations(mdp, irl_lab.optimal_policy(mdp, theta=world.theta), normalize=True)
     res = irl_lab.max_margin_irl(mdp, mu_e, method="projection", epsilon=1e-9, max_iter=n_iter, normalize=True)
     h = res.history
-    ok = np.isfinite(h["plan_seconds"])
-    wall = (h["plan_seconds"] + h["mu_seconds"])[ok]
+    ok = np.isfinite(h.plan_seconds)
+    wall = (h.plan_seconds + h.mu_seconds)[ok]
     # CPU between two reward steps: the RL step and mu (the projection arithmetic is microseconds).
-    cpu = np.diff(h["t_cpu"])
+    cpu = np.diff(h.t_cpu)
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {"size": size, "seed": seed, "states": mdp.n_states, "features": mdp.n_features,
             "iterations": int(ok.sum()), "iter_wall_median_s": float(np.median(wall)),

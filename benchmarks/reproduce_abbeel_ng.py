@@ -81,7 +81,7 @@ def first_reach(res, thr: float):
     if hit.size == 0:
         return None
     i = int(hit[0])
-    return i, float(res.history["t_elapsed"][i]), float(res.history["t_cpu"][i])
+    return i, float(res.history.t_elapsed[i]), float(res.history.t_cpu[i])
 
 
 # ------------------------------------------------------------ 0. targets
@@ -96,7 +96,7 @@ def timing_targets(args) -> dict:
         out[f"end_to_end_{rl_step}"] = {
             "size": args.size, "converged": bool(res.converged), "rl_steps": int(res.n_iter - 1),
             "wall": wall, "cpu": cpu, "build_wall": tw["build"][0], "expert_wall": tw["expert"][0],
-            "pi_factorisations": int(res.history["pi_steps"].sum()),
+            "pi_factorisations": int(res.history.pi_steps.sum()),
             "final_t": float(res.margins[-1]),
         }
         print(f"[targets] projection to 0.01, {args.size}x{args.size}, rl_step={rl_step}: "
@@ -106,16 +106,16 @@ def timing_targets(args) -> dict:
     for rl_step in RL_STEPS:
         res = il.max_margin_irl(world.mdp, mu_E, method="projection", epsilon=0.01, max_iter=args.max_iter,
                                 rl_step=rl_step, rng=np.random.default_rng(args.seed + 1), normalize=True)
-        ran = ~np.isnan(res.history["plan_seconds"])
-        per = (res.history["plan_seconds"] + res.history["mu_seconds"])[ran]
+        ran = ~np.isnan(res.history.plan_seconds)
+        per = (res.history.plan_seconds + res.history.mu_seconds)[ran]
         # CPU per iteration: differences of the CPU clock at successive t_i.
-        cpu_per = np.diff(res.history["t_cpu"])
+        cpu_per = np.diff(res.history.t_cpu)
         out[f"iteration_{size}_{rl_step}"] = {
             "size": size, "iterations": int(ran.sum()),
             "median_wall": float(np.median(per)), "mean_wall": float(np.mean(per)),
             "median_wall_after_first": float(np.median(per[1:])) if per.size > 1 else float("nan"),
             "median_cpu": float(np.median(cpu_per)) if cpu_per.size else float("nan"),
-            "mean_factorisations": float(res.history["pi_steps"][ran].mean()),
+            "mean_factorisations": float(res.history.pi_steps[ran].mean()),
         }
         print(f"[targets] one iteration (plan + mu) at {size}x{size}, rl_step={rl_step}: median "
               f"{1e3 * np.median(per):.1f} ms wall, {1e3 * out[f'iteration_{size}_{rl_step}']['median_cpu']:.1f} ms CPU, "
@@ -136,14 +136,14 @@ def convergence(args) -> dict:
                 # Distance from mu_E to the hull of the policies found so far.
                 hull = [il.mix_policies(mu_E, res.mus[: i + 1]).distance for i in range(res.n_iter)]
                 runs.setdefault((method, rl_step), []).append({
-                    "distance": res.history["distance"].tolist(), "hull": hull,
-                    "t_elapsed": res.history["t_elapsed"].tolist(), "t_cpu": res.history["t_cpu"].tolist(),
+                    "distance": res.history.distance.tolist(), "hull": hull,
+                    "t_elapsed": res.history.t_elapsed.tolist(), "t_cpu": res.history.t_cpu.tolist(),
                     "reach": {thr: first_reach(res, thr) for thr in THRESHOLDS},
-                    "factorisations": int(res.history["pi_steps"].sum()),
+                    "factorisations": int(res.history.pi_steps.sum()),
                 })
                 print(f"[fig3] run {r} {method:10s} {rl_step:11s}: {res.n_iter} iterations, "
-                      f"final distance {res.history['distance'][-1]:.4f}, "
-                      f"{res.history['t_elapsed'][-1]:.1f} s")
+                      f"final distance {res.history.distance[-1]:.4f}, "
+                      f"{res.history.t_elapsed[-1]:.1f} s")
     return runs
 
 

@@ -579,14 +579,22 @@ def maxent_irl(
         stop = "gradient" if l2 > 0 else "feature match"
     if state["best"] is not state["last"] or not objective or objective[-1] != state["best"][0]:
         record(state["best"])
-    val, th, sol, mu, gap, _ = state["best"]
+    return _maxent_result(state, mu_e, objective, gaps, lls, stop, tau, horizon)
+
+
+def _maxent_result(state: dict, mu_e, objective: list, gaps: list, lls: Optional[list], stop: str, tau: float,
+                   horizon: Optional[int]) -> MaxEntResult:
+    """The :class:`MaxEntResult` of the best iterate ``state["best"]``; the lists are the history."""
+    _, th, sol, mu, _, _ = state["best"]
     history = MaxEntHistory(objective=objective, gap=gaps,
                             log_likelihood=lls if lls is not None else np.full(len(objective), np.nan))
+    # A finite horizon's values depend on the step: the vocabulary's V(s) and Q(s, a) are step 0's.
+    finite = horizon is not None
     return MaxEntResult(
         theta=th,
         policy=sol.policy,
-        values=sol.values if horizon is None else sol.values_by_step[0],
-        q_values=sol.q_values if horizon is None else sol.q_values_by_step[0],
+        values=sol.values_by_step[0] if finite else sol.values,
+        q_values=sol.q_values_by_step[0] if finite else sol.q_values,
         mu=mu,
         mu_expert=mu_e,
         objective=float(history.objective[-1]),

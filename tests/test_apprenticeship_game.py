@@ -143,7 +143,7 @@ def test_mwal_game_value_brackets_lpal_and_meets_its_guarantee(case, seed):
     assert np.allclose(irl_lab.feature_expectations(mdp, res.policy, normalize=True), res.mu, atol=1e-9)
     assert np.isclose(res.mixture_weights.sum(), 1.0) and len(res.policies) == 60
     # The per-round payoffs are the best responses' values w_t . signs (mu_t - mu_E).
-    for w_t, mu_t, p in zip(res.history["w"], res.history["mu"], res.history["payoff"]):
+    for w_t, mu_t, p in zip(res.history.w, res.history.mu, res.history.payoff):
         assert np.isclose(p, w_t @ (signs * (mu_t - mu_e)))
 
 

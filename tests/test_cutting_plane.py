@@ -49,8 +49,8 @@ def test_cutting_plane_on_terrain_maps_matches_the_qp_and_its_bounds_are_monoton
     assert cp.status == "optimal"
     assert cp.lower_bound <= qp.objective + 1e-7 * (1 + qp.objective) <= cp.upper_bound + 2e-7 * (1 + qp.objective)
     assert cp.objective == pytest.approx(qp.objective, rel=1e-4)
-    assert np.all(np.diff(cp.lower_bound_history) >= 0)
-    assert np.all(np.diff(cp.upper_bound_history) <= 0)
+    assert np.all(np.diff(cp.history.lower_bound) >= 0)
+    assert np.all(np.diff(cp.history.upper_bound) <= 0)
     # Every iteration's objective is an upper bound of the optimum (it is c at that iterate).
     assert np.all(cp.history.objective >= qp.objective - 1e-7 * (1 + qp.objective))
 
@@ -86,7 +86,7 @@ def test_per_iteration_bounds_bracket_the_qp_optimum_at_every_iteration(lam, gap
     qp = mmp(demo, lam=lam, method="qp")
     cp = mmp(demo, lam=lam, method="cutting-plane", gap=gap, n_iter=500)
     assert cp.status == "optimal" and cp.gap <= gap
-    lo, up = cp.lower_bound_history, cp.upper_bound_history
+    lo, up = cp.history.lower_bound, cp.history.upper_bound
     assert lo.shape == up.shape == cp.history.objective.shape == (cp.n_iter,) and cp.n_cuts == cp.n_iter
     assert np.all(np.diff(lo) >= 0) and np.all(np.diff(up) <= 0)
     # The histories end at the returned certificate, and the gap is computed from it.

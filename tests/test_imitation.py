@@ -264,7 +264,7 @@ def test_dagger_bookkeeping(data, case, n_iter, n_traj, horizon, seed, p):
     expert = data.draw(deterministic_policies(S, A))
     R = np.random.default_rng(seed).uniform(-1, 1, size=S)
     res = dagger(case.mdp, expert, n_iter=n_iter, n_trajectories=n_traj, horizon=horizon, rng=np.random.default_rng(seed), beta=p, reward=R)
-    assert res.n_iter == n_iter and len(res.values) == n_iter
+    assert res.n_iter == n_iter and len(res.policy_values) == n_iter
     np.testing.assert_allclose(res.betas, [p ** i for i in range(n_iter)])
     assert res.dataset_sizes == [(i + 1) * n_traj * horizon for i in range(n_iter)]
     # Oracle labels only: every count sits in the expert's column.
@@ -280,10 +280,10 @@ def test_dagger_bookkeeping(data, case, n_iter, n_traj, horizon, seed, p):
     np.testing.assert_allclose(res.policy[~labelled], 1.0 / A)
     assert res.policies[-1] is res.policy
     # Recorded values by an independent dense solve.
-    for pol, v in zip(res.policies, res.values):
+    for pol, v in zip(res.policies, res.policy_values):
         assert v == pytest.approx(case.initial @ dense_policy_values(case.transitions, R, pol, case.gamma), abs=1e-8 * (1 + 1 / (1 - case.gamma)))
     assert res.expert_value == pytest.approx(case.initial @ dense_policy_values(case.transitions, R, expert, case.gamma), abs=1e-8 / (1 - case.gamma))
-    assert res.best_index == int(np.argmax(res.values))
+    assert res.best_index == int(np.argmax(res.policy_values))
     assert res.best_policy is res.policies[res.best_index]
 
 
@@ -331,7 +331,7 @@ def test_dagger_beta_schedules():
     assert dagger(mdp, expert, n_iter=3, n_trajectories=1, horizon=2, rng=rng, beta=0.0).betas == [1.0, 0.0, 0.0]
     assert dagger(mdp, expert, n_iter=3, n_trajectories=1, horizon=2, rng=rng, beta=lambda i: 1.0 / (i + 1)).betas == [1.0, 0.5, 1 / 3]
     assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng, beta=(0.3, 0.2)).betas == [0.3, 0.2]
-    assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng).values is None  # no reward: no values, no best
+    assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng).policy_values is None  # no reward: no values, no best
     assert dagger(mdp, expert, n_iter=2, n_trajectories=1, horizon=2, rng=rng).best_index is None
 
 

@@ -123,10 +123,10 @@ def test_max_margin_on_random_mdps(case, seed):
 
 # ------------------------------------------------------------- projection
 def check_projection_run(res, mu_E):
-    dist = res.history["distance"]
+    dist = res.history.distance
     assert np.all(np.diff(dist) <= 1e-12), f"||mu_E - mu_bar|| increased: {dist}"
     np.testing.assert_allclose(res.margins, dist)
-    mu_bar = res.history["mu_bar"]
+    mu_bar = res.history.mu_bar
     np.testing.assert_allclose(np.linalg.norm(mu_E - mu_bar, axis=1), dist, rtol=1e-12)
     np.testing.assert_allclose(res.thetas, mu_E - mu_bar, atol=1e-15)
     # mu_bar_{i} is the point of the segment [mu_bar_{i-1}, mu_i] closest to mu_E.
@@ -204,7 +204,7 @@ def test_soft_margin_slacks_constraints_and_optimum(seed, lam):
         nrm = np.linalg.norm(theta)
         expected_t = (D @ theta).min() / nrm if nrm > 1e-12 else 0.0
         assert res.margins[i] == pytest.approx(expected_t, abs=1e-9)
-        assert res.history["slack_sum"][i] == pytest.approx(xi.sum())
+        assert res.history.slack_sum[i] == pytest.approx(xi.sum())
 
 
 def test_soft_margin_with_small_lambda_follows_max_margin_direction():
@@ -290,12 +290,12 @@ def test_satisficing_returns_an_optimal_policy_when_it_cannot_beat_the_expert():
     mu_E = np.zeros(mdp.n_features)
     mu_E[0] = 1.0
     res = max_margin_irl(mdp, mu_E, method="projection", epsilon=1e-4, max_iter=15, rl_step="satisficing", normalize=True)
-    gap = res.history["gap"]
+    gap = res.history.gap
     failed = np.flatnonzero(gap >= 0)
     assert failed.size > 0
     for j in failed:  # RL step of iteration j+1: theta_j -> policy j+1
         assert is_optimal(T, mdp.features, mdp.gamma, res.thetas[j], res.policies[j + 1])
-    assert np.all(np.diff(res.history["distance"]) <= 1e-12)
+    assert np.all(np.diff(res.history.distance) <= 1e-12)
 
 
 def test_estimated_mu_expert_from_demonstrations_runs_and_improves():
@@ -305,7 +305,7 @@ def test_estimated_mu_expert_from_demonstrations_runs_and_improves():
     mu_hat = irl_lab.empirical_feature_expectations(mdp, trajs, normalize=True)
     res = max_margin_irl(mdp, mu_hat, method="projection", epsilon=1e-3, max_iter=100, normalize=True)
     assert res.stop_reason in ("converged", "stalled", "max_iter")
-    assert np.all(np.diff(res.history["distance"]) <= 1e-12)
+    assert np.all(np.diff(res.history.distance) <= 1e-12)
     # The mixture is close to the true mu_E up to the sampling error.
     err = np.linalg.norm(mu_hat - mu_exact)
     assert np.linalg.norm(res.mixture.mu - mu_exact) <= res.mixture.distance + err + 1e-9
@@ -477,7 +477,7 @@ def test_max_margin_step_is_the_max_margin_reward_step():
 def test_projection_step_replays_the_projection_method():
     mdp, T, theta_true, mu_E = world_case(3)
     res = max_margin_irl(mdp, mu_E, method="projection", epsilon=1e-3, max_iter=30, rng=np.random.default_rng(3), normalize=True)
-    bars = res.history["mu_bar"]
+    bars = res.history.mu_bar
     for i in range(1, res.n_iter):
         bar, theta = irl_lab.projection_step(mu_E, bars[i - 1], res.mus[i])
         np.testing.assert_allclose(bar, bars[i], atol=1e-12)

@@ -256,21 +256,21 @@ def test_history_is_exact_and_best_iterate_is_returned():
     res = mmp(demos, lam=lam, n_iter=25, radius=None)
     h = res.history
     np.testing.assert_array_equal(h.iteration, np.arange(26))
-    assert h.theta.shape == (26, 2) and h.step_size.shape == (25,)
+    assert h.theta.shape == (26, 2) and res.steps.step_size.shape == (25,)
     for t in (0, 1, 7, 25):
         assert h.objective[t] == pytest.approx(mmp_objective(h.theta[t], demos, lam=lam), rel=1e-12)
     assert res.objective == pytest.approx(h.objective.min(), rel=1e-12)
     np.testing.assert_array_equal(res.theta, h.theta[res.best_iter])
     np.testing.assert_array_equal(res.theta_last, h.theta[-1])
     # Default schedule 1/(lam t), and each step is one mmp_subgradient_step.
-    np.testing.assert_allclose(h.step_size, 1.0 / (lam * np.arange(1, 26)))
+    np.testing.assert_allclose(res.steps.step_size, 1.0 / (lam * np.arange(1, 26)))
     for t in (0, 3, 24):
         np.testing.assert_allclose(
-            h.theta[t + 1], mmp_subgradient_step(h.theta[t], demos, lam=lam, step_size=h.step_size[t]), rtol=1e-10, atol=1e-12
+            h.theta[t + 1], mmp_subgradient_step(h.theta[t], demos, lam=lam, step_size=res.steps.step_size[t]), rtol=1e-10, atol=1e-12
         )
     # alpha_0 / sqrt(t) with a float step size, and eval_every thins the record.
     res2 = mmp(demos, lam=lam, n_iter=10, step_size=0.3, eval_every=4)
-    np.testing.assert_allclose(res2.history.step_size, 0.3 / np.sqrt(np.arange(1, 11)))
+    np.testing.assert_allclose(res2.steps.step_size, 0.3 / np.sqrt(np.arange(1, 11)))
     np.testing.assert_array_equal(res2.history.iteration, [0, 4, 8, 10])
 
 

@@ -159,7 +159,7 @@ def test_feature_matching_recovers_a_soft_optimal_expert(case, seed):
     expert = irl_lab.soft_value_iteration(mdp, theta=theta_true)
     mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
     res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-9, max_iter=2000, normalize=True)
-    assert res.gap[-1] <= 1e-7 or res.stop_reason.startswith("lbfgs")
+    assert res.gap <= 1e-7 or res.stop_reason.startswith("lbfgs")
     assert np.linalg.norm(res.mu - mu_e) <= 1e-6
     # The policies agree where the expert's state visitation is non-negligible.
     d = irl_lab.state_occupancy(mdp, expert.policy, normalize=True)
@@ -176,13 +176,16 @@ def test_maxent_on_a_gridworld_matches_and_records_history():
     mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
     res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-6, normalize=True)
     assert res.stop_reason == "feature match"
-    assert res.gap[-1] <= 1e-6
-    assert len(res.objective) == len(res.gap) >= 2
+    assert res.gap <= 1e-6
+    h = res.history
+    assert len(h.objective) == len(h.gap) == len(h) == res.n_iter >= 2
+    assert res.objective == h.objective[-1] and res.gap == h.gap[-1]
     # Objective history: the final value is the best, and the start (theta = 0) is the
     # uniform policy's, whose normalised dual is -log A (its soft value is log A / (1 - gamma)).
-    assert res.objective[-1] >= max(res.objective) - 1e-12
-    assert np.isclose(res.objective[0], -np.log(mdp.n_actions))
-    assert np.isclose(res.gap[0], np.linalg.norm(mu_e - irl_lab.feature_expectations(
+    assert h.objective[-1] >= h.objective.max() - 1e-12
+    assert np.isclose(h.objective[0], -np.log(mdp.n_actions))
+    assert res.log_likelihood is None and np.all(np.isnan(h.log_likelihood))
+    assert np.isclose(h.gap[0], np.linalg.norm(mu_e - irl_lab.feature_expectations(
         mdp, np.full((mdp.n_states, mdp.n_actions), 1 / mdp.n_actions), normalize=True)))
     assert res.planning_time > 0
     assert np.allclose(res.policy, expert.policy, atol=2e-3)
@@ -200,12 +203,13 @@ def test_maxent_l2_stationarity_and_trajectories(rng):
     mu_hat = irl_lab.empirical_feature_expectations(mdp, tr, normalize=True)
     assert np.allclose(res.mu_expert, mu_hat)
     # The log-likelihood history is recorded, from the uniform policy on.
-    assert res.log_likelihood is not None and len(res.log_likelihood) == len(res.objective)
+    assert len(res.history.log_likelihood) == len(res.history.objective)
     disc = mdp.gamma ** np.arange(tr.horizon)
-    assert np.isclose(res.log_likelihood[0], disc.sum() * np.log(1 / mdp.n_actions))
+    assert np.isclose(res.history.log_likelihood[0], disc.sum() * np.log(1 / mdp.n_actions))
     # The likelihood of the data: a direct computation from the returned policy.
     ll = np.mean([(disc * np.log(res.policy[s, a])).sum() for s, a in tr])
-    assert np.isclose(res.log_likelihood[-1], ll)
+    assert isinstance(res.log_likelihood, float) and res.log_likelihood == res.history.log_likelihood[-1]
+    assert np.isclose(res.log_likelihood, ll)
 
 
 def test_maxent_finite_horizon():
@@ -221,11 +225,15 @@ def test_maxent_finite_horizon():
     for t in range(H - 1, -1, -1):
         Q = R + np.einsum("sat,t->sa", T, V)
         V = logsumexp(Q, axis=1)
-        assert np.allclose(fin.values[t], V)
+        assert np.allclose(fin.values_by_step[t], V)
     mu_e = fin.feature_expectations(mdp) / H
     res = irl_lab.maxent_irl(mdp, mu_e, horizon=H, discount=1.0, tol=1e-9, max_iter=2000, normalize=True)
     assert np.linalg.norm(res.mu - mu_e) <= 1e-7
     assert res.policy.shape == (H, 6, 3)
+    # values and q_values keep the vocabulary's shapes: those of step 0.
+    sol = irl_lab.soft_value_iteration_finite(mdp, H, theta=res.theta, discount=1.0)
+    np.testing.assert_allclose(res.values, sol.values_by_step[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.q_values, sol.q_values_by_step[0], rtol=0, atol=1e-12)
     d = fin.state_visitation(mdp)
     for t in range(H):
         seen = d[t] > 1e-3
@@ -254,7 +262,7 @@ def test_finite_horizon_tends_to_the_discounted_fixed_point():
     inf = irl_lab.soft_value_iteration(case.mdp, theta=theta)
     H = 200  # 0.8^200 ~ 4e-20: the truncation is below round-off
     fin = irl_lab.soft_value_iteration_finite(case.mdp, H, theta=theta)
-    assert np.allclose(fin.values[0], inf.values, atol=1e-9)
+    assert np.allclose(fin.values_by_step[0], inf.values, atol=1e-9)
     assert np.allclose(fin.policy[0], inf.policy, atol=1e-9)
     # And the finite-horizon feature expectations tend to the discounted ones.
     mu_inf = irl_lab.feature_expectations(case.mdp, inf.policy)
@@ -342,7 +350,7 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
     R = np.broadcast_to((case.mdp.features @ theta)[:, None], (case.n_states, case.n_actions))
     V, pi, D = _finite_backup_loop(case.mdp, H, R, tau, g)
     scale = max(1.0, float(np.abs(V).max()))
-    np.testing.assert_allclose(sol.values, V, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(sol.values_by_step, V, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(sol.policy, pi, rtol=0, atol=1e-10)
     np.testing.assert_allclose(sol.policy.sum(axis=2), 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sol.state_visitation(case.mdp), D, rtol=0, atol=1e-12)

@@ -159,7 +159,7 @@ def test_value_and_policy_iteration_agree(data, case):
             a = res.policy[s_]
             assert q[s_, a] >= q[s_].max() - t
             assert np.all(q[s_, :a] < q[s_].max() - t)
-    assert pi.history[-1] == 0
+    assert pi.history.n_changed[-1] == 0
     # optimal_policy is the convenience form of both.
     np.testing.assert_array_equal(optimal_policy(case.mdp, **kwargs), pi.policy)
     if np.abs(R).max() >= 1e-2:  # VI's default tol 1e-10 is absolute
@@ -384,7 +384,7 @@ def test_value_iteration_contracts(data, case):
     """Successive VI residuals shrink at least by gamma (Bellman operator is a gamma-contraction)."""
     kwargs, R, eps = _reward(data, case)
     vi = value_iteration(case.mdp, **kwargs, tol=1e-8)
-    h = np.asarray(vi.history)
+    h = vi.history.residual
     slack = 1e-12 * (1 + np.abs(R).max() / (1 - case.gamma))
     assert np.all(h[1:] <= case.gamma * h[:-1] + slack)
 
@@ -484,7 +484,7 @@ def test_policy_iteration_needs_more_than_one_step_and_caps_them():
     mdp, theta = hand_mdp()
     # Greedy in r starts at (stay, stay): every action ties on r = theta . phi.
     res = policy_iteration(mdp, theta=theta)
-    assert res.n_iter == 2 and res.history == [1.0, 0.0]
+    assert res.n_iter == 2 and res.history.n_changed.tolist() == [1, 0]
     with pytest.raises(ConvergenceError, match=r"max_iter=1"):
         policy_iteration(mdp, theta=theta, max_iter=1)
 

@@ -43,7 +43,7 @@ def test_smile_policy_is_the_weighted_mixture_and_improves(rng):
     mdp = w.mdp
     expert = irl_lab.optimal_policy(mdp, theta=w.theta)
     res = irl_lab.smile(mdp, expert, n_iter=8, n_trajectories=4, horizon=50, rng=rng, alpha=0.3, theta=w.theta)
-    assert res.n_iter == 8 and len(res.values) == 8
+    assert res.n_iter == 8 and len(res.policy_values) == 8
     mix = np.einsum("j,jsa->sa", res.weights, np.asarray(res.learners))
     assert np.allclose(res.policy, mix)
     assert np.allclose(res.policy.sum(axis=1), 1.0)
@@ -51,9 +51,9 @@ def test_smile_policy_is_the_weighted_mixture_and_improves(rng):
     for L in res.learners:
         seen = L.max(axis=1) == 1.0
         assert np.all(np.argmax(L[seen], axis=1) == expert[seen])
-    assert np.isclose(res.values[-1], float(mdp.initial @ irl_lab.state_values(mdp, res.policy, theta=w.theta)))
-    assert res.values[-1] <= res.expert_value + 1e-9
-    assert res.values[-1] > res.values[0]
+    assert np.isclose(res.policy_values[-1], float(mdp.initial @ irl_lab.state_values(mdp, res.policy, theta=w.theta)))
+    assert res.policy_values[-1] <= res.expert_value + 1e-9
+    assert res.policy_values[-1] > res.policy_values[0]
 
 
 def test_smile_alpha_one_is_behaviour_cloning_of_the_last_round(rng):

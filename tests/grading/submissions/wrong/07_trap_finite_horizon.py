@@ -24,7 +24,7 @@ def _policy(Q, V, tau):
 
 def soft_value_iteration(mdp, *, reward, temperature=1.0):
     fin = irl_lab.soft_value_iteration_finite(mdp, 3000, reward=reward, temperature=temperature)
-    return irl_lab.SoftPlanningResult(values=fin.values[0], q_values=fin.q_values[0], policy=fin.policy[0])
+    return irl_lab.SoftPlanningResult(values=fin.values_by_step[0], q_values=fin.q_values_by_step[0], policy=fin.policy[0])
 
 def maxent_gradient(theta, mdp, mu_expert, temperature=1.0):
     R = np.repeat((mdp.features @ np.asarray(theta, float))[:, None], mdp.n_actions, axis=1)
