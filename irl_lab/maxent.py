@@ -368,8 +368,9 @@ class MaxEntResult:
     log_likelihood : float or None
         With trajectories: their mean discounted log-likelihood
         ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the returned
-        ``theta`` (``history.log_likelihood[-1]``), a diagnostic; ``None`` without. The dual is its expectation only for untruncated
-        trajectories from ``p0``; short trajectories truncate ``mu_hat_E``
+        ``theta`` (``history.log_likelihood[-1]``), a diagnostic; ``None``
+        without. The dual is its expectation only for untruncated trajectories
+        from ``p0``; short trajectories truncate ``mu_hat_E``
         (:func:`irl_lab.empirical_feature_expectations`), and the two can then
         move apart.
     planning_time : float
