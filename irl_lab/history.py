@@ -14,12 +14,15 @@ The field vocabulary of ``irl_lab``'s results (the package docstring repeats it)
 ``history``
     A :class:`History`, always: a small frozen dataclass of per-iteration numpy
     arrays (one row per recorded iteration, the same number of rows in every
-    array), read as ``result.history.<key>``. Each result documents its keys; a
-    key means the same thing wherever it appears (``objective`` is the objective
-    at that iteration, ``residual`` the Bellman residual ``||T(V) - V||_inf``,
-    ``theta`` the iterate, ``gap`` a feature-expectation gap). A method without
-    outer iterations (an LP or a QP) has no ``history``; what its solver reports
-    is ``solver_stats``, a dict.
+    array), read as ``result.history.<key>``. Each result documents its keys.
+    ``objective`` is the objective at that iteration and ``theta`` the iterate,
+    wherever they appear; ``residual`` is the Bellman residual ``||T(V) - V||_inf``.
+    A scalar field and a key of the same name (``MaxEntResult.objective`` and
+    ``history.objective``) are the value at the returned solution and its
+    per-iteration record. A record with rows of another kind is a History too,
+    under its own name (``MMPResult.steps``, one row per subgradient step). A
+    single convex solve (``lp_irl``, ``soft_svm``, ``lpal``) has no ``history``;
+    what its solver reports is ``solver_stats``, a dict.
 ``policy_values``
     ``p0 . V(pi_i)`` of the policies a method visits, one per round (DAgger, SMILe).
 """

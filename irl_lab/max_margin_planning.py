@@ -1016,7 +1016,8 @@ def mmp(
     -------
     MMPResult
         ``theta``, exact ``objective``, ``history`` (objective and theta per
-        evaluated iteration, step sizes, subgradient norms), ``policies``
+        evaluated iteration; the cutting plane's bounds), ``steps`` (step sizes
+        and subgradient norms of the subgradient method), ``policies``
         optimal for ``theta`` per demonstration, ``augmented_policies``,
         ``hinge`` per demonstration, ``qp_value`` for the QP.
 

@@ -26,9 +26,9 @@ VOCABULARY = ("values", "q_values", "objective", "history", "policy_values")
 
 def _public_results() -> dict[str, type]:
     """Every dataclass or NamedTuple named in the ``__all__`` of irl_lab or one of its library modules."""
-    mods = [irl_lab] + [importlib.import_module(f"irl_lab.{m.name}")
-                        for m in pkgutil.walk_packages(irl_lab.__path__)
-                        if not m.name.startswith(("grading", "_")) and "._" not in m.name]
+    mods = [irl_lab] + [importlib.import_module(m.name)
+                        for m in pkgutil.walk_packages(irl_lab.__path__, prefix="irl_lab.")
+                        if not m.name.startswith("irl_lab.grading") and "._" not in m.name]
     out = {}
     for mod in mods:
         for name in getattr(mod, "__all__", ()):
