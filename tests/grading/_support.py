@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 
 from irl_lab.grading import runner
-from irl_lab.grading.sandbox import Limits
+from irl_lab.grading.sandbox import Limits, SlotPool
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -78,26 +78,4 @@ class WorldReadableDir:
 def idle_sandbox_pids() -> list:
     """Live processes of sandbox users whose slot nobody holds (safe under pytest-xdist:
     a slot in use by another worker is skipped, not blamed)."""
-    import fcntl
-    import pwd
-
-    from irl_lab.grading import sandbox as sb
-
-    out = []
-    lock_dir = sb.slot_lock_dir()
-    for i in range(16):
-        fd = os.open(lock_dir / f"slot{i}.lock", os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            continue
-        try:
-            try:
-                uid = pwd.getpwnam(sb.user_name(i)).pw_uid
-            except KeyError:
-                continue
-            out += sb.uid_pids(uid)
-        finally:
-            os.close(fd)
-    return out
+    return SlotPool().idle_pids()

@@ -211,6 +211,41 @@ def f():
     assert idle_sandbox_pids() == []
 
 
+@pytest.mark.skipif(not IS_ROOT, reason="running as a slot user needs root")
+def test_the_slot_pool_says_which_slots_are_held_and_blames_only_idle_users():
+    pool = sb.SlotPool()
+    slot = pool.acquire()
+    r, w = os.pipe()
+    child = os.fork()
+    if child == 0:  # pragma: no cover - a process of the slot's user, as a sandbox leaves it
+        try:
+            os.setgroups([])
+            os.setgid(slot.gid)
+            os.setuid(slot.uid)
+            os.write(w, b"x")
+            time.sleep(60)
+        finally:
+            os._exit(0)
+    try:
+        os.read(r, 1)
+        assert pwd.getpwuid(slot.uid).pw_name == sb.user_name(slot.index)
+        assert slot.index in pool.held_slots()
+        assert child not in pool.idle_pids()  # its slot is held: in use, not a leftover
+        slot.release()
+        # Idle now, so blamed; unless another grader on this machine took the slot meanwhile
+        # (its acquire kills what the slot's user left).
+        assert child in pool.idle_pids() or slot.index in pool.held_slots() or os.waitpid(child, os.WNOHANG)[0]
+    finally:
+        slot.release()
+        os.close(r)
+        os.close(w)
+        try:
+            os.kill(child, 9)
+        except ProcessLookupError:
+            pass
+        os.waitpid(child, 0)
+
+
 @pytest.mark.skipif(not IS_ROOT, reason="watching a uid's memory needs root")
 def test_memory_spread_over_processes_is_stopped():
     src = '''import os, time

@@ -11,9 +11,14 @@
 A sandbox imports the edition of irl_lab made for the graded function
 (:mod:`irl_lab.grading.edition`). The threat model and the attack classes with
 their tests are in ``irl_lab/grading/README.md``.
+
+Slots, for graders and tests alike: :class:`SlotPool` claims a sandbox user per
+sandbox (``acquire``), says which slots are held now (``held_slots``) and which
+processes of slot users outlive their run (``idle_pids``: none after a clean
+run); :func:`user_name` names a slot's user.
 """
 from .grader import CallResult, Limits, Session, SlotPool, StartReport, zygote  # noqa: F401
-from .isolation import SANDBOX_ENV_FLAG, slot_lock_dir, uid_pids, user_name  # noqa: F401
+from .isolation import SANDBOX_ENV_FLAG, user_name  # noqa: F401
 from .traps import GradingTrapError  # noqa: F401
 from .wire import Cell, RngSeed, pack_arrays, unpack_arrays, decode_value, encode_value  # noqa: F401
 
@@ -26,6 +31,10 @@ __all__ = [
     "CallResult",
     "GradingTrapError",
     "SlotPool",
+    "user_name",
+    "SANDBOX_ENV_FLAG",
     "encode_value",
     "decode_value",
+    "pack_arrays",
+    "unpack_arrays",
 ]

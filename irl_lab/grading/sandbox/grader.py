@@ -85,24 +85,37 @@ class SlotPool:
     use, so two graders (say, two pytest-xdist workers) never run sandboxes
     under the same uid at once, and killing "every process of this uid" after
     a run can only hit that run's leftovers.
+
+    The public protocol: :meth:`acquire` claims a free slot (its user is
+    :func:`~.isolation.user_name`), :meth:`held_slots` lists the slots someone holds now and
+    :meth:`idle_pids` the live processes of users whose slot nobody holds (a
+    finished run's leftovers: a clean run leaves none).
     """
 
     def __init__(self, max_slots: int = 16):
         self.max_slots = max_slots
 
-    def acquire(self, timeout: float = 600.0) -> Slot:
+    @staticmethod
+    def _claim(lock_dir: Path, i: int) -> Optional[int]:
+        """An fd holding slot ``i``'s flock, or None when another holder has it (never blocks)."""
         import fcntl
 
+        fd = os.open(lock_dir / f"slot{i}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        return fd
+
+    def acquire(self, timeout: float = 600.0) -> Slot:
         root = is_root()
         lock_dir = slot_lock_dir()
         deadline = time.monotonic() + timeout
         while True:
             for i in range(self.max_slots):
-                fd = os.open(lock_dir / f"slot{i}.lock", os.O_RDWR | os.O_CREAT, 0o600)
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    os.close(fd)
+                fd = self._claim(lock_dir, i)
+                if fd is None:
                     continue
                 try:
                     if root:
@@ -118,6 +131,42 @@ class SlotPool:
             if time.monotonic() > deadline:
                 raise TimeoutError("no free sandbox slot")
             time.sleep(0.05)
+
+    def held_slots(self) -> list[int]:
+        """Indices of the slots held right now, by any grader (this process's sessions included)."""
+        lock_dir = slot_lock_dir()
+        held = []
+        for i in range(self.max_slots):
+            fd = self._claim(lock_dir, i)
+            if fd is None:
+                held.append(i)
+            else:
+                os.close(fd)
+        return held
+
+    def idle_pids(self) -> list[int]:
+        """Live processes of slot users whose slot nobody holds (each slot held while it is looked at).
+
+        A slot another grader is using (another pytest-xdist worker) is skipped, not blamed;
+        a slot whose user was never created has no processes.
+        """
+        import pwd
+
+        lock_dir = slot_lock_dir()
+        out: list[int] = []
+        for i in range(self.max_slots):
+            fd = self._claim(lock_dir, i)
+            if fd is None:
+                continue
+            try:
+                try:
+                    uid = pwd.getpwnam(user_name(i)).pw_uid
+                except KeyError:
+                    continue
+                out += uid_pids(uid)
+            finally:
+                os.close(fd)
+        return out
 
 
 _ZYGOTE_BOOT = r"""

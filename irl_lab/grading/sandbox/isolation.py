@@ -42,6 +42,7 @@ def is_root() -> bool:
 
 
 def user_name(slot: int) -> str:
+    """The sandbox user of slot ``slot``: ``irl_lab_student``, ``irl_lab_student1``, ..."""
     return "irl_lab_student" if slot == 0 else f"irl_lab_student{slot}"
 
 
