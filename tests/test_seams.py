@@ -8,6 +8,11 @@ is written:
   imported by the modules of its own package (``irl_lab._validation`` and ``irl_lab._cvx`` by the
   library, for example), and by nobody else;
 * no function is longer than 100 lines of code (its docstring not counted).
+
+The first rule covers the helpers the tests share (``tests/grading/_support.py``, the conftests,
+``tests/strategies.py``: every module under ``tests/`` that is not a ``test_*`` file nor a
+submission) as well: they talk to the package through its public names, as a notebook would. The
+``test_*`` files themselves may unit-test private helpers.
 """
 from __future__ import annotations
 
@@ -15,16 +20,27 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "irl_lab"
+TESTS = PACKAGE.parent / "tests"
 MAX_FUNCTION_LINES = 100
 
 
-def _modules():
-    for path in sorted(PACKAGE.rglob("*.py")):
+def _parsed(paths):
+    for path in paths:
         parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
         is_pkg = parts[-1] == "__init__"
         name = ".".join(parts[:-1] if is_pkg else parts)
         package = name if is_pkg else name.rpartition(".")[0]
         yield path, name, package, ast.parse(path.read_text(), filename=str(path))
+
+
+def _modules():
+    return _parsed(sorted(PACKAGE.rglob("*.py")))
+
+
+def _test_helpers():
+    """The modules the tests share: everything under tests/ but test_* files and submissions."""
+    return _parsed(sorted(p for p in TESTS.rglob("*.py")
+                          if not p.name.startswith("test_") and "submissions" not in p.relative_to(TESTS).parts))
 
 
 def _private(part: str) -> bool:
@@ -68,8 +84,20 @@ def _violation(importer: str, package: str, target: str) -> str | None:
 
 
 def test_no_private_name_is_imported_across_modules():
+    found = _private_uses(_modules())
+    assert not found, f"{len(found)} private names used across modules:\n" + "\n".join(found)
+
+
+def test_the_tests_shared_helpers_use_only_public_names():
+    helpers = list(_test_helpers())
+    assert {"tests.grading._support", "tests.grading._exercises", "tests.strategies"} <= {h[1] for h in helpers}
+    found = _private_uses(helpers)
+    assert not found, f"{len(found)} private names used by the tests' helpers:\n" + "\n".join(found)
+
+
+def _private_uses(modules) -> list:
     found = []
-    for path, name, package, tree in _modules():
+    for path, name, package, tree in modules:
         imported_modules = {}
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
@@ -104,7 +132,7 @@ def test_no_private_name_is_imported_across_modules():
                 why = _violation(name, package, f"{imported_modules[node.value.id]}.{node.attr}")
                 if why:
                     found.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno}: {why} (attribute)")
-    assert not found, f"{len(found)} private names used across modules:\n" + "\n".join(found)
+    return found
 
 
 def test_the_private_import_rule_catches_what_it_should():
