@@ -17,12 +17,15 @@ the same name and signature. Its :class:`GradedFunction` entry says
 Judging always happens in the grader's own process, on data that came back
 from the sandbox.
 
-Judging helpers: start a judge with :func:`numeric` (type, shape, NaN), accept
-with :func:`close`, then try :func:`diagnose` against *mutated references* (the
-answers of plausible mistakes) and fall back to :func:`locate_mismatch`.
+Judging: every judge is :func:`judge_numeric`, configured: :func:`numeric`
+(type, shape, NaN), then acceptance (:func:`close` at the answer's scale), then
+*mutated references* (the answers of plausible mistakes, first match wins, as
+:func:`diagnose`), then :func:`locate_mismatch` (or the judge's own last word).
 Functions returning several values use ``output={"tuple": n}`` or
 ``output={"attrs": ["theta", ...]}``; the judge then receives a tuple or a
-dict of arrays. Arguments may be numbers, arrays, :class:`irl_lab.MDP`,
+dict of arrays, parses them with :func:`numeric_parts` and judges them part by
+part (``judge_numeric(a, ...) or judge_numeric(b, ...)``: the first wrong part
+is the feedback). Arguments may be numbers, arrays, :class:`irl_lab.MDP`,
 :class:`irl_lab.Trajectories`, :class:`RngSeed` (a fresh generator on each
 side), and lists, tuples and dicts of those.
 """
@@ -31,7 +34,7 @@ from __future__ import annotations
 import hashlib
 import os
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence, Union
 
 import numpy as np
 
@@ -43,7 +46,8 @@ from .sandbox.wire import RngSeed
 __all__ = [
     "DEFAULT_SECRET", "NoSecretError", "resolve_secret",
     "Case", "Check", "GradedFunction", "Exercise",
-    "RTOL", "DIAG_RTOL", "answer_scale", "close", "numeric", "diagnose", "locate_mismatch",
+    "RTOL", "DIAG_RTOL", "answer_scale", "close", "numeric", "numeric_parts", "diagnose", "locate_mismatch",
+    "judge_numeric", "near", "relative_error",
     "random_mdp", "random_policy", "policy_cases", "enough_cases", "case_label",
     "case_seed", "visible_rng", "public_name", "RngSeed",
 ]
@@ -290,6 +294,103 @@ def locate_mismatch(out: np.ndarray, expected: np.ndarray, labels: Callable[[tup
     n_bad = int(np.sum(err > RTOL * answer_scale(expected)))
     more = f" ({n_bad} of {out.size} entries are wrong)" if out.size > 1 else ""
     return f"wrong value at {labels(idx)}{more}"
+
+
+def relative_error(out: np.ndarray, expected: float) -> str:
+    """'wrong value (relative error 0.12)' for a single number (the error's size, not the answer)."""
+    return f"wrong value (relative error {abs(float(out) - expected) / max(abs(expected), 1e-12):.2g})"
+
+
+def numeric_parts(out: Any, *parts: tuple) -> tuple[Optional[list], Optional[str]]:
+    """:func:`numeric` on parts of a tuple or attrs output, in order: (arrays, None) or (None, first complaint).
+
+    Each part is ``(key, shape, what)`` or ``(key, shape, what, hints)``: ``out[key]`` is checked
+    (an item index for ``output={"tuple": n}``, an attribute name for ``output={"attrs": [...]}``);
+    or ``(key, parse)`` with a parser of the same contract as :func:`numeric` (``value -> (array,
+    message)``), for an integer vector say.
+    """
+    arrays = []
+    for key, *spec in parts:
+        if callable(spec[0]):
+            arr, msg = spec[0](out[key])
+        else:
+            arr, msg = numeric(out[key], *spec)
+        if msg:
+            return None, msg
+        arrays.append(arr)
+    return arrays, None
+
+
+def near(atol: float, *, unless: Any = None) -> Callable[[np.ndarray, Any], bool]:
+    """A mutant matcher for :func:`judge_numeric`: ``np.allclose(out, mutant, atol=atol)``.
+
+    With ``unless`` (the expected answer), a mutant that is itself ``np.allclose`` to it is never
+    named: a mistake that changes nothing on this case explains nothing.
+    """
+    def match(out: np.ndarray, m: Any) -> bool:
+        return bool(np.allclose(out, m, atol=atol) and (unless is None or not np.allclose(m, unless, atol=atol)))
+
+    return match
+
+
+#: A check of a parsed output: a message saying what is wrong with it, or None.
+Finding = Callable[[np.ndarray], Optional[str]]
+Mutants = Union[Sequence[tuple], Callable[[], Sequence[tuple]]]
+
+
+def judge_numeric(out: Any, expected: Any = None, *, shape: Optional[tuple] = None, what: str = "",
+                  hints: Optional[dict] = None, scale: Optional[float] = None,
+                  accept: Optional[Callable[[np.ndarray], bool]] = None, require: Sequence[Finding] = (),
+                  before: Sequence[Finding] = (), mutants: Mutants = (),
+                  match: Optional[Callable[[np.ndarray, Any], bool]] = None, after: Sequence[Finding] = (),
+                  labels: Optional[Callable[[tuple], str]] = None,
+                  locate: Optional[Callable[[np.ndarray], str]] = None) -> Optional[str]:
+    """The judge skeleton: None if ``out`` is right, else the feedback on it. Steps, in order:
+
+    1. with ``shape``: :func:`numeric` (``what`` names the output, ``hints`` explain wrong shapes);
+       without, ``out`` is a part :func:`numeric_parts` (or another parser) already checked;
+    2. ``require``: validity checks whose complaint stands even when the values are close;
+    3. acceptance: ``accept(out)``, by default :func:`close` to ``expected`` at ``scale``
+       (``max(1, max|expected|)`` unless given) -> None;
+    4. ``before``: checks of a wrong answer tried before the mutants;
+    5. ``mutants``: ``(message, answer)`` pairs of plausible mistakes, or a callable making them
+       (called only for a wrong answer; wrap it in :meth:`Case.memo` to compute them once per
+       case); the first that ``match(out, answer)`` (by default :func:`diagnose`'s, within
+       ``DIAG_RTOL`` of the mutant's own size) names the mistake;
+    6. ``after``: checks tried once no mutant matched;
+    7. the last word: ``locate(out)``, or :func:`locate_mismatch` with ``labels``.
+    """
+    if shape is not None:
+        out, msg = numeric(out, shape, what, hints)
+        if msg:
+            return msg
+    for check in require:
+        msg = check(out)
+        if msg:
+            return msg
+    if accept(out) if accept is not None else close(out, expected, scale):
+        return None
+    for check in before:
+        msg = check(out)
+        if msg:
+            return msg
+    found = None
+    candidates = mutants() if callable(mutants) else mutants
+    if match is None:
+        found = diagnose(out, candidates)
+    else:
+        found = next((message for message, m in candidates if match(out, m)), None)
+    if found:
+        return found
+    for check in after:
+        msg = check(out)
+        if msg:
+            return msg
+    if locate is not None:
+        return locate(out)
+    if labels is None:
+        raise TypeError("judge_numeric needs labels= or locate= for its last word")
+    return locate_mismatch(out, expected, labels)
 
 
 # ---------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from irl_lab import MDP
 
 from ..framework import numeric, random_mdp, random_policy
 
-__all__ = ["dense_flow", "state_mutants", "sa_labels", "absorbing_mdp", "unit_vector", "int_vector",
+__all__ = ["dense_flow", "state_mutants", "sa_labels", "feature_label", "value_scale", "absorbing_mdp", "unit_vector", "int_vector",
            "expert_and_policies", "MIX_MU_TOL", "MIX_D_TOL", "W_TOL"]
 
 MIX_MU_TOL = 1e-3   # the mixture's mu, in units of max(1, max|mu_j|)
@@ -50,6 +50,15 @@ def state_mutants(mdp: MDP, policy) -> list:
 
 def sa_labels(idx: tuple) -> str:
     return f"state {idx[0]}, action {idx[1]}"
+
+
+def feature_label(idx: tuple) -> str:
+    return f"feature {idx[0]}"
+
+
+def value_scale(mdp: MDP, theta: np.ndarray) -> float:
+    """The scale of a value under the reward θ·φ: max(1, max|r| / (1 − γ)), a bound on |V|."""
+    return max(1.0, float(np.max(np.abs(mdp.features @ theta))) / (1 - mdp.gamma))
 
 
 def absorbing_mdp(rng, gamma: float) -> MDP:

@@ -29,8 +29,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from ..framework import (Case, Check, Exercise, GradedFunction, RTOL, enough_cases, case_label, answer_scale, visible_rng, close, diagnose, numeric, random_mdp, random_policy)
-from ._common import int_vector, state_mutants
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, case_label, enough_cases, judge_numeric, near,
+                         numeric_parts, random_mdp, random_policy, relative_error, visible_rng)
+from ._common import int_vector, state_mutants, value_scale
 
 __all__ = ["int_vector", "example_road"]
 
@@ -149,22 +150,14 @@ def _judge_bc(case: Case, out: Any) -> Optional[str]:
     mdp, trajs = case.args
     S, A = mdp.n_states, mdp.n_actions
     exp = _BC.expected(case)
-    pol, msg = numeric(out["policy"], (S, A), ".policy", {
+    parts, msg = numeric_parts(out, ("policy", (S, A), ".policy", {
         (S,): "that is one action per state; .policy is the (S, A) table of action probabilities",
-        (A, S): "rows are states and columns actions: shape (S, A)"})
+        (A, S): "rows are states and columns actions: shape (S, A)"}),
+        ("actions", lambda v: int_vector(v, S, A, ".actions")))
     if msg:
         return msg
-    act, msg = int_vector(out["actions"], S, A, ".actions")
-    if msg:
-        return msg
+    pol, act = parts
     visited = np.asarray(exp.visited)
-    msg = _row_problem(pol, ".policy", visited)
-    if msg:
-        return msg
-    ok_pol = close(pol, exp.policy)
-    ok_act = bool(np.array_equal(act, exp.actions))
-    if ok_pol and ok_act:
-        return None
 
     def mutants():
         states, actions = _flat(trajs)
@@ -185,24 +178,29 @@ def _judge_bc(case: Case, out: Any) -> Optional[str]:
              _bc_from_counts(_count(S, A, first_s.astype(np.int64), first_a.astype(np.int64)))),
         ]
 
-    if ok_pol:
+    def wrong_row(pol: np.ndarray) -> str:
+        err = np.abs(pol - exp.policy).max(axis=1)
+        s = int(np.argmax(err))
+        n_bad = int(np.sum(err > RTOL))
+        if visited[s]:
+            return (f"wrong .policy row at state {s}, a state the demonstrations visit "
+                    f"({n_bad} of {S} rows are wrong)")
+        return (f"wrong .policy row at state {s}, a state no demonstration visits: the fallback there is the "
+                f"uniform distribution ({n_bad} of {S} rows are wrong)")
+
+    def wrong_action(act: np.ndarray) -> str:
         s = int(np.flatnonzero(act != exp.actions)[0])
         if visited[s]:
             return (f".actions is wrong at state {s}: it must be the majority action there, the action "
                     f"on which .policy puts its mass")
         return (f".actions is wrong at state {s}, a state no demonstration visits: there .actions is the "
                 f"most probable action of the uniform fallback row, ties to the lowest index (action 0)")
-    for message, (mp, _) in case.memo("bc_mutants", mutants):
-        if np.allclose(pol, mp, atol=1e-6) and not np.allclose(mp, exp.policy, atol=1e-6):
-            return message
-    err = np.abs(pol - exp.policy).max(axis=1)
-    s = int(np.argmax(err))
-    n_bad = int(np.sum(err > RTOL))
-    if visited[s]:
-        return (f"wrong .policy row at state {s}, a state the demonstrations visit "
-                f"({n_bad} of {S} rows are wrong)")
-    return (f"wrong .policy row at state {s}, a state no demonstration visits: the fallback there is the "
-            f"uniform distribution ({n_bad} of {S} rows are wrong)")
+
+    # The policy first: a wrong .actions beside a right .policy has its own feedback.
+    return (judge_numeric(pol, exp.policy, require=(lambda p: _row_problem(p, ".policy", visited),),
+                          mutants=lambda: [(m, mp) for m, (mp, _) in case.memo("bc_mutants", mutants)],
+                          match=near(1e-6, unless=exp.policy), locate=wrong_row)
+            or judge_numeric(act, accept=lambda a: bool(np.array_equal(a, exp.actions)), locate=wrong_action))
 
 
 def _bc_majority_cases(rng) -> list:
@@ -327,18 +325,17 @@ def _judge_dagger(case: Case, out: Any) -> Optional[str]:
     mdp, expert, prior, trajs = case.args
     S, A = mdp.n_states, mdp.n_actions
     exp_counts, exp_pol = _DAGGER.expected(case)
-    counts, msg = numeric(out[0], (S, A), "the returned counts (item 0)", {
-        (S,): "counts is the (S, A) table of labelled state-action pairs"})
+    parts, msg = numeric_parts(out, (0, (S, A), "the returned counts (item 0)", {
+        (S,): "counts is the (S, A) table of labelled state-action pairs"}), (1, (S, A), "the returned policy (item 1)", {
+        (S,): "return the learner as an (S, A) table of action probabilities, as behaviour cloning does"}))
     if msg:
         return msg
-    pol, msg = numeric(out[1], (S, A), "the returned policy (item 1)", {
-        (S,): "return the learner as an (S, A) table of action probabilities, as behaviour cloning does"})
-    if msg:
-        return msg
+    counts, pol = parts
     states, executed = _flat(trajs)
     labels = expert[states]
     new = _count(S, A, states, labels)
-    if not np.array_equal(counts, exp_counts):
+
+    def count_mutants():
         uniq = np.zeros((S, A), dtype=np.int64)
         for tr_s, _ in _pairs(trajs):
             s_u = np.unique(tr_s)
@@ -346,7 +343,7 @@ def _judge_dagger(case: Case, out: Any) -> Optional[str]:
         once = np.zeros((S, A), dtype=np.int64)
         s_all = np.unique(states)
         once[s_all, expert[s_all]] = 1
-        for message, m in [
+        return [
             ("you labelled each visited state with the action that was executed there; DAgger asks the "
              "oracle instead: the label of state s is expert_policy[s], whatever the mixture did",
              prior + _count(S, A, states, executed)),
@@ -358,36 +355,41 @@ def _judge_dagger(case: Case, out: Any) -> Optional[str]:
              prior + once),
             ("the earlier counts were added twice", 2 * prior + new),
             ("you returned the earlier counts unchanged: add this round's labels", prior),
-        ]:
-            if np.array_equal(counts, m) and not np.array_equal(m, exp_counts):
-                return message
+        ]
+
+    def wrong_count(counts: np.ndarray) -> str:
         err = np.abs(counts - exp_counts)
         s, a = (int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape))
         return f"wrong count at state {s}, action {a} ({int(np.sum(err > 0))} of {S * A} entries are wrong)"
+
     labelled = exp_counts.sum(axis=1) > 0
-    msg = _row_problem(pol, "the returned policy", labelled)
-    if msg:
-        return msg
-    if close(pol, exp_pol):
-        return None
-    for message, m in [
-        ("the learner was not retrained: the policy must be behaviour cloning on the aggregated counts "
-         "you return", _bc_from_counts(prior)[0]),
-        ("the learner was trained on this round's labels only; retrain it on the whole aggregated dataset",
-         _bc_from_counts(new)[0]),
-        ("states never labelled must get the uniform fallback; you put all the mass on action 0",
-         _bc_from_counts(exp_counts, fallback="action0")[0]),
-        ("ties go to the wrong action: when two actions are labelled equally often, pick the lowest index",
-         _bc_from_counts(exp_counts, ties_high=True)[0]),
-        ("that is the frequency vote; the learner is behaviour cloning by majority vote",
-         _bc_from_counts(exp_counts, frequency=True)[0]),
-    ]:
-        if np.allclose(pol, m, atol=1e-6) and not np.allclose(m, exp_pol, atol=1e-6):
-            return message
-    err = np.abs(pol - exp_pol).max(axis=1)
-    s = int(np.argmax(err))
-    where = "a labelled state" if labelled[s] else "a state never labelled (the fallback is uniform)"
-    return f"wrong policy row at state {s}, {where} ({int(np.sum(err > RTOL))} of {S} rows are wrong)"
+
+    def policy_mutants():
+        return [
+            ("the learner was not retrained: the policy must be behaviour cloning on the aggregated counts "
+             "you return", _bc_from_counts(prior)[0]),
+            ("the learner was trained on this round's labels only; retrain it on the whole aggregated dataset",
+             _bc_from_counts(new)[0]),
+            ("states never labelled must get the uniform fallback; you put all the mass on action 0",
+             _bc_from_counts(exp_counts, fallback="action0")[0]),
+            ("ties go to the wrong action: when two actions are labelled equally often, pick the lowest index",
+             _bc_from_counts(exp_counts, ties_high=True)[0]),
+            ("that is the frequency vote; the learner is behaviour cloning by majority vote",
+             _bc_from_counts(exp_counts, frequency=True)[0]),
+        ]
+
+    def wrong_row(pol: np.ndarray) -> str:
+        err = np.abs(pol - exp_pol).max(axis=1)
+        s = int(np.argmax(err))
+        where = "a labelled state" if labelled[s] else "a state never labelled (the fallback is uniform)"
+        return f"wrong policy row at state {s}, {where} ({int(np.sum(err > RTOL))} of {S} rows are wrong)"
+
+    # The counts first: the policy is judged against the counts the student should have returned.
+    return (judge_numeric(counts, accept=lambda c: bool(np.array_equal(c, exp_counts)), mutants=count_mutants,
+                          match=lambda c, m: bool(np.array_equal(c, m) and not np.array_equal(m, exp_counts)),
+                          locate=wrong_count)
+            or judge_numeric(pol, exp_pol, require=(lambda p: _row_problem(p, "the returned policy", labelled),),
+                             mutants=policy_mutants, match=near(1e-6, unless=exp_pol), locate=wrong_row))
 
 
 def _cover(rng, mdp: MDP, tr: Trajectories, states: np.ndarray) -> Trajectories:
@@ -500,16 +502,7 @@ _VALUE_SLIPS = {  # the commoner slips first, for cases where two coincide
 def _judge_gap(case: Case, out: Any) -> Optional[str]:
     mdp, policy, reference = case.args
     theta = case.kwargs["theta"]
-    g = mdp.gamma
     gap = float(_GAP.expected(case))
-    arr, msg = numeric(out, (), "the value gap")
-    if msg:
-        return msg
-    r = mdp.features @ theta
-    # |V| <= max|r| / (1 - gamma): the scale of either value, hence of the gap.
-    scale = max(1.0, float(np.max(np.abs(r))) / (1 - g))
-    if close(arr, np.float64(gap), scale=scale):
-        return None
 
     def mutants():
         v_pol = {k: float(theta @ (mdp.features.T @ d)) for k, d in state_mutants(mdp, policy)}
@@ -525,10 +518,9 @@ def _judge_gap(case: Case, out: Any) -> Optional[str]:
         ]
         return [(m, np.float64(x)) for m, x in out]
 
-    found = diagnose(arr, case.memo("gap_mutants", mutants))
-    if found:
-        return found
-    return f"wrong value (relative error {abs(float(arr) - gap) / max(abs(gap), 1e-12):.2g})"
+    # The scale of either value (|V| <= max|r| / (1 - gamma)), hence of the gap.
+    return judge_numeric(out, np.float64(gap), shape=(), what="the value gap", scale=value_scale(mdp, theta),
+                         mutants=lambda: case.memo("gap_mutants", mutants), locate=lambda arr: relative_error(arr, gap))
 
 
 def _gap_cases(rng) -> list:

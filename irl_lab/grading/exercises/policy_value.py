@@ -12,9 +12,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Trajectories
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, case_label, answer_scale, visible_rng, close,
-                         diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
-from ._common import absorbing_mdp, dense_flow, sa_labels, state_mutants
+from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, answer_scale, case_label, judge_numeric,
+                         policy_cases, random_mdp, random_policy, relative_error, visible_rng)
+from ._common import absorbing_mdp, dense_flow, feature_label, sa_labels, state_mutants, value_scale
 
 
 def _flow_message(kind: str, what: str, mdp: MDP) -> str:
@@ -37,18 +37,9 @@ def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
     mdp, policy = case.args
     S, A, g = mdp.n_states, mdp.n_actions, mdp.gamma
     eta = _OCC.expected(case)
-    arr, msg = numeric(out, (S, A), "η", {
-        (S,): "that is the state occupancy d(s); η is over state-action pairs, η(s, a) = d(s)·π(a|s)",
-        (S * A,): "return the (S, A) array, not the flattened vector",
-        (A, S): "rows are states and columns actions: return shape (S, A)",
-    })
-    if msg:
-        return msg
-    if close(arr, eta):
-        return None
-    pi = irl_lab.as_stochastic_policy(mdp, policy)
 
     def mutants():
+        pi = irl_lab.as_stochastic_policy(mdp, policy)
         out = [(_flow_message(kind, "η", mdp), d[:, None] * pi) for kind, d in state_mutants(mdp, policy)]
         d = dense_flow(mdp, policy)
         out.append(("η(s, a) must be d(s)·π(a|s): you did not multiply the state occupancy by the policy",
@@ -57,22 +48,27 @@ def _judge_occupancy(case: Case, out: Any) -> Optional[str]:
                     np.repeat(d[:, None] / A, A, axis=1)))
         return out
 
-    found = diagnose(arr, case.memo("occ_mutants", mutants))
-    if found:
-        return found
-    neg = arr < -RTOL * answer_scale(eta)
-    if neg.any():
-        s, a = (int(i) for i in np.argwhere(neg)[0])
-        return f"η has a negative entry at state {s}, action {a}; an occupancy measure is never negative"
-    mass, want = float(arr.sum()), 1.0 / (1.0 - g)
-    if abs(mass - want) > 1e-6 * want:
-        return (f"total mass {mass:.6g}, but an occupancy measure sums to 1/(1−γ) = {want:.6g} "
-                f"for γ = {g:.3g} (did you truncate the discounted sum, or mis-scale it?)")
-    d = arr.sum(axis=1)
-    for s in range(S):
-        if d[s] > 1e-9 and not np.allclose(arr[s] / d[s], pi[s], rtol=1e-5, atol=1e-8):
-            return f"η(s, ·) is not proportional to π(·|s) at state {s}: η(s, a) must be d(s)·π(a|s)"
-    return locate_mismatch(arr, eta, sa_labels)
+    def not_an_occupancy(arr: np.ndarray) -> Optional[str]:
+        neg = arr < -RTOL * answer_scale(eta)
+        if neg.any():
+            s, a = (int(i) for i in np.argwhere(neg)[0])
+            return f"η has a negative entry at state {s}, action {a}; an occupancy measure is never negative"
+        mass, want = float(arr.sum()), 1.0 / (1.0 - g)
+        if abs(mass - want) > 1e-6 * want:
+            return (f"total mass {mass:.6g}, but an occupancy measure sums to 1/(1−γ) = {want:.6g} "
+                    f"for γ = {g:.3g} (did you truncate the discounted sum, or mis-scale it?)")
+        pi = irl_lab.as_stochastic_policy(mdp, policy)
+        d = arr.sum(axis=1)
+        for s in range(S):
+            if d[s] > 1e-9 and not np.allclose(arr[s] / d[s], pi[s], rtol=1e-5, atol=1e-8):
+                return f"η(s, ·) is not proportional to π(·|s) at state {s}: η(s, a) must be d(s)·π(a|s)"
+        return None
+
+    return judge_numeric(out, eta, shape=(S, A), what="η", hints={
+        (S,): "that is the state occupancy d(s); η is over state-action pairs, η(s, a) = d(s)·π(a|s)",
+        (S * A,): "return the (S, A) array, not the flattened vector",
+        (A, S): "rows are states and columns actions: return shape (S, A)",
+    }, mutants=lambda: case.memo("occ_mutants", mutants), after=(not_an_occupancy,), labels=sa_labels)
 
 
 def _edge_cases(rng) -> list:
@@ -148,15 +144,6 @@ def _judge_mu(case: Case, out: Any) -> Optional[str]:
     mdp, policy = case.args
     S, A, k, g = mdp.n_states, mdp.n_actions, mdp.n_features, mdp.gamma
     mu = _MU.expected(case)
-    arr, msg = numeric(out, (k,), "μ", {
-        (k, 1): "return a vector of shape (k,), not a column",
-        (S, A): "that looks like η; μ = F η is a vector over features",
-        (S,): "μ has one entry per feature (k of them), not per state",
-    })
-    if msg:
-        return msg
-    if close(arr, mu):
-        return None
     phi = mdp.features
 
     def mutants():
@@ -177,10 +164,11 @@ def _judge_mu(case: Case, out: Any) -> Optional[str]:
         out += [(_flow_message(kind, "μ", mdp), phi.T @ dm) for kind, dm in state_mutants(mdp, policy)]
         return out
 
-    found = diagnose(arr, case.memo("mu_mutants", mutants))
-    if found:
-        return found
-    return locate_mismatch(arr, mu, lambda idx: f"feature {idx[0]}")
+    return judge_numeric(out, mu, shape=(k,), what="μ", hints={
+        (k, 1): "return a vector of shape (k,), not a column",
+        (S, A): "that looks like η; μ = F η is a vector over features",
+        (S,): "μ has one entry per feature (k of them), not per state",
+    }, mutants=lambda: case.memo("mu_mutants", mutants), labels=feature_label)
 
 
 def _mu_edge_cases(rng) -> list:
@@ -229,11 +217,6 @@ def _judge_emp(case: Case, out: Any) -> Optional[str]:
     mdp, trajs = case.args
     k, g = mdp.n_features, mdp.gamma
     mu = _EMP.expected(case)
-    arr, msg = numeric(out, (k,), "μ̂", {(k, 1): "return a vector of shape (k,), not a column"})
-    if msg:
-        return msg
-    if close(arr, mu):
-        return None
     phi = mdp.features
 
     def mutants():
@@ -259,10 +242,8 @@ def _judge_emp(case: Case, out: Any) -> Optional[str]:
                         np.mean([(g ** np.arange(len(a))) @ phi[a] for a in acts], axis=0)))
         return out
 
-    found = diagnose(arr, case.memo("emp_mutants", mutants))
-    if found:
-        return found
-    return locate_mismatch(arr, mu, lambda idx: f"feature {idx[0]}")
+    return judge_numeric(out, mu, shape=(k,), what="μ̂", hints={(k, 1): "return a vector of shape (k,), not a column"},
+                         mutants=lambda: case.memo("emp_mutants", mutants), labels=feature_label)
 
 
 def _emp_cases(rng) -> list:
@@ -329,15 +310,7 @@ _EMP = GradedFunction(
 def _judge_value(case: Case, out: Any) -> Optional[str]:
     mdp, policy = case.args
     theta = case.kwargs["theta"]
-    g = mdp.gamma
     v = float(_VALUE.expected(case))
-    arr, msg = numeric(out, (), "V(π)")
-    if msg:
-        return msg
-    r = mdp.features @ theta
-    scale = max(1.0, float(np.max(np.abs(r))) / (1 - g))
-    if close(arr, np.float64(v), scale=scale):
-        return None
 
     def mutants():
         out = [(_flow_message(kind, "V(π)", mdp), float(theta @ (mdp.features.T @ d)))
@@ -345,10 +318,8 @@ def _judge_value(case: Case, out: Any) -> Optional[str]:
         out.insert(0, ("wrong sign: V(π) = +θ·μ(π)", -v))
         return [(m, np.float64(x)) for m, x in out]
 
-    found = diagnose(arr, case.memo("v_mutants", mutants))
-    if found:
-        return found
-    return f"wrong value (relative error {abs(float(arr) - v) / max(abs(v), 1e-12):.2g})"
+    return judge_numeric(out, np.float64(v), shape=(), what="V(π)", scale=value_scale(mdp, theta),
+                         mutants=lambda: case.memo("v_mutants", mutants), locate=lambda arr: relative_error(arr, v))
 
 
 def _value_cases(rng) -> list:
