@@ -28,9 +28,9 @@ from scipy.special import logsumexp
 import irl_lab
 from irl_lab import MDP
 
-from ..framework import (Case, Check, Exercise, GradedFunction, case_label, visible_rng, close, diagnose,
-                         locate_mismatch, numeric, random_mdp, random_policy)
-from ._common import absorbing_mdp, sa_labels
+from ..framework import (Case, Check, Exercise, GradedFunction, case_label, judge_numeric, locate_mismatch, near,
+                         numeric, numeric_parts, random_mdp, random_policy, visible_rng)
+from ._common import absorbing_mdp, feature_label, sa_labels
 
 
 def _dense_soft(mdp: MDP, R: np.ndarray, tau: float, *, gamma: Optional[float] = None, scale_out: bool = True,
@@ -77,20 +77,12 @@ def _judge_soft_vi(case: Case, out: Any) -> Optional[str]:
     tau = float(case.kwargs.get("temperature", 1.0))
     S, A = mdp.n_states, mdp.n_actions
     ref = _SVI.expected(case)
-    V, msg = numeric(out.get("values"), (S,), "values", {(S, A): "values are V(s), one per state; Q is (S, A)"})
+    parts, msg = numeric_parts(out, ("values", (S,), "values", {(S, A): "values are V(s), one per state; Q is (S, A)"}),
+                               ("q_values", (S, A), "q_values"),
+                               ("policy", (S, A), "policy", {(S,): "the soft policy is stochastic, shape (S, A)"}))
     if msg:
         return msg
-    Q, msg = numeric(out.get("q_values"), (S, A), "q_values")
-    if msg:
-        return msg
-    pi, msg = numeric(out.get("policy"), (S, A), "policy", {(S,): "the soft policy is stochastic, shape (S, A)"})
-    if msg:
-        return msg
-    ok_v = close(V, ref.values)
-    ok_q = close(Q, ref.q_values)
-    ok_p = close(pi, ref.policy, scale=1.0)
-    if ok_v and ok_q and ok_p:
-        return None
+    V, Q, pi = parts
 
     def mutants():
         out = []
@@ -112,30 +104,29 @@ def _judge_soft_vi(case: Case, out: Any) -> Optional[str]:
                         "the immediate reward only", V0))
         return out
 
-    if not ok_v:
-        found = diagnose(V, case.memo("svi_mutants", mutants))
-        if found:
-            return found
-        return locate_mismatch(V, ref.values, lambda idx: f"values, state {idx[0]}")
-    if not ok_q:
-        return ("q_values disagree with your values: Q(s, a) = r(s, a) + γ Σ_s' P(s'|s, a) V(s') "
-                "(" + locate_mismatch(Q, ref.q_values, sa_labels) + ")")
-    # The values are right; the policy is not.
-    pol_mutants = [
-        ("the soft policy is stochastic, π(a|s) = exp((Q(s, a) − V(s))/τ), not the greedy one-hot policy",
-         np.eye(A)[np.argmax(ref.q_values, axis=1)]),
-    ]
-    if tau != 1.0:
-        pol_mutants.append(("the policy is π(a|s) = exp((Q(s, a) − V(s))/τ): you left out the temperature",
-                            _softmax(ref.q_values, 1.0)))
-    sums = pi.sum(axis=1)
-    for message, m in pol_mutants:
-        if np.allclose(pi, m, atol=1e-6) and not np.allclose(m, ref.policy, atol=1e-6):
-            return message
-    if np.any(np.abs(sums - 1) > 1e-6):
-        s = int(np.argmax(np.abs(sums - 1)))
-        return f"the policy's row at state {s} sums to {sums[s]:.6g}, not 1: π(·|s) is a distribution"
-    return locate_mismatch(pi, ref.policy, sa_labels)
+    def policy_mutants():
+        out = [("the soft policy is stochastic, π(a|s) = exp((Q(s, a) − V(s))/τ), not the greedy one-hot policy",
+                np.eye(A)[np.argmax(ref.q_values, axis=1)])]
+        if tau != 1.0:
+            out.append(("the policy is π(a|s) = exp((Q(s, a) − V(s))/τ): you left out the temperature",
+                        _softmax(ref.q_values, 1.0)))
+        return out
+
+    def not_a_distribution(pi: np.ndarray) -> Optional[str]:
+        sums = pi.sum(axis=1)
+        if np.any(np.abs(sums - 1) > 1e-6):
+            s = int(np.argmax(np.abs(sums - 1)))
+            return f"the policy's row at state {s} sums to {sums[s]:.6g}, not 1: π(·|s) is a distribution"
+        return None
+
+    # The values first, then Q given them, then the policy given both.
+    return (judge_numeric(V, ref.values, mutants=lambda: case.memo("svi_mutants", mutants),
+                          labels=lambda idx: f"values, state {idx[0]}")
+            or judge_numeric(Q, ref.q_values, locate=lambda Q: (
+                "q_values disagree with your values: Q(s, a) = r(s, a) + γ Σ_s' P(s'|s, a) V(s') "
+                "(" + locate_mismatch(Q, ref.q_values, sa_labels) + ")"))
+            or judge_numeric(pi, ref.policy, scale=1.0, mutants=policy_mutants, match=near(1e-6, unless=ref.policy),
+                             after=(not_a_distribution,), labels=sa_labels))
 
 
 def _svi_cases(rng, n: int, temperature: Optional[float]) -> list:
@@ -194,11 +185,6 @@ def _judge_gradient(case: Case, out: Any) -> Optional[str]:
     tau = float(case.kwargs.get("temperature", 1.0))
     k = mdp.n_features
     ref = np.asarray(_GRAD.expected(case), dtype=float)
-    arr, msg = numeric(out, (k,), "the gradient", {(k, 1): "return a vector of shape (k,), not a column"})
-    if msg:
-        return msg
-    if close(arr, ref):
-        return None
 
     def mutants():
         g = mdp.gamma
@@ -223,10 +209,8 @@ def _judge_gradient(case: Case, out: Any) -> Optional[str]:
             out.append((f"wrong temperature: the soft policy is for τ = {tau:g}, not τ = 1", (mu_E - mu1) / tau))
         return out
 
-    found = diagnose(arr, case.memo("grad_mutants", mutants))
-    if found:
-        return found
-    return locate_mismatch(arr, ref, lambda idx: f"feature {idx[0]}")
+    return judge_numeric(out, ref, shape=(k,), what="the gradient", hints={(k, 1): "return a vector of shape (k,), not a column"},
+                         mutants=lambda: case.memo("grad_mutants", mutants), labels=feature_label)
 
 
 def _grad_cases(rng, n: int, temperature: Optional[float]) -> list:
@@ -302,27 +286,28 @@ def _judge_round(case: Case, out: Any) -> Optional[str]:
     if msg:
         return msg
     ref = np.asarray(_ROUND.expected(case), dtype=float)
-    w, w_ref = _weights(arr), _weights(ref)
-    if close(w, w_ref, scale=1.0):
-        return None
+    w_ref = _weights(ref)
     G = (s * (mu - mu_E) + 2.0) / 4.0
-    mutants = [
-        ("wrong direction: MWAL *shrinks* the weight of a feature on which the learner is ahead, "
-         "W ← W β^G with β < 1 (log W + G log β)", _weights(lw - G * np.log(beta))),
-        ("the loss must be mapped into [0, 1]: G = (signs·(μ − μ_E) + 2)/4", _weights(lw + s * (mu - mu_E) * np.log(beta))),
-        ("the signs are ignored: G = (signs·(μ − μ_E) + 2)/4", _weights(lw + (mu - mu_E + 2.0) / 4.0 * np.log(beta))),
-        ("the previous weights are lost: the update multiplies W_t, log W_{t+1} = log W_t + G log β",
-         _weights(G * np.log(beta))),
-    ]
-    if np.all(arr > 0):
-        mutants.append(("you returned the weights themselves; return their logarithm, log W_{t+1}",
-                        _weights(np.log(np.maximum(arr, 1e-300)))))
-        if np.allclose(_weights(np.log(np.maximum(arr, 1e-300))), w_ref, atol=1e-8):
-            return mutants[-1][0]
-    for message, m in mutants[:-1] if np.all(arr > 0) else mutants:
-        if np.allclose(w, m, atol=1e-8) and not np.allclose(m, w_ref, atol=1e-8):
-            return message
-    return locate_mismatch(w, w_ref, lambda idx: f"the weight of feature {idx[0]} (after normalising)")
+
+    def mutants():
+        return [
+            ("wrong direction: MWAL *shrinks* the weight of a feature on which the learner is ahead, "
+             "W ← W β^G with β < 1 (log W + G log β)", _weights(lw - G * np.log(beta))),
+            ("the loss must be mapped into [0, 1]: G = (signs·(μ − μ_E) + 2)/4", _weights(lw + s * (mu - mu_E) * np.log(beta))),
+            ("the signs are ignored: G = (signs·(μ − μ_E) + 2)/4", _weights(lw + (mu - mu_E + 2.0) / 4.0 * np.log(beta))),
+            ("the previous weights are lost: the update multiplies W_t, log W_{t+1} = log W_t + G log β",
+             _weights(G * np.log(beta))),
+        ]
+
+    def weights_themselves(_w: np.ndarray) -> Optional[str]:
+        if np.all(arr > 0) and np.allclose(_weights(np.log(np.maximum(arr, 1e-300))), w_ref, atol=1e-8):
+            return "you returned the weights themselves; return their logarithm, log W_{t+1}"
+        return None
+
+    # Judged as the weights the log-weights stand for: an additive constant changes nothing.
+    return judge_numeric(_weights(arr), w_ref, scale=1.0, before=(weights_themselves,), mutants=mutants,
+                         match=near(1e-8, unless=w_ref),
+                         labels=lambda idx: f"the weight of feature {idx[0]} (after normalising)")
 
 
 def _round_case(rng, k: int, mixed: bool):

@@ -33,8 +33,9 @@ import numpy as np
 import irl_lab
 from irl_lab import MDP, Demonstration
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, case_label, visible_rng, close, diagnose, locate_mismatch, numeric, policy_cases, random_mdp, random_policy)
-from ._common import absorbing_mdp, int_vector, sa_labels
+from ..framework import (Case, Check, Exercise, GradedFunction, case_label, enough_cases, judge_numeric, policy_cases,
+                         random_mdp, random_policy, visible_rng)
+from ._common import absorbing_mdp, feature_label, int_vector, sa_labels
 
 OPT_TOL = 1e-7   # Bellman optimality of a policy, relative to max(1, max|Q|)
 GAP_MIN = 1e-4   # hidden cases: best action ahead of the next by this much, same units
@@ -72,29 +73,23 @@ def _judge_hamming(case: Case, out: Any) -> Optional[str]:
     mdp, expert = case.args
     S, A = mdp.n_states, mdp.n_actions
     ref = _HAM.expected(case)
-    arr, msg = numeric(out, (S, A), "the loss", {
-        (S,): "one loss per state-action pair: return shape (S, A)",
-        (S * A,): "return the (S, A) array, not the flattened vector",
-        (A, S): "rows are states and columns actions: shape (S, A)"})
-    if msg:
-        return msg
-    if close(arr, ref):
-        return None
-    pi = irl_lab.as_stochastic_policy(mdp, expert)
-    mutants = [("inverted: your loss is 1 where the action agrees with the expert; l(s, a) = 1[a ≠ π_E(s)] "
+
+    def mutants():
+        out = [("inverted: your loss is 1 where the action agrees with the expert; l(s, a) = 1[a ≠ π_E(s)] "
                 "is 0 on agreement and 1 on disagreement", 1.0 - ref)]
-    if np.ndim(expert) == 2:
-        major = np.ones((S, A))
-        major[np.arange(S), np.argmax(pi, axis=1)] = 0.0
-        mutants.append(("for a stochastic expert the loss is l(s, a) = 1 − π_E(a|s), the probability that "
+        if np.ndim(expert) == 2:
+            major = np.ones((S, A))
+            major[np.arange(S), np.argmax(irl_lab.as_stochastic_policy(mdp, expert), axis=1)] = 0.0
+            out.append(("for a stochastic expert the loss is l(s, a) = 1 − π_E(a|s), the probability that "
                         "an action drawn from the expert differs from a; you used its most likely action only",
                         major))
-    mutants.append(("the loss is not normalised by the number of actions: l(s, a) = 1[a ≠ π_E(s)]",
-                    ref / A))
-    found = diagnose(arr, mutants)
-    if found:
-        return found
-    return locate_mismatch(arr, ref, sa_labels)
+        out.append(("the loss is not normalised by the number of actions: l(s, a) = 1[a ≠ π_E(s)]", ref / A))
+        return out
+
+    return judge_numeric(out, ref, shape=(S, A), what="the loss", hints={
+        (S,): "one loss per state-action pair: return shape (S, A)",
+        (S * A,): "return the (S, A) array, not the flattened vector",
+        (A, S): "rows are states and columns actions: shape (S, A)"}, mutants=mutants, labels=sa_labels)
 
 
 def _terrain() -> MDP:
@@ -144,9 +139,9 @@ def _judge_lap(case: Case, out: Any) -> Optional[str]:
     if msg:
         return msg
     Q = case.memo("Q", lambda: _q_star(mdp, _augmented(mdp, theta, loss)))
-    ok = _optimal(Q, pol)
-    if ok.all():
-        return None
+
+    def optimal(p: np.ndarray) -> bool:
+        return bool(_optimal(Q, p).all())
 
     def mutants():
         R_plain = _augmented(mdp, theta, np.zeros_like(loss))
@@ -161,18 +156,26 @@ def _judge_lap(case: Case, out: Any) -> Optional[str]:
              "(value or policy iteration with γ)", np.argmax(_augmented(mdp, theta, loss), axis=1)),
         ]
 
-    hits = [message for message, m in case.memo("lap_mutants", mutants)
-            if np.array_equal(pol, m) and not _optimal(Q, m).all()]
-    if len(hits) > 1 and hits[0].startswith("that is plain") and hits[1].startswith("you subtracted"):
+    def match(p: np.ndarray, m: np.ndarray) -> bool:
+        return bool(np.array_equal(p, m)) and not optimal(m)
+
+    def plain_or_subtracted(p: np.ndarray) -> Optional[str]:
         # Where the expert is already optimal for θ alone, subtracting its loss changes nothing:
         # the two mistakes give the same policy, so name both rather than guess.
-        return ("that is plain planning for θ·φ(s), or you subtracted the loss (on this case both give "
-                "this policy): loss-augmented planning adds the loss to the reward, R(s, a) = θ·φ(s) + l(s, a)")
-    if hits:
-        return hits[0]
-    s = int(np.flatnonzero(~ok)[0])
-    return (f"not optimal for the loss-augmented reward at state {s} ({int((~ok).sum())} of {S} states): "
-            f"another action there has a higher Q-value")
+        (_, plain), (_, minus) = case.memo("lap_mutants", mutants)[:2]
+        if match(p, plain) and match(p, minus):
+            return ("that is plain planning for θ·φ(s), or you subtracted the loss (on this case both give "
+                    "this policy): loss-augmented planning adds the loss to the reward, R(s, a) = θ·φ(s) + l(s, a)")
+        return None
+
+    def not_optimal(p: np.ndarray) -> str:
+        ok = _optimal(Q, p)
+        s = int(np.flatnonzero(~ok)[0])
+        return (f"not optimal for the loss-augmented reward at state {s} ({int((~ok).sum())} of {S} states): "
+                f"another action there has a higher Q-value")
+
+    return judge_numeric(pol, accept=optimal, before=(plain_or_subtracted,),
+                         mutants=lambda: case.memo("lap_mutants", mutants), match=match, locate=not_optimal)
 
 
 def _lap_case(rng, mdp: MDP, loss_kind: str):
@@ -284,12 +287,6 @@ def _judge_subgradient(case: Case, out: Any) -> Optional[str]:
     lam = case.kwargs["lam"]
     k = theta.shape[0]
     ref = np.asarray(_SUB.expected(case), dtype=float)
-    arr, msg = numeric(out, (k,), "the subgradient", {(k, 1): "return a vector of shape (k,), not a column"})
-    if msg:
-        return msg
-    scale = max(1.0, float(np.abs(ref).max()), float(np.abs(lam * theta).max()))
-    if close(arr, ref, scale=scale):
-        return None
 
     def mutants():
         D = len(demos)
@@ -324,10 +321,10 @@ def _judge_subgradient(case: Case, out: Any) -> Optional[str]:
                         lam * theta + term(aug, weights=False) / D))
         return out
 
-    found = diagnose(arr, case.memo("sub_mutants", mutants))
-    if found:
-        return found
-    return locate_mismatch(arr, ref, lambda idx: f"feature {idx[0]}")
+    return judge_numeric(out, ref, shape=(k,), what="the subgradient",
+                         hints={(k, 1): "return a vector of shape (k,), not a column"},
+                         scale=max(1.0, float(np.abs(ref).max()), float(np.abs(lam * theta).max())),
+                         mutants=lambda: case.memo("sub_mutants", mutants), labels=feature_label)
 
 
 def _demo_ok(d: Demonstration, theta: np.ndarray) -> bool:
