@@ -35,11 +35,9 @@ import numpy as np
 from scipy.optimize import nnls
 
 import irl_lab
-from irl_lab import MDP
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, visible_rng, close, numeric, random_mdp, random_policy)
-
-from ._common import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies, unit_vector
+from ..framework import RTOL, Case, Check, Exercise, GradedFunction, enough_cases, judge_numeric, numeric_parts, visible_rng
+from ._common import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies
 
 # ---------------------------------------------------------------------------
 # Exercise 5: projection_step
@@ -61,57 +59,58 @@ def _judge_proj(case: Case, out: Any) -> Optional[str]:
     k = mu_E.shape[0]
     bar_ref, theta_ref = _PROJ.expected(case)
     hints = {(k, 1): "return vectors of shape (k,), not columns"}
-    got_bar, msg = numeric(out[0], (k,), "μ̄ (item 0 of your return value)", hints)
+    parts, msg = numeric_parts(out, (0, (k,), "μ̄ (item 0 of your return value)", hints),
+                               (1, (k,), "θ (item 1 of your return value)", hints))
     if msg:
         return msg
-    got_theta, msg = numeric(out[1], (k,), "θ (item 1 of your return value)", hints)
-    if msg:
-        return msg
+    got_bar, got_theta = parts
     # Pure arithmetic on numbers of size max|mu|: RTOL of that scale.
     scale = max(1.0, float(np.max(np.abs(np.concatenate([mu_E, bar, new])))))
-    bar_ok = close(got_bar, bar_ref, scale=scale)
-    theta_ok = close(got_theta, theta_ref, scale=scale)
-    if bar_ok and theta_ok:
-        return None
 
     def near(a, b):
         return bool(np.all(np.isfinite(b)) and np.max(np.abs(a - b)) <= 1e-6 * scale)
 
-    if bar_ok:
-        for message, m in [
+    def theta_mutants():
+        return [
             ("θ has the wrong sign: the next reward weights point from μ̄ to the expert, θ = μ_E − μ̄",
              bar_ref - mu_E),
             ("θ must be computed from the new μ̄ (θ = μ_E − μ̄ᵢ, after the update), not the old one",
              mu_E - bar),
             ("θ must be μ_E − μ̄ᵢ, not μ_E − μᵢ", mu_E - new),
-        ]:
-            if near(got_theta, m) and not near(m, theta_ref):
-                return message
-        return "μ̄ is right but θ is not μ_E − μ̄ (the new μ̄)"
-    step = new - bar
-    mutants = [
-        ("α was not clipped to [0, 1]: with an estimated μ_E the projection can fall outside the segment "
-         "from μ̄ to μᵢ, and μ̄ must stay a mixture of the policies", _proj(mu_E, bar, new, clip=False)[0]),
-        ("wrong projection formula: α = (μᵢ − μ̄)ᵀ(μ_E − μ̄) / ‖μᵢ − μ̄‖², the denominator is the squared "
-         "length of the step μᵢ − μ̄, not of μ_E − μ̄", _proj(mu_E, bar, new, denominator="target")[0]),
-        ("wrong projection formula: the numerator is (μᵢ − μ̄)ᵀ(μ_E − μ̄), measured from the old μ̄, not from μᵢ",
-         _proj(mu_E, bar, new, numerator="new")[0]),
-        ("wrong projection formula: divide by the squared length ‖μᵢ − μ̄‖², not the length",
-         _proj(mu_E, bar, new, squared=False)[0]),
-        ("μ̄ jumped to the new point μᵢ: it moves to the projection of μ_E onto the segment from μ̄ to μᵢ",
-         new.copy()),
-        ("you projected μ_E onto the line through the origin and μᵢ; the line runs through μ̄ and μᵢ",
-         (new @ mu_E) / (new @ new) * new if new @ new > 0 else np.full(k, np.nan)),
-        ("μ̄ did not move: it moves to the projection of μ_E onto the segment from μ̄ to μᵢ", bar.copy()),
-    ]
-    if not (np.all(np.isfinite(step)) and step @ step > 0):
-        mutants = mutants[-1:]
-    for message, m in mutants:
-        if near(got_bar, m) and not near(m, bar_ref):
-            return message
-    err = np.abs(got_bar - bar_ref)
-    j = int(np.argmax(err))
-    return f"wrong μ̄ (feature {j}; {int(np.sum(err > RTOL * scale))} of {k} entries are wrong)"
+        ]
+
+    def bar_mutants():
+        step = new - bar
+        mutants = [
+            ("α was not clipped to [0, 1]: with an estimated μ_E the projection can fall outside the segment "
+             "from μ̄ to μᵢ, and μ̄ must stay a mixture of the policies", _proj(mu_E, bar, new, clip=False)[0]),
+            ("wrong projection formula: α = (μᵢ − μ̄)ᵀ(μ_E − μ̄) / ‖μᵢ − μ̄‖², the denominator is the squared "
+             "length of the step μᵢ − μ̄, not of μ_E − μ̄", _proj(mu_E, bar, new, denominator="target")[0]),
+            ("wrong projection formula: the numerator is (μᵢ − μ̄)ᵀ(μ_E − μ̄), measured from the old μ̄, not from μᵢ",
+             _proj(mu_E, bar, new, numerator="new")[0]),
+            ("wrong projection formula: divide by the squared length ‖μᵢ − μ̄‖², not the length",
+             _proj(mu_E, bar, new, squared=False)[0]),
+            ("μ̄ jumped to the new point μᵢ: it moves to the projection of μ_E onto the segment from μ̄ to μᵢ",
+             new.copy()),
+            ("you projected μ_E onto the line through the origin and μᵢ; the line runs through μ̄ and μᵢ",
+             (new @ mu_E) / (new @ new) * new if new @ new > 0 else np.full(k, np.nan)),
+            ("μ̄ did not move: it moves to the projection of μ_E onto the segment from μ̄ to μᵢ", bar.copy()),
+        ]
+        if not (np.all(np.isfinite(step)) and step @ step > 0):
+            mutants = mutants[-1:]
+        return mutants
+
+    def wrong_bar(got_bar: np.ndarray) -> str:
+        err = np.abs(got_bar - bar_ref)
+        j = int(np.argmax(err))
+        return f"wrong μ̄ (feature {j}; {int(np.sum(err > RTOL * scale))} of {k} entries are wrong)"
+
+    # μ̄ first; θ is judged once μ̄ is right.
+    return (judge_numeric(got_bar, bar_ref, scale=scale, mutants=bar_mutants,
+                          match=lambda b, m: near(b, m) and not near(m, bar_ref), locate=wrong_bar)
+            or judge_numeric(got_theta, theta_ref, scale=scale, mutants=theta_mutants,
+                             match=lambda th, m: near(th, m) and not near(m, theta_ref),
+                             locate=lambda th: "μ̄ is right but θ is not μ_E − μ̄ (the new μ̄)"))
 
 
 def _proj_run_cases(rng) -> list:
@@ -212,45 +211,50 @@ def _judge_mix(case: Case, out: Any) -> Optional[str]:
     mu_E, mus = case.args
     n, k = mus.shape
     ref = _MIX.expected(case)
-    w, msg = numeric(out["weights"], (n,), ".weights", {(k,): "one weight per policy (per row of mus)"})
+    parts, msg = numeric_parts(out, ("weights", (n,), ".weights", {(k,): "one weight per policy (per row of mus)"}),
+                               ("mu", (k,), ".mu", {(n,): ".mu is the mixture's feature expectations, shape (k,)"}),
+                               ("distance", (), ".distance"))
     if msg:
         return msg
-    mu, msg = numeric(out["mu"], (k,), ".mu", {(n,): ".mu is the mixture's feature expectations, shape (k,)"})
-    if msg:
-        return msg
-    d, msg = numeric(out["distance"], (), ".distance")
-    if msg:
-        return msg
-    d = float(d)
+    w, mu, d = parts[0], parts[1], float(parts[2])
     scale = max(1.0, float(np.abs(mus).max()), float(np.abs(mu_E).max()))
-    if w.min() < -W_TOL:
-        i = int(np.argmin(w))
-        return (f".weights[{i}] is negative: a mixture runs policy i with probability λᵢ, so λ ≥ 0 "
-                f"(without it you project onto the affine hull, not the convex hull)")
-    if abs(w.sum() - 1.0) > W_TOL:
-        return (f".weights sum to {w.sum():.6g}, not 1: the mixture's probabilities must add up to one "
-                f"(add the constraint Σᵢ λᵢ = 1)")
-    if np.max(np.abs(mu - w @ mus)) > 1e-5 * scale:
-        return ".mu is not the feature expectations of your weights, Σᵢ weights[i]·mus[i]"
-    true_d = float(np.linalg.norm(mu_E - mu))
-    if abs(d - true_d) > 1e-6 * scale:
-        if abs(d - true_d ** 2) <= 1e-6 * scale and abs(true_d ** 2 - true_d) > 1e-3 * scale:
-            return ".distance is the squared distance; return ‖μ_E − μ‖₂ itself"
-        return ".distance is not ‖μ_E − .mu‖₂ for your .mu"
-    if d <= ref.distance + MIX_D_TOL * scale and np.max(np.abs(mu - ref.mu)) <= MIX_MU_TOL * scale:
+
+    def not_a_mixture(mu: np.ndarray) -> Optional[str]:
+        """The answer's parts must agree with each other before it is compared with the optimum."""
+        if w.min() < -W_TOL:
+            i = int(np.argmin(w))
+            return (f".weights[{i}] is negative: a mixture runs policy i with probability λᵢ, so λ ≥ 0 "
+                    f"(without it you project onto the affine hull, not the convex hull)")
+        if abs(w.sum() - 1.0) > W_TOL:
+            return (f".weights sum to {w.sum():.6g}, not 1: the mixture's probabilities must add up to one "
+                    f"(add the constraint Σᵢ λᵢ = 1)")
+        if np.max(np.abs(mu - w @ mus)) > 1e-5 * scale:
+            return ".mu is not the feature expectations of your weights, Σᵢ weights[i]·mus[i]"
+        true_d = float(np.linalg.norm(mu_E - mu))
+        if abs(d - true_d) > 1e-6 * scale:
+            if abs(d - true_d ** 2) <= 1e-6 * scale and abs(true_d ** 2 - true_d) > 1e-3 * scale:
+                return ".distance is the squared distance; return ‖μ_E − μ‖₂ itself"
+            return ".distance is not ‖μ_E − .mu‖₂ for your .mu"
         return None
-    d_vertex = np.linalg.norm(mus - mu_E, axis=1)
-    for message, m in [
-        ("you picked the single policy closest to μ_E; a mixture of several can get closer",
-         mus[int(np.argmin(d_vertex))]),
-        ("uniform weights are not the closest mixture: minimise ‖μ_E − Σᵢ λᵢ μᵢ‖ over the weights",
-         mus.mean(axis=0)),
-        ("only the last policy was used", mus[-1]),
-    ]:
-        if np.max(np.abs(mu - m)) <= MIX_MU_TOL * scale:
-            return message
-    return ("not the closest mixture: another mixture of these policies lies nearer to μ_E "
-            f"(your distance exceeds the optimum by {(d - ref.distance) / scale:.2g} of the scale)")
+
+    def mutants():
+        d_vertex = np.linalg.norm(mus - mu_E, axis=1)
+        return [
+            ("you picked the single policy closest to μ_E; a mixture of several can get closer",
+             mus[int(np.argmin(d_vertex))]),
+            ("uniform weights are not the closest mixture: minimise ‖μ_E − Σᵢ λᵢ μᵢ‖ over the weights",
+             mus.mean(axis=0)),
+            ("only the last policy was used", mus[-1]),
+        ]
+
+    # The weights need not be unique: the mixture's μ and distance are judged.
+    return judge_numeric(
+        mu, require=(not_a_mixture,),
+        accept=lambda mu: bool(d <= ref.distance + MIX_D_TOL * scale
+                               and np.max(np.abs(mu - ref.mu)) <= MIX_MU_TOL * scale),
+        mutants=mutants, match=lambda mu, m: bool(np.max(np.abs(mu - m)) <= MIX_MU_TOL * scale),
+        locate=lambda mu: ("not the closest mixture: another mixture of these policies lies nearer to μ_E "
+                           f"(your distance exceeds the optimum by {(d - ref.distance) / scale:.2g} of the scale)"))
 
 
 def _mix_outside_cases(rng) -> list:

@@ -27,13 +27,11 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-from scipy.optimize import nnls
 
 import irl_lab
-from irl_lab import MDP
 
-from ..framework import (RTOL, Case, Check, Exercise, GradedFunction, enough_cases, visible_rng, close, numeric, random_mdp, random_policy)
-from ._common import MIX_D_TOL, MIX_MU_TOL, W_TOL, expert_and_policies, unit_vector  # noqa: F401 (exercise 5's too)
+from ..framework import Case, Check, Exercise, GradedFunction, enough_cases, judge_numeric, numeric_parts, visible_rng
+from ._common import expert_and_policies, unit_vector
 
 T_TOL = 1e-4        # t, in units of max(1, max|mu_E - mu_j|)
 THETA_TOL = 2e-3    # theta, a unit vector: absolute, entrywise
@@ -60,25 +58,22 @@ def _judge_mm(case: Case, out: Any) -> Optional[str]:
     mu_E, mus = case.args
     k = mu_E.shape[0]
     theta_ref, t_ref = _MM.expected(case)
-    theta, msg = numeric(out[0], (k,), "θ (item 0 of your return value)", {
+    parts, msg = numeric_parts(out, (0, (k,), "θ (item 0 of your return value)", {
         (k, 1): "return θ as a vector of shape (k,), not a column",
-        (1, k): "return θ as a vector of shape (k,), not a row matrix"})
+        (1, k): "return θ as a vector of shape (k,), not a row matrix"}), (1, (), "t (item 1 of your return value)"))
     if msg:
         return msg
-    t, msg = numeric(out[1], (), "t (item 1 of your return value)")
-    if msg:
-        return msg
-    t = float(t)
+    theta, t = parts[0], float(parts[1])
     D = mu_E[None, :] - mus
     scale = max(1.0, float(np.abs(D).max()))
     achieved = float(np.min(D @ theta))
     t_ok = abs(t - t_ref) <= T_TOL * scale
-    if t_ref <= T_TOL * scale:
-        # mu_E in the hull: t = 0, and any feasible theta is optimal.
-        if t_ok and np.linalg.norm(theta) <= 1 + 1e-4 and achieved >= -T_TOL * scale:
-            return None
-    elif t_ok and np.max(np.abs(theta - theta_ref)) <= THETA_TOL:
-        return None
+    inside = t_ref <= T_TOL * scale
+
+    def optimal(theta: np.ndarray) -> bool:
+        if inside:  # mu_E in the hull: t = 0, and any feasible theta is optimal
+            return bool(t_ok and np.linalg.norm(theta) <= 1 + 1e-4 and achieved >= -T_TOL * scale)
+        return bool(t_ok and np.max(np.abs(theta - theta_ref)) <= THETA_TOL)
 
     def mutants():
         out = [("wrong sign of the margin: the expert must beat each competing policy, "
@@ -99,32 +94,38 @@ def _judge_mm(case: Case, out: Any) -> Optional[str]:
                         "point of their convex hull", (th, float(np.min(D @ th)))))
         return out
 
-    for message, (th_m, t_m) in case.memo("mm_mutants", mutants):
+    def match(theta: np.ndarray, mutant: tuple) -> bool:
+        th_m, t_m = mutant
         if not np.all(np.isfinite(th_m)) or (abs(t_m - t_ref) <= T_TOL * scale
                                              and np.max(np.abs(th_m - theta_ref)) <= THETA_TOL):
-            continue
-        if np.max(np.abs(theta - th_m)) <= 5 * THETA_TOL and abs(t - t_m) <= 10 * T_TOL * scale:
-            return message
-    nrm = float(np.linalg.norm(theta))
-    if nrm > 1 + 1e-4:
-        return (f"‖θ‖₂ = {nrm:.4g} exceeds 1: the bound ‖θ‖₂ ≤ 1 (eq. 22) is what stops the margin from "
-                f"growing by scaling θ")
-    if t_ref <= T_TOL * scale:
+            return False  # a mistake that is right on this case explains nothing
+        return bool(np.max(np.abs(theta - th_m)) <= 5 * THETA_TOL and abs(t - t_m) <= 10 * T_TOL * scale)
+
+    def wrong_margin(theta: np.ndarray) -> str:
+        nrm = float(np.linalg.norm(theta))
+        if nrm > 1 + 1e-4:
+            return (f"‖θ‖₂ = {nrm:.4g} exceeds 1: the bound ‖θ‖₂ ≤ 1 (eq. 22) is what stops the margin from "
+                    f"growing by scaling θ")
+        if inside:
+            if t_ok:
+                return ("t is right (μ_E lies in the convex hull of the μ_j, so the best margin is 0), but your θ "
+                        "violates a constraint θᵀ(μ_E − μ_j) ≥ t; θ = 0 is optimal here (do not normalise it)")
+            return (f"μ_E lies in the convex hull of the μ_j here, so no θ gives a positive margin; your t = "
+                    f"{t:.4g} is infeasible")
+        if abs(t - achieved) > 10 * T_TOL * scale and t > achieved:
+            return ("t is larger than the margin your θ achieves, min_j θᵀ(μ_E − μ_j): a constraint "
+                    "θᵀ(μ_E − μ_j) ≥ t is violated")
         if t_ok:
-            return ("t is right (μ_E lies in the convex hull of the μ_j, so the best margin is 0), but your θ "
-                    "violates a constraint θᵀ(μ_E − μ_j) ≥ t; θ = 0 is optimal here (do not normalise it)")
-        return (f"μ_E lies in the convex hull of the μ_j here, so no θ gives a positive margin; your t = "
-                f"{t:.4g} is infeasible")
-    if abs(t - achieved) > 10 * T_TOL * scale and t > achieved:
-        return ("t is larger than the margin your θ achieves, min_j θᵀ(μ_E − μ_j): a constraint "
-                "θᵀ(μ_E − μ_j) ≥ t is violated")
-    if t_ok:
-        return ("t is the optimal margin but θ is not the maximiser (when t > 0 the optimal θ is unique: "
-                "the unit vector from the nearest point of the hull of the μ_j to μ_E)")
-    if t < t_ref:
-        return (f"t is below the optimum (relative error {abs(t - t_ref) / t_ref:.2g}): a feasible θ with a "
-                f"wider margin exists")
-    return f"wrong margin t (relative error {abs(t - t_ref) / max(t_ref, 1e-12):.2g})"
+            return ("t is the optimal margin but θ is not the maximiser (when t > 0 the optimal θ is unique: "
+                    "the unit vector from the nearest point of the hull of the μ_j to μ_E)")
+        if t < t_ref:
+            return (f"t is below the optimum (relative error {abs(t - t_ref) / t_ref:.2g}): a feasible θ with a "
+                    f"wider margin exists")
+        return f"wrong margin t (relative error {abs(t - t_ref) / max(t_ref, 1e-12):.2g})"
+
+    # θ is the judged part; t, read with it, decides acceptance and the mutants' match.
+    return judge_numeric(theta, accept=optimal, mutants=lambda: case.memo("mm_mutants", mutants), match=match,
+                         locate=wrong_margin)
 
 
 def _mm_random_cases(rng) -> list:

@@ -32,7 +32,7 @@ import numpy as np
 
 import irl_lab
 
-from ..framework import (Case, Check, Exercise, GradedFunction, visible_rng, numeric)
+from ..framework import Case, Check, Exercise, GradedFunction, judge_numeric, numeric_parts, visible_rng
 
 W_TOL = 1e-4     # w, in units of max(1, max|w*|)
 OBJ_TOL = 1e-3   # objectives, relative to max(1, f*)
@@ -87,29 +87,33 @@ def _judge_svm(case: Case, out: Any) -> Optional[str]:
     X, y, C = case.args
     n, d = X.shape
     ref = _SVM.expected(case)
-    w, msg = numeric(out["w"], (d,), ".w", {(d, 1): "return w as a vector of shape (d,), not a column"})
+    parts, msg = numeric_parts(out, ("w", (d,), ".w", {(d, 1): "return w as a vector of shape (d,), not a column"}),
+                               ("b", (), ".b"),
+                               ("xi", (n,), ".xi", {(n, 1): "return the slacks as a vector of shape (n,)"}),
+                               ("objective", (), ".objective"))
     if msg:
         return msg
-    b, msg = numeric(out["b"], (), ".b")
-    if msg:
-        return msg
-    xi, msg = numeric(out["xi"], (n,), ".xi", {(n, 1): "return the slacks as a vector of shape (n,)"})
-    if msg:
-        return msg
-    obj, msg = numeric(out["objective"], (), ".objective")
-    if msg:
-        return msg
-    b, obj = float(b), float(obj)
+    w, b, xi, obj = parts[0], float(parts[1]), parts[2], float(parts[3])
     w_scale = max(1.0, float(np.abs(ref.w).max()))
-    f_scale = max(1.0, float(ref.objective))
-    w_ok = float(np.abs(w - ref.w).max()) <= W_TOL * w_scale
-    if not w_ok:
-        for message, m in case.memo("svm_mutants", lambda: _mutants(X, y, C)):
-            far = float(np.abs(m - ref.w).max()) > SEPARATE * w_scale
-            if far and float(np.abs(w - m).max()) <= 10 * W_TOL * max(1.0, float(np.abs(m).max())):
-                return message
+
+    def match(w: np.ndarray, m: np.ndarray) -> bool:
+        far = float(np.abs(m - ref.w).max()) > SEPARATE * w_scale  # a mistake that matters on this case
+        return bool(far and float(np.abs(w - m).max()) <= 10 * W_TOL * max(1.0, float(np.abs(m).max())))
+
+    def wrong_w(w: np.ndarray) -> str:
         j = int(np.argmax(np.abs(w - ref.w)))
         return f"wrong w (worst at feature {j}); the objective at your (w, b) is not the minimum of eq. 18"
+
+    # w is unique and judged first; b, the slacks and the objective are then judged given it.
+    return (judge_numeric(w, accept=lambda w: float(np.abs(w - ref.w).max()) <= W_TOL * w_scale,
+                          mutants=lambda: case.memo("svm_mutants", lambda: _mutants(X, y, C)), match=match,
+                          locate=wrong_w)
+            or _judge_given_w(X, y, C, ref, w, b, xi, obj))
+
+
+def _judge_given_w(X, y, C, ref, w: np.ndarray, b: float, xi: np.ndarray, obj: float) -> Optional[str]:
+    """b through the objective it achieves with w (b need not be unique), the slacks, the reported objective."""
+    f_scale = max(1.0, float(ref.objective))
     f_wb = _objective(X, y, C, w, b)
     if f_wb > ref.objective + OBJ_TOL * f_scale:
         return ("w is right but b is not: with your b the objective ‖w‖² + C Σ max(0, 1 − yᵢ(w·xᵢ + b)) "
