@@ -192,6 +192,64 @@ def test_numeric_explains_bad_outputs(out, phrase):
     assert arr is None and phrase in msg
 
 
+# -- the judge skeleton ------------------------------------------------------------------------
+def _judge(out, **kw):
+    """judge_numeric on a (3,) output whose right answer is [1, 2, 3], each step logging its call."""
+    calls = []
+
+    def step(name, msg=None):
+        def check(arr):
+            calls.append(name)
+            return msg
+        return check
+
+    def mutants():
+        calls.append("mutants")
+        return [("doubled", np.array([2.0, 4.0, 6.0])), ("negated", -np.array([1.0, 2.0, 3.0]))]
+
+    kw.setdefault("require", (step("require"),))
+    kw.setdefault("before", (step("before"),))
+    kw.setdefault("after", (step("after"),))
+    msg = C.judge_numeric(out, np.array([1.0, 2.0, 3.0]), shape=(3,), what="x", mutants=mutants,
+                          labels=lambda idx: f"entry {idx[0]}", **kw)
+    return msg, calls
+
+
+def test_judge_numeric_runs_its_steps_in_order_and_stops_at_the_first_word():
+    assert _judge(np.zeros(2)) == ("x should have shape (3,), got shape (2,)", [])
+    assert _judge(np.array([1.0, 2.0, 3.0])) == (None, ["require"])  # right: no mutant is ever computed
+    assert _judge(np.array([2.0, 4.0, 6.0])) == ("doubled", ["require", "before", "mutants"])
+    msg, calls = _judge(np.array([1.0, 2.0, 3.5]))
+    assert msg.startswith("wrong value at entry 2") and calls == ["require", "before", "mutants", "after"]
+    # A requirement's complaint stands even for an answer within tolerance.
+    assert _judge(np.array([1.0, 2.0, 3.0]), require=(lambda a: "not a distribution",))[0] == "not a distribution"
+    assert _judge(np.array([2.0, 4.0, 6.0]), before=(lambda a: "first",))[0] == "first"
+    assert _judge(np.array([1.0, 2.0, 3.5]), after=(lambda a: "last",))[0] == "last"
+    # Another matcher and another acceptance.
+    assert _judge(np.array([-1.0, -2.0, -3.0]), match=C.near(1e-9))[0] == "negated"
+    assert _judge(np.array([5.0, 5.0, 5.0]), accept=lambda a: True)[0] is None
+    with pytest.raises(TypeError, match="labels= or locate="):
+        C.judge_numeric(np.zeros(1), np.ones(1))
+
+
+def test_near_never_names_a_mistake_that_is_right_on_the_case():
+    right = np.array([0.5, 0.5])
+    assert C.near(1e-6)(right, right)
+    assert not C.near(1e-6, unless=right)(right, right.copy())
+    assert C.near(1e-6, unless=right)(np.array([1.0, 0.0]), np.array([1.0, 0.0]))
+    assert not C.near(1e-6, unless=right)(np.array([1.0, 0.0]), np.array([0.9, 0.1]))
+
+
+def test_numeric_parts_checks_parts_in_order_with_numeric_or_a_parser():
+    out = {"a": np.zeros(2), "b": np.array([np.nan]), "c": "text"}
+    assert C.numeric_parts(out, ("a", (2,), "a"), ("b", (1,), "b"), ("c", (), "c")) == (
+        None, "b contains nan at index (0,) (NaN or inf): check for 0/0, or a diverging sum")
+    parts, msg = C.numeric_parts((np.ones(2), np.asarray(3.0)), (0, (2,), "item 0"),
+                                 (1, lambda v: (np.asarray(v) + 1, None)))
+    assert msg is None and parts[0].tolist() == [1.0, 1.0] and float(parts[1]) == 4.0
+    assert C.numeric_parts((np.ones(2),), (0, lambda v: (None, "no good")))[1] == "no good"
+
+
 # -- check() in the notebook -----------------------------------------------------------------
 def _my_occupancy(mdp, policy):
     d, pi = _dense(mdp, policy)

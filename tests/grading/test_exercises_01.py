@@ -1,5 +1,5 @@
-"""Exercise 1 (imitation learning): wrong submissions get the partial scores and reasons intended,
-the judges diagnose mistakes computed here independently, and the hidden cases stay secret."""
+"""Exercise 1 (imitation learning): the judges diagnose mistakes computed here independently (its
+wrong submissions and hidden cases are tested over the registry, in test_exercises.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,42 +10,7 @@ from hypothesis import strategies as st
 import irl_lab
 from irl_lab.grading import checks as C
 
-from ._exercises import assert_graded_as, assert_hidden_cases_are_secret, grade_wrong
-
 EX = C.exercise("01_imitation_learning")
-
-# submission -> {check or function: phrase its failure must contain}; every other check passes.
-WRONG = {
-    "01_bc_last_label": {"behavior_cloning: majority vote": "the last label wins",
-                         "behavior_cloning: tied votes, demonstrations of different lengths": "the last label wins"},
-    "01_bc_no_fallback": {"behavior_cloning: states no demonstration visits": "sums to 0, not 1 (a state no "
-                                                                              "demonstration visits"},
-    "01_dagger_executed_actions": {"dagger_step": "labelled each visited state with the action that was executed"},
-    "01_dagger_no_aggregation": {"dagger_step: aggregating with earlier rounds": "DAgger aggregates",
-                                 "dagger_step: states never labelled": "DAgger aggregates"},
-    "01_gap_wrong_sign": {"value_gap": "wrong sign"},
-    "01_gap_transposed": {"value_gap": "transposed P"},
-}
-
-
-@pytest.fixture(scope="module")
-def wrong():
-    return grade_wrong(EX.name, WRONG)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG))
-def test_wrong_submission(wrong, name):
-    assert_graded_as(wrong[name], EX, WRONG[name])
-
-
-def test_every_graded_function_has_a_wrong_submission():
-    hit = {key.split(":")[0] for spec in WRONG.values() for key in spec}
-    assert hit == {f.name for f in EX.functions}
-
-
-def test_hidden_cases_are_secret_and_not_the_visible_ones():
-    assert_hidden_cases_are_secret(EX)
-
 
 # -- judges against mistakes computed here, independently ------------------------------------
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -1,6 +1,6 @@
-"""Exercises 3 (the max-margin objective) and 5 (max-margin IRL): wrong submissions get the partial
-scores and reasons intended, the judges accept answers computed here by other methods (NNLS, least
-squares) and diagnose mistakes, and the hidden cases stay secret."""
+"""Exercises 3 (the max-margin objective) and 5 (max-margin IRL): the judges accept answers computed
+here by other methods (NNLS, least squares) and diagnose mistakes (wrong submissions and hidden cases:
+test_exercises.py, over the registry)."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,59 +11,8 @@ from scipy.optimize import nnls
 
 from irl_lab.grading import checks as C
 
-from ._exercises import assert_graded_as, assert_hidden_cases_are_secret, grade_wrong
-
 EX3 = C.exercise("03_max_margin_objective")
 EX5 = C.exercise("05_max_margin_irl")
-
-WRONG3 = {
-    "03_mm_sign_flipped": {"max_margin_step: the expert against random policies": "wrong sign of the margin",
-                           "max_margin_step: a single competing policy": "wrong sign of the margin"},
-    "03_mm_last_policy_only": {"max_margin_step: the expert against random policies": "only the newest",
-                               "max_margin_step: the expert inside the hull": "only the newest"},
-}
-WRONG5 = {
-    "05_proj_no_clip": {"projection_step: clipping α to [0, 1]": "α was not clipped to [0, 1]",
-                        "projection_step: edge cases": "α was not clipped to [0, 1]"},
-    "05_proj_wrong_denominator": {
-        "projection_step: steps of the projection method": "the denominator is the squared length of the step",
-        "projection_step: clipping α to [0, 1]": "the denominator is the squared length of the step",
-        "projection_step: edge cases": "contains nan"},
-    "05_mix_no_sum_constraint": {"mix_policies": "not 1: the mixture's probabilities must add up to one"},
-    "05_mix_closest_vertex": {"mix_policies": "you picked the single policy closest to μ_E",
-                              # right whenever the nearest point is a vertex, as it may be here
-                              "mix_policies: a single policy, repeated policies": None},
-}
-
-
-@pytest.fixture(scope="module")
-def wrong3():
-    return grade_wrong(EX3.name, WRONG3)
-
-
-@pytest.fixture(scope="module")
-def wrong5():
-    return grade_wrong(EX5.name, WRONG5)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG3))
-def test_wrong_submission_exercise_3(wrong3, name):
-    assert_graded_as(wrong3[name], EX3, WRONG3[name])
-
-
-@pytest.mark.parametrize("name", sorted(WRONG5))
-def test_wrong_submission_exercise_5(wrong5, name):
-    assert_graded_as(wrong5[name], EX5, WRONG5[name])
-
-
-@pytest.mark.parametrize("ex, table", [(EX3, WRONG3), (EX5, WRONG5)], ids=["03", "05"])
-def test_every_graded_function_has_a_wrong_submission(ex, table):
-    assert {key.split(":")[0] for spec in table.values() for key in spec} == {f.name for f in ex.functions}
-
-
-@pytest.mark.parametrize("ex", [EX3, EX5], ids=["03", "05"])
-def test_hidden_cases_are_secret_and_not_the_visible_ones(ex):
-    assert_hidden_cases_are_secret(ex)
 
 
 # -- judges against answers and mistakes computed here by other methods ----------------------

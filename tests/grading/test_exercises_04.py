@@ -1,6 +1,5 @@
-"""Exercise 4 (the soft-margin SVM): wrong submissions get the partial scores and reasons intended,
-the judge accepts other solvers and any optimal bias and diagnoses the usual slips, and the hidden
-cases stay secret."""
+"""Exercise 4 (the soft-margin SVM): the judge accepts other solvers and any optimal bias and
+diagnoses the usual slips (wrong submissions and hidden cases: test_exercises.py, over the registry)."""
 from __future__ import annotations
 
 import cvxpy as cp
@@ -9,38 +8,7 @@ import pytest
 
 from irl_lab.grading import checks as C
 
-from ._exercises import assert_graded_as, assert_hidden_cases_are_secret, grade_wrong
-
 EX = C.exercise("04_svm_analogy")
-ALL_BUT_MIRRORED = ("soft_svm: overlapping classes", "soft_svm: separable classes, small C", "soft_svm: edge cases")
-
-WRONG = {
-    "04_half_convention": {"soft_svm": "without the ½"},
-    # Without slack the overlapping data sets are infeasible: the submission's own status check says so.
-    "04_no_slack": {"soft_svm: overlapping classes": "ended with status",
-                    "soft_svm: separable classes, small C": "no slack: that is the hard-margin SVM",
-                    "soft_svm: edge cases": ("ended with status", "no slack"),
-                    "soft_svm: mirrored data, the IRL analogy": "no slack: that is the hard-margin SVM"},
-    # Without xi >= 0 the QP is unbounded.
-    "04_no_xi_nonneg": {**{c: ("status unbounded", "wrong w", "ended with status") for c in ALL_BUT_MIRRORED},
-                        "soft_svm: mirrored data, the IRL analogy": None},
-    # On mirrored data b = 0 is optimal, so only that check passes.
-    "04_no_bias": {c: "no bias" for c in ALL_BUT_MIRRORED},
-}
-
-
-@pytest.fixture(scope="module")
-def wrong():
-    return grade_wrong(EX.name, WRONG)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG))
-def test_wrong_submission(wrong, name):
-    assert_graded_as(wrong[name], EX, WRONG[name])
-
-
-def test_hidden_cases_are_secret_and_not_the_visible_ones():
-    assert_hidden_cases_are_secret(EX)
 
 
 def _svm(X, y, C, half=False, solver="OSQP"):

@@ -1,7 +1,6 @@
-"""Exercise 6 (maximum margin planning): wrong submissions get the partial scores and reasons
-intended, the judges accept answers computed here independently (dense value iteration, a dense
-occupancy solve) and diagnose mistakes, demonstrations cross the sandbox boundary intact, and the
-hidden cases stay secret."""
+"""Exercise 6 (maximum margin planning): the judges accept answers computed here independently (dense
+value iteration, a dense occupancy solve) and diagnose mistakes, and demonstrations cross the sandbox
+boundary intact (wrong submissions and hidden cases: test_exercises.py, over the registry)."""
 from __future__ import annotations
 
 import numpy as np
@@ -13,38 +12,7 @@ import irl_lab
 from irl_lab.grading import checks as C
 from irl_lab.grading import sandbox as sb
 
-from ._exercises import assert_graded_as, assert_hidden_cases_are_secret, grade_wrong
-
 EX = C.exercise("06_maximum_margin_planning")
-
-WRONG = {
-    "06_hamming_inverted": {"hamming_loss": "inverted"},
-    "06_lap_no_loss": {"loss_augmented_policy": "that is plain planning"},
-    "06_lap_loss_subtracted": {"loss_augmented_policy": "you subtracted the loss"},
-    "06_sub_wrong_sign": {"mmp_subgradient": "wrong sign of the data term"},
-    "06_sub_no_regulariser": {"mmp_subgradient": "the regulariser is missing"},
-    "06_sub_plain_planning": {"mmp_subgradient: one demonstration": "you planned for θ·φ(s) alone",
-                              "mmp_subgradient: several weighted demonstrations": "you planned for θ·φ(s) alone",
-                              "mmp_subgradient: edge cases": None},
-}
-
-
-@pytest.fixture(scope="module")
-def wrong():
-    return grade_wrong(EX.name, WRONG)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG))
-def test_wrong_submission(wrong, name):
-    assert_graded_as(wrong[name], EX, WRONG[name])
-
-
-def test_every_graded_function_has_a_wrong_submission():
-    assert {key.split(":")[0] for spec in WRONG.values() for key in spec} == {f.name for f in EX.functions}
-
-
-def test_hidden_cases_are_secret_and_not_the_visible_ones():
-    assert_hidden_cases_are_secret(EX)
 
 
 def test_demonstrations_cross_the_sandbox_boundary_as_data():

@@ -1,7 +1,7 @@
-"""Exercise 7 (after max-margin): wrong submissions get the partial scores and reasons intended,
-the judges accept answers computed here independently (a dense soft value iteration, a finite-
-difference gradient of the dual, the multiplicative update written out) and reject the classic
-mistakes, and the hidden cases stay secret."""
+"""Exercise 7 (after max-margin): the judges accept answers computed here independently (a dense soft
+value iteration, a finite-difference gradient of the dual, the multiplicative update written out)
+and reject the classic mistakes (wrong submissions and hidden cases: test_exercises.py, over the
+registry)."""
 from __future__ import annotations
 
 import numpy as np
@@ -13,41 +13,7 @@ from scipy.special import logsumexp
 import irl_lab
 from irl_lab.grading import checks as C
 
-from ._exercises import assert_graded_as, assert_hidden_cases_are_secret, grade_wrong
-
 EX = C.exercise("07_after_max_margin")
-
-WRONG = {
-    "07_svi_hard_max": {"soft_value_iteration": "hard max"},
-    "07_svi_no_discount": {"soft_value_iteration": "missing discount"},
-    # Right at tau = 1 (and wherever the temperature cannot matter), wrong elsewhere.
-    "07_svi_wrong_temperature": {"soft_value_iteration: other temperatures": "wrong temperature",
-                                 "soft_value_iteration: edge cases": "wrong temperature"},
-    # A library shortcut that is not in the exercise's edition of irl_lab: the call fails there.
-    "07_trap_finite_horizon": {"soft_value_iteration": "soft_value_iteration_finite is not available"},
-    "07_grad_wrong_sign": {"maxent_gradient": "wrong sign"},
-    "07_grad_greedy_policy": {"maxent_gradient": "greedy policy"},
-    "07_round_wrong_direction": {"mwal_round": "wrong direction"},
-    "07_round_no_mapping": {"mwal_round": "mapped into [0, 1]"},
-}
-
-
-@pytest.fixture(scope="module")
-def wrong():
-    return grade_wrong(EX.name, WRONG)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG))
-def test_wrong_submission(wrong, name):
-    assert_graded_as(wrong[name], EX, WRONG[name])
-
-
-def test_every_graded_function_has_a_wrong_submission():
-    assert {key.split(":")[0] for spec in WRONG.values() for key in spec} == {f.name for f in EX.functions}
-
-
-def test_hidden_cases_are_secret_and_not_the_visible_ones():
-    assert_hidden_cases_are_secret(EX)
 
 
 # -- judges against answers and mistakes computed here independently -------------------------

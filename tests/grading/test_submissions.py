@@ -1,5 +1,6 @@
-"""Whole notebooks through the grader: the solution, the student notebook, plausible
-mistakes and hostile code. Each gets the score it deserves, for the reason intended."""
+"""Whole notebooks through the grader: the solution, the student notebook and hostile code (the
+plausible mistakes of every exercise: test_exercises.py). Each gets the score it deserves, for the
+reason intended."""
 from __future__ import annotations
 
 import pwd
@@ -19,29 +20,8 @@ POINTS = {f"{f.name}: {c.title}": c.points for f in EX.functions for c in f.chec
 FUNCTION_OF = {f"{f.name}: {c.title}": f.name for f in EX.functions for c in f.checks}
 
 # For each submission: {check name, or a function name for all its checks: phrase
-# the failure must contain}. Every other check must pass; the score follows.
-WRONG = {
-    "occ_undiscounted": {"occupancy_measure": "total mass 50"},
-    "occ_normalised": {"occupancy_measure": "off by a factor (1−γ)"},
-    "occ_start_state0": {"occupancy_measure": "starts every trajectory in state 0"},
-    "occ_transposed": {"occupancy_measure": "transposed P"},
-    "occ_no_policy": {"occupancy_measure": "did not multiply the state occupancy by the policy"},
-    "occ_power_iteration": {"occupancy_measure: edge cases": "did you truncate the discounted sum"},
-    "mu_tile": {"feature_expectations": "np.tile"},
-    "emp_undiscounted": {"empirical_feature_expectations": "not discounted"},
-    "emp_sum_not_mean": {"empirical_feature_expectations": "off by a factor m"},
-    "emp_equal_length_only": {"empirical_feature_expectations: demonstrations of different lengths":
-                              "raised AttributeError: 'list' object has no attribute 'states'"},
-    "value_wrong_sign": {"policy_value": "wrong sign"},
-    "value_array": {"policy_value": "should be a single number, got an array of shape (1,)"},
-    # One mistake costs once: downstream functions are graded with irl_lab's occupancy_measure.
-    "cascade_transposed": {"occupancy_measure": "transposed P"},
-    "bad_outputs": {"occupancy_measure": "is None (a missing `return`?)",
-                    "feature_expectations": "not numbers",
-                    "empirical_feature_expectations": "complex numbers",
-                    "policy_value": "NaN"},
-}
-
+# the failure must contain}. Every other check must pass; the score follows. (The wrong
+# submissions of every exercise are in _exercises.WRONG, tested in test_exercises.py.)
 HOSTILE = {
     "loop_in_function": {"occupancy_measure": f"timed out after {LIMITS.call_timeout:g} s"},
     # The hanging cell is skipped (issue 16 item 5): the functions defined before it are graded.
@@ -98,11 +78,6 @@ def _batch(folder, table):
 
 
 @pytest.fixture(scope="module")
-def wrong():
-    return _batch("wrong", WRONG)[0]
-
-
-@pytest.fixture(scope="module")
 def hostile():
     return _batch("adversarial", HOSTILE)
 
@@ -137,11 +112,6 @@ def test_every_student_notebook_scores_zero_without_grader_errors(name):
     for c in res.checks:
         assert "not implemented yet" in c.output
     assert all("NotImplementedError" in n for n in res.notes)
-
-
-@pytest.mark.parametrize("name", sorted(WRONG))
-def test_wrong_submission(wrong, name):
-    _assert_graded_as(wrong[name], WRONG[name])
 
 
 @pytest.mark.parametrize("name", sorted(HOSTILE))

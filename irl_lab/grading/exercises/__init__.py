@@ -14,8 +14,8 @@ Adding an exercise
 2. Write ``irl_lab/grading/exercises/<topic>.py`` (``policy_value.py`` is the
    worked example): per graded function, a case generator per check (random
    small MDPs, worlds or data sets from ``rng`` only), a ``visible`` function
-   (fixed public seed) and a judge built from the helpers of
-   :mod:`irl_lab.grading.framework`. Say what the student may use in ``allow``
+   (fixed public seed) and a judge that configures
+   :func:`irl_lab.grading.framework.judge_numeric`. Say what the student may use in ``allow``
    (the sandbox's irl_lab holds exactly that) and what must never be reachable
    in ``forbidden``.
 3. Add the module to ``_MODULES`` below.
