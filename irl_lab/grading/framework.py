@@ -360,6 +360,8 @@ def judge_numeric(out: Any, expected: Any = None, *, shape: Optional[tuple] = No
     6. ``after``: checks tried once no mutant matched;
     7. the last word: ``locate(out)``, or :func:`locate_mismatch` with ``labels``.
     """
+    if accept is None and expected is None:
+        raise TypeError("judge_numeric needs expected= or accept= to tell a right answer")
     if shape is not None:
         out, msg = numeric(out, shape, what, hints)
         if msg:
@@ -374,7 +376,6 @@ def judge_numeric(out: Any, expected: Any = None, *, shape: Optional[tuple] = No
         msg = check(out)
         if msg:
             return msg
-    found = None
     candidates = mutants() if callable(mutants) else mutants
     if match is None:
         found = diagnose(out, candidates)

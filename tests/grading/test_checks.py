@@ -230,6 +230,8 @@ def test_judge_numeric_runs_its_steps_in_order_and_stops_at_the_first_word():
     assert _judge(np.array([5.0, 5.0, 5.0]), accept=lambda a: True)[0] is None
     with pytest.raises(TypeError, match="labels= or locate="):
         C.judge_numeric(np.zeros(1), np.ones(1))
+    with pytest.raises(TypeError, match="expected= or accept="):
+        C.judge_numeric(np.zeros(1), locate=str)
 
 
 def test_near_never_names_a_mistake_that_is_right_on_the_case():
