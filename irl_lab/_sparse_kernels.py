@@ -6,13 +6,14 @@ solve; these call scipy's compiled ``_sparsetools`` directly on canonical float6
 """
 from __future__ import annotations
 
+import weakref
 from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_max", "select_rows"]
+__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_max", "select_rows", "selected_rows_kernel"]
 
 
 def row_max(q: np.ndarray) -> np.ndarray:
@@ -64,3 +65,57 @@ def select_rows(P: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
     # Position in P.data of the j-th stored entry of the selection.
     src = np.arange(int(indptr[-1]), dtype=P.indptr.dtype) + np.repeat(start - indptr[:-1], lens)
     return sp.csr_matrix((P.data[src], P.indices[src], indptr), shape=(rows.size, P.shape[1]))
+
+
+#: Per transition matrix (by id; sparse matrices are unhashable): a weak reference to it and its rows
+#: padded to one width (see :func:`selected_rows_kernel`); an entry goes when its matrix does.
+_PADDED: dict = {}
+
+
+def _padded(P: sp.csr_matrix):
+    """``P``'s rows as (n_rows, w) column and value arrays, padded with zeros in column 0, or None
+    when padding would more than double the stored entries (rows of very unequal length)."""
+    key = id(P)
+    hit = _PADDED.get(key)
+    if hit is not None and hit[0]() is P:
+        return hit[1]
+    lens = np.diff(P.indptr)
+    width = int(lens.max()) if lens.size else 0
+    pad = None
+    if width and width * lens.size <= 2 * P.nnz:
+        row = np.repeat(np.arange(lens.size), lens)
+        slot = np.arange(P.nnz) - np.repeat(P.indptr[:-1], lens)
+        cols = np.zeros((lens.size, width), dtype=P.indptr.dtype)  # the kernel wants one index dtype
+        vals = np.zeros((lens.size, width))  # float64, as the kernel wants
+        cols[row, slot] = P.indices
+        vals[row, slot] = P.data
+        pad = (cols, vals)
+    try:
+        ref = weakref.ref(P, lambda _, key=key: _PADDED.pop(key, None))
+    except TypeError:  # not weak-referenceable: no cache
+        return pad
+    _PADDED[key] = (ref, pad)
+    return pad
+
+
+def selected_rows_kernel(P: sp.csr_matrix, rows: np.ndarray, scale: float = 1.0) -> tuple:
+    """``scale * P[rows]`` as the ``(indptr, indices, data)`` arrays of a CSR matrix, for
+    :func:`scipy.sparse._sparsetools.csr_matvec` only (rows may hold explicit zeros and repeated
+    columns, which a product ignores but a factorisation must not see).
+
+    The hot loop of the planners' warm-up selects the rows of a policy once per round; on a grid
+    every row holds at most five entries, and gathering from rows padded to that width (cached per
+    ``P``) takes a fraction of :func:`select_rows`.
+    """
+    pad = _padded(P)
+    if pad is None:
+        sel = as_kernel_csr(select_rows(P, rows))
+        data = sel.data * scale if scale != 1.0 else sel.data
+        return sel.indptr, sel.indices, data
+    cols, vals = pad
+    width = cols.shape[1]
+    indptr = np.arange(0, width * (rows.size + 1), width, dtype=P.indptr.dtype)
+    data = vals[rows].ravel()
+    if scale != 1.0:
+        data *= scale
+    return indptr, cols[rows].ravel(), data

@@ -25,6 +25,7 @@ from scipy.sparse import _sparsetools
 
 from ._sparse_kernels import as_kernel_csr as _as_kernel_csr, matvec as _matvec, rmatvec as _rmatvec
 from ._sparse_kernels import row_max as _row_max, select_rows as _select_rows
+from ._sparse_kernels import selected_rows_kernel as _selected_rows_kernel
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, policy_matrix, state_action_reward, validate_policy
 
@@ -115,6 +116,9 @@ def _improve_tol(q: np.ndarray) -> float:
 #: factorised in nested-dissection order, the warm-up runs to the improvement threshold, and the
 #: final lowest-index tie-break is skipped by default (``canonical_ties``); benchmarks/README.md.
 _LARGE_STATES = 16384
+
+#: SuperLU's supernode relaxation and panel size up to ``_LARGE_STATES`` (its defaults above).
+_SPLU_RELAX, _SPLU_PANEL = 8, 1
 
 #: From this many states (32 x 32) on, grids are factorised in nested-dissection order, which also
 #: saves the ordering's own cost (benchmarks/README.md).
@@ -373,6 +377,10 @@ class PolicyEvaluator:
         # (growth factor <= 2). Diagonal pivots keep the fill-reducing ordering of
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
         opts = dict(diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        if self.mdp.n_states <= _LARGE_STATES:
+            # Small supernodes and panels: 15-25% faster factorisations from 32^2 to 128^2 (64^2: 4.8
+            # against 6.4 ms); the defaults are kept above, where they were tuned (benchmarks/README.md).
+            opts.update(relax=_SPLU_RELAX, panel_size=_SPLU_PANEL)
         coords = self.mdp.coordinates
         if coords is not None and self.mdp.n_states >= _DISSECT_STATES:
             # Grids: geometric nested dissection factorises 15-30% faster than MMD (64^2: 9.1 ms
@@ -696,14 +704,14 @@ def _partial_evaluation(P: sp.csr_matrix, gamma: float, R: np.ndarray, pi: np.nd
     """``sweeps`` applications of ``V <- r_pi + gamma P_pi V`` (the hot loop of the warm-up)."""
     S, A = R.shape
     rows = np.arange(S)
-    gP = _as_kernel_csr(_select_rows(P, rows * A + pi))
-    gP.data *= gamma  # a copy's data: scaling once per round saves a pass over V per sweep
+    # gamma P_pi, scaled once per round (saves a pass over V per sweep).
+    indptr, indices, data = _selected_rows_kernel(P, rows * A + pi, gamma)
     r_pi = np.ascontiguousarray(R[rows, pi], dtype=float)
     # Two buffers and the compiled kernel: no allocation and no scipy dispatch per sweep.
     V, W = np.array(V, dtype=float), np.empty(S)
     for _ in range(sweeps):
         np.copyto(W, r_pi)
-        _sparsetools.csr_matvec(S, S, gP.indptr, gP.indices, gP.data, V, W)
+        _sparsetools.csr_matvec(S, S, indptr, indices, data, V, W)
         V, W = W, V
     return V
 

@@ -44,6 +44,35 @@ def test_kernel_products_and_row_selection_match_scipy(seed):
     assert sel.shape == (rows.size, m)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_selected_rows_kernel_is_the_scaled_row_selection(seed):
+    # Padded rows (a grid's equal-length rows) and the fallback (one long row makes padding wasteful).
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(1, 60)), int(rng.integers(1, 40))
+    A = sp.random(n, m, density=float(rng.uniform(0.05, 0.5)), random_state=seed, format="csr")
+    if seed % 3 == 2:
+        A = sp.vstack([A, sp.csr_matrix(np.ones((1, m)))]).tocsr()
+        A = sp.vstack([A] + [sp.csr_matrix((1, m))] * 3 * m).tocsr()  # many empty rows
+    padded = kernels._padded(A) is not None
+    assert padded == (np.diff(A.indptr).max(initial=0) * A.shape[0] <= 2 * A.nnz and A.nnz > 0)
+    rows = rng.integers(0, A.shape[0], size=int(rng.integers(0, 2 * A.shape[0])))
+    scale = float(rng.uniform(0.1, 1.0))
+    indptr, indices, data = kernels.selected_rows_kernel(A, rows, scale)
+    sel = sp.csr_matrix((data, indices, indptr), shape=(rows.size, m))
+    np.testing.assert_allclose(sel.toarray(), scale * A[rows].toarray(), rtol=1e-15, atol=0)
+    x = rng.normal(size=m)
+    out = np.zeros(rows.size)
+    from scipy.sparse import _sparsetools
+    _sparsetools.csr_matvec(rows.size, m, indptr, indices, data, x, out)
+    np.testing.assert_allclose(out, scale * (A[rows] @ x), rtol=1e-13, atol=1e-13)
+    key = id(A)
+    assert key in kernels._PADDED
+    del A, sel
+    import gc
+    gc.collect()
+    assert key not in kernels._PADDED  # the cache does not keep a dead matrix's rows
+
+
 @settings(max_examples=40, deadline=None)
 @given(data=st.data(), case=mdp_cases(max_states=10, max_actions=3))
 def test_solve_is_the_dense_solve_both_ways_and_certified(data, case):
