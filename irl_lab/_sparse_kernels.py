@@ -13,7 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_max", "select_rows", "selected_rows_kernel"]
+__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_argmax", "row_first_at_least", "row_max", "row_pick",
+           "select_rows", "selected_rows_kernel"]
 
 
 def row_max(q: np.ndarray) -> np.ndarray:
@@ -22,6 +23,36 @@ def row_max(q: np.ndarray) -> np.ndarray:
     for a in range(1, q.shape[1]):
         np.maximum(out, q[:, a], out=out)
     return out
+
+
+def row_argmax(q: np.ndarray) -> np.ndarray:
+    """``np.argmax(q, axis=1)`` for finite (S, A) Q-values (the first best action), int64, in one pass per
+    action: numpy's row-wise argmax over few columns costs 5x more."""
+    out = np.zeros(q.shape[0], dtype=np.int64)
+    best = q[:, 0].copy()
+    for a in range(1, q.shape[1]):
+        col = q[:, a]
+        out[col > best] = a
+        np.maximum(best, col, out=best)
+    return out
+
+
+def row_first_at_least(q: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """``np.argmax(q >= threshold[:, None], axis=1)``: per row the first column at least ``threshold``
+    (0 where none is), int64, one pass per action from the last."""
+    out = np.zeros(q.shape[0], dtype=np.int64)
+    for a in range(q.shape[1] - 1, 0, -1):
+        out[q[:, a] >= threshold] = a
+    out[q[:, 0] >= threshold] = 0
+    return out
+
+
+def row_pick(q: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """``q[arange(S), actions]`` for an (S, A) array; by one flat ``take`` (a quarter of the time) when C-contiguous."""
+    S, A = q.shape
+    if not q.flags.c_contiguous:  # e.g. a broadcast reward: ravel would copy all of it
+        return q[np.arange(S), actions]
+    return q.ravel().take(np.arange(S) * A + actions)
 
 
 def matvec(A: sp.csr_matrix, x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
@@ -57,7 +88,20 @@ def as_kernel_csr(A) -> sp.csr_matrix:
 
 
 def select_rows(P: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
-    """``P[rows]`` for a CSR matrix, by a few numpy gathers (a tenth of scipy's fancy indexing at 64^2)."""
+    """``P[rows]`` for a CSR matrix, by a few numpy gathers (a tenth of scipy's fancy indexing at 64^2).
+
+    Where ``P``'s rows are padded already (by :func:`selected_rows_kernel`, e.g. an MDP's ``P`` after
+    a warm-up), the gathers are row-wise ``take``s of the padded rows and the padding is dropped by a
+    mask, which keeps explicit zeros of ``P``.
+    """
+    pad = _padded(P, build=False)
+    if pad is not None:
+        cols, vals, valid, lens = pad
+        indptr = np.zeros(rows.size + 1, dtype=P.indptr.dtype)
+        np.cumsum(lens.take(rows), out=indptr[1:])  # a row-wise sum of the mask costs 20x more
+        keep = valid.take(rows, axis=0).ravel()
+        return sp.csr_matrix((vals.take(rows, axis=0).ravel()[keep], cols.take(rows, axis=0).ravel()[keep], indptr),
+                             shape=(rows.size, P.shape[1]))
     start = P.indptr[rows]
     lens = P.indptr[rows + 1] - start
     indptr = np.zeros(rows.size + 1, dtype=P.indptr.dtype)
@@ -72,13 +116,16 @@ def select_rows(P: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
 _PADDED: dict = {}
 
 
-def _padded(P: sp.csr_matrix):
-    """``P``'s rows as (n_rows, w) column and value arrays, padded with zeros in column 0, or None
-    when padding would more than double the stored entries (rows of very unequal length)."""
+def _padded(P: sp.csr_matrix, build: bool = True):
+    """``P``'s rows as (n_rows, w) column, value and stored-entry mask arrays, padded with zeros in
+    column 0, and the row lengths (n_rows,), or None when padding would more than double the stored entries (rows of very unequal
+    length)."""
     key = id(P)
     hit = _PADDED.get(key)
     if hit is not None and hit[0]() is P:
         return hit[1]
+    if not build:
+        return None
     lens = np.diff(P.indptr)
     width = int(lens.max()) if lens.size else 0
     pad = None
@@ -89,7 +136,9 @@ def _padded(P: sp.csr_matrix):
         vals = np.zeros((lens.size, width))  # float64, as the kernel wants
         cols[row, slot] = P.indices
         vals[row, slot] = P.data
-        pad = (cols, vals)
+        valid = np.zeros((lens.size, width), dtype=bool)
+        valid[row, slot] = True
+        pad = (cols, vals, valid, lens)
     try:
         ref = weakref.ref(P, lambda _, key=key: _PADDED.pop(key, None))
     except TypeError:  # not weak-referenceable: no cache
@@ -112,10 +161,11 @@ def selected_rows_kernel(P: sp.csr_matrix, rows: np.ndarray, scale: float = 1.0)
         sel = as_kernel_csr(select_rows(P, rows))
         data = sel.data * scale if scale != 1.0 else sel.data
         return sel.indptr, sel.indices, data
-    cols, vals = pad
+    cols, vals = pad[:2]
     width = cols.shape[1]
     indptr = np.arange(0, width * (rows.size + 1), width, dtype=P.indptr.dtype)
-    data = vals[rows].ravel()
+    # take along axis 0: numpy's fancy indexing of 2-D rows costs 15x more here.
+    data = vals.take(rows, axis=0).ravel()
     if scale != 1.0:
         data *= scale
-    return indptr, cols[rows].ravel(), data
+    return indptr, cols.take(rows, axis=0).ravel(), data

@@ -25,7 +25,8 @@ from scipy.sparse import _sparsetools
 
 from ._sparse_kernels import as_kernel_csr as _as_kernel_csr, matvec as _matvec, rmatvec as _rmatvec
 from ._sparse_kernels import row_max as _row_max, select_rows as _select_rows
-from ._sparse_kernels import selected_rows_kernel as _selected_rows_kernel
+from ._sparse_kernels import row_argmax as _row_argmax, row_first_at_least as _row_first_at_least
+from ._sparse_kernels import row_pick as _row_pick, selected_rows_kernel as _selected_rows_kernel
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, policy_matrix, state_action_reward, validate_policy
 
@@ -120,9 +121,11 @@ _LARGE_STATES = 16384
 #: SuperLU's supernode relaxation and panel size up to ``_LARGE_STATES`` (its defaults above).
 _SPLU_RELAX, _SPLU_PANEL = 8, 1
 
-#: From this many states (32 x 32) on, grids are factorised in nested-dissection order, which also
-#: saves the ordering's own cost (benchmarks/README.md).
-_DISSECT_STATES = 1024
+#: Above 128 x 128 grids are factorised in nested-dissection order (computed once per MDP). Up to
+#: there SuperLU's own minimum-degree order, with small supernodes, factorises as fast (64^2: 5.1
+#: against 5.2 ms, 128^2: 26.4 against 25.6 ms) without the dissection's cold cost (1.4 ms at 64^2,
+#: 2.0 ms at 128^2); benchmarks/README.md.
+_DISSECT_STATES = _LARGE_STATES + 1
 
 
 def greedy_policy(q: np.ndarray, *, tol: Optional[float] = None) -> np.ndarray:
@@ -135,8 +138,10 @@ def greedy_policy(q: np.ndarray, *, tol: Optional[float] = None) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if tol is None:
         tol = _tie_tol(q)
-    best = _row_max(q)[:, None] if q.size else q.max(axis=1, keepdims=True)
-    return np.argmax(q >= best - tol, axis=1).astype(np.int64)
+    if not q.size or not np.isfinite(tol):
+        best = q.max(axis=1, keepdims=True)
+        return np.argmax(q >= best - tol, axis=1).astype(np.int64)
+    return _row_first_at_least(q, _row_max(q) - tol)
 
 
 def _cell_index(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -706,7 +711,7 @@ def _partial_evaluation(P: sp.csr_matrix, gamma: float, R: np.ndarray, pi: np.nd
     rows = np.arange(S)
     # gamma P_pi, scaled once per round (saves a pass over V per sweep).
     indptr, indices, data = _selected_rows_kernel(P, rows * A + pi, gamma)
-    r_pi = np.ascontiguousarray(R[rows, pi], dtype=float)
+    r_pi = np.ascontiguousarray(_row_pick(R, pi), dtype=float)
     # Two buffers and the compiled kernel: no allocation and no scipy dispatch per sweep.
     V, W = np.array(V, dtype=float), np.empty(S)
     for _ in range(sweeps):
@@ -742,8 +747,8 @@ def _modified_policy_iteration(
         Q = _q_from(P, gamma, R, V)
         best = _row_max(Q)
         # Keep the current action on near-ties so the start policy survives flat Q.
-        improve = best > Q[rows, pi] + _tie_tol(Q)
-        pi = np.where(improve, np.argmax(Q, axis=1), pi)
+        improve = best > _row_pick(Q, pi) + _tie_tol(Q)
+        pi = np.where(improve, _row_argmax(Q), pi)
         residual = float(np.max(np.abs(best - V)))
         V = best
         if residual <= max(rtol * max(float(np.max(np.abs(V))), 1e-300), atol):
@@ -771,7 +776,7 @@ def _propagate_switches(P, gamma: float, R: np.ndarray, pi: np.ndarray, V: np.nd
     for _ in range(max_rounds):
         V = _partial_evaluation(P, gamma, R, pi, V, sweeps)
         Q = _q_from(P, gamma, R, V)
-        improve = _row_max(Q) > Q[rows, pi] + threshold
+        improve = _row_max(Q) > _row_pick(Q, pi) + threshold
         if not improve.any():
             break
         pi = np.where(improve, greedy_policy(Q), pi)

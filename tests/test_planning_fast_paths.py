@@ -65,12 +65,40 @@ def test_selected_rows_kernel_is_the_scaled_row_selection(seed):
     from scipy.sparse import _sparsetools
     _sparsetools.csr_matvec(rows.size, m, indptr, indices, data, x, out)
     np.testing.assert_allclose(out, scale * (A[rows] @ x), rtol=1e-13, atol=1e-13)
+    # Once padded, select_rows gathers from the padding: the same canonical matrix as scipy's,
+    # explicit zeros included.
+    A.data[:: 3] = 0.0  # stored zeros (the cache is of the arrays' pattern; refresh it)
+    kernels._PADDED.pop(id(A), None)
+    kernels._padded(A)
+    sel2 = kernels.select_rows(A, rows)
+    ref = A[rows]
+    np.testing.assert_array_equal(sel2.indptr, ref.indptr)
+    np.testing.assert_array_equal(sel2.indices, ref.indices)
+    np.testing.assert_array_equal(sel2.data, ref.data)
     key = id(A)
     assert key in kernels._PADDED
     del A, sel
     import gc
     gc.collect()
     assert key not in kernels._PADDED  # the cache does not keep a dead matrix's rows
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), m=st.integers(1, 6), ties=st.booleans())
+def test_row_kernels_match_numpy(seed, n, m, ties):
+    rng = np.random.default_rng(seed)
+    q = rng.integers(0, 3, size=(n, m)).astype(float) if ties else rng.normal(size=(n, m))
+    np.testing.assert_array_equal(kernels.row_argmax(q), np.argmax(q, axis=1))
+    np.testing.assert_array_equal(kernels.row_max(q), q.max(axis=1))
+    thr = q.max(axis=1) - rng.uniform(-0.5, 1.5, size=n)  # some rows with no column at the threshold
+    np.testing.assert_array_equal(kernels.row_first_at_least(q, thr), np.argmax(q >= thr[:, None], axis=1))
+    a = rng.integers(0, m, size=n)
+    np.testing.assert_array_equal(kernels.row_pick(q, a), q[np.arange(n), a])
+    np.testing.assert_array_equal(kernels.row_pick(np.broadcast_to(q[:, :1], (n, m)), a), q[:, 0])
+    for tol in (None, 0.0, 0.7):
+        ref_tol = 1e-9 * np.abs(q).max() if tol is None else tol
+        np.testing.assert_array_equal(planning.greedy_policy(q, tol=tol),
+                                      np.argmax(q >= q.max(axis=1, keepdims=True) - ref_tol, axis=1))
 
 
 @settings(max_examples=40, deadline=None)
