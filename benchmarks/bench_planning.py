@@ -207,11 +207,14 @@ def _plan_table(summary) -> None:
               f"{lb.split(' / ')[0]} / {la.split(' / ')[0]} |")
     if len(summary) >= 2:
         s = np.log([recs[0]["states"] for _, _, _, recs, _, _ in summary])
-        worst_wall = np.log([max(r["wall_s"] for r in recs) for _, _, _, recs, _, _ in summary])
-        worst_cpu = np.log([max(r["cpu_s"] for r in recs) for _, _, _, recs, _, _ in summary])
-        print(f"\ngrowth of the worst time from {summary[0][0]}^2 to {summary[-1][0]}^2: wall ~ |S|^"
-              f"{(worst_wall[-1] - worst_wall[0]) / (s[-1] - s[0]):.2f}, CPU ~ |S|^"
-              f"{(worst_cpu[-1] - worst_cpu[0]) / (s[-1] - s[0]):.2f}")
+
+        def exponent(key: str, stat) -> float:
+            t = np.log([stat([r[key] for r in recs]) for _, _, _, recs, _, _ in summary])
+            return (t[-1] - t[0]) / (s[-1] - s[0])
+
+        print(f"\ngrowth from {summary[0][0]}^2 to {summary[-1][0]}^2 (time ~ |S|^e): CPU median "
+              f"{exponent('cpu_s', np.median):.2f}, worst {exponent('cpu_s', max):.2f}; wall median "
+              f"{exponent('wall_s', np.median):.2f}, worst {exponent('wall_s', max):.2f}")
 
 
 if __name__ == "__main__":
