@@ -13,8 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_argmax", "row_first_at_least", "row_max", "row_pick",
-           "select_rows", "selected_rows_kernel"]
+__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_max", "row_pick", "select_rows", "selected_rows_kernel"]
 
 
 def row_max(q: np.ndarray) -> np.ndarray:
@@ -22,28 +21,6 @@ def row_max(q: np.ndarray) -> np.ndarray:
     out = q[:, 0].copy()
     for a in range(1, q.shape[1]):
         np.maximum(out, q[:, a], out=out)
-    return out
-
-
-def row_argmax(q: np.ndarray) -> np.ndarray:
-    """``np.argmax(q, axis=1)`` for finite (S, A) Q-values (the first best action), int64, in one pass per
-    action: numpy's row-wise argmax over few columns costs 5x more."""
-    out = np.zeros(q.shape[0], dtype=np.int64)
-    best = q[:, 0].copy()
-    for a in range(1, q.shape[1]):
-        col = q[:, a]
-        out[col > best] = a
-        np.maximum(best, col, out=best)
-    return out
-
-
-def row_first_at_least(q: np.ndarray, threshold: np.ndarray) -> np.ndarray:
-    """``np.argmax(q >= threshold[:, None], axis=1)``: per row the first column at least ``threshold``
-    (0 where none is), int64, one pass per action from the last."""
-    out = np.zeros(q.shape[0], dtype=np.int64)
-    for a in range(q.shape[1] - 1, 0, -1):
-        out[q[:, a] >= threshold] = a
-    out[q[:, 0] >= threshold] = 0
     return out
 
 
@@ -147,6 +124,12 @@ def _padded(P: sp.csr_matrix, build: bool = True):
     return pad
 
 
+#: Matrices with more rows are not padded: the padding (13 bytes per slot) costs more to build than
+#: it saves on the few rounds a large MDP's warm-up makes (512^2: 214 ms to build, 7 ms saved per
+#: round), and 230 MiB at 1024^2.
+PAD_MAX_ROWS = 1 << 17
+
+
 def selected_rows_kernel(P: sp.csr_matrix, rows: np.ndarray, scale: float = 1.0) -> tuple:
     """``scale * P[rows]`` as the ``(indptr, indices, data)`` arrays of a CSR matrix, for
     :func:`scipy.sparse._sparsetools.csr_matvec` only (rows may hold explicit zeros and repeated
@@ -154,13 +137,14 @@ def selected_rows_kernel(P: sp.csr_matrix, rows: np.ndarray, scale: float = 1.0)
 
     The hot loop of the planners' warm-up selects the rows of a policy once per round; on a grid
     every row holds at most five entries, and gathering from rows padded to that width (cached per
-    ``P``) takes a fraction of :func:`select_rows`.
+    ``P``, up to :data:`PAD_MAX_ROWS` rows) takes a tenth of :func:`select_rows` at 64^2.
     """
-    pad = _padded(P)
+    pad = _padded(P) if P.shape[0] <= PAD_MAX_ROWS else None
     if pad is None:
         sel = as_kernel_csr(select_rows(P, rows))
-        data = sel.data * scale if scale != 1.0 else sel.data
-        return sel.indptr, sel.indices, data
+        if scale != 1.0:
+            sel.data *= scale  # the selection's own copy
+        return sel.indptr, sel.indices, sel.data
     cols, vals = pad[:2]
     width = cols.shape[1]
     indptr = np.arange(0, width * (rows.size + 1), width, dtype=P.indptr.dtype)

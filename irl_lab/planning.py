@@ -25,7 +25,6 @@ from scipy.sparse import _sparsetools
 
 from ._sparse_kernels import as_kernel_csr as _as_kernel_csr, matvec as _matvec, rmatvec as _rmatvec
 from ._sparse_kernels import row_max as _row_max, select_rows as _select_rows
-from ._sparse_kernels import row_argmax as _row_argmax, row_first_at_least as _row_first_at_least
 from ._sparse_kernels import row_pick as _row_pick, selected_rows_kernel as _selected_rows_kernel
 from ._validation import check_bool, check_finite as _check_finite, check_int, check_number
 from .mdp import MDP, policy_matrix, state_action_reward, validate_policy
@@ -138,10 +137,8 @@ def greedy_policy(q: np.ndarray, *, tol: Optional[float] = None) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if tol is None:
         tol = _tie_tol(q)
-    if not q.size or not np.isfinite(tol):
-        best = q.max(axis=1, keepdims=True)
-        return np.argmax(q >= best - tol, axis=1).astype(np.int64)
-    return _row_first_at_least(q, _row_max(q) - tol)
+    best = _row_max(q)[:, None] if q.size else q.max(axis=1, keepdims=True)
+    return np.argmax(q >= best - tol, axis=1).astype(np.int64)
 
 
 def _cell_index(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -748,7 +745,7 @@ def _modified_policy_iteration(
         best = _row_max(Q)
         # Keep the current action on near-ties so the start policy survives flat Q.
         improve = best > _row_pick(Q, pi) + _tie_tol(Q)
-        pi = np.where(improve, _row_argmax(Q), pi)
+        pi = np.where(improve, np.argmax(Q, axis=1), pi)
         residual = float(np.max(np.abs(best - V)))
         V = best
         if residual <= max(rtol * max(float(np.max(np.abs(V))), 1e-300), atol):

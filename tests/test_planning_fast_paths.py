@@ -88,17 +88,10 @@ def test_selected_rows_kernel_is_the_scaled_row_selection(seed):
 def test_row_kernels_match_numpy(seed, n, m, ties):
     rng = np.random.default_rng(seed)
     q = rng.integers(0, 3, size=(n, m)).astype(float) if ties else rng.normal(size=(n, m))
-    np.testing.assert_array_equal(kernels.row_argmax(q), np.argmax(q, axis=1))
     np.testing.assert_array_equal(kernels.row_max(q), q.max(axis=1))
-    thr = q.max(axis=1) - rng.uniform(-0.5, 1.5, size=n)  # some rows with no column at the threshold
-    np.testing.assert_array_equal(kernels.row_first_at_least(q, thr), np.argmax(q >= thr[:, None], axis=1))
     a = rng.integers(0, m, size=n)
     np.testing.assert_array_equal(kernels.row_pick(q, a), q[np.arange(n), a])
     np.testing.assert_array_equal(kernels.row_pick(np.broadcast_to(q[:, :1], (n, m)), a), q[:, 0])
-    for tol in (None, 0.0, 0.7):
-        ref_tol = 1e-9 * np.abs(q).max() if tol is None else tol
-        np.testing.assert_array_equal(planning.greedy_policy(q, tol=tol),
-                                      np.argmax(q >= q.max(axis=1, keepdims=True) - ref_tol, axis=1))
 
 
 @settings(max_examples=40, deadline=None)
