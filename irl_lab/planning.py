@@ -380,8 +380,8 @@ class PolicyEvaluator:
         # the symmetrised pattern, which halves the fill of COLAMD on grid worlds.
         opts = dict(diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         if self.mdp.n_states <= _LARGE_STATES:
-            # Small supernodes and panels: 15-25% faster factorisations from 32^2 to 128^2 (64^2: 4.8
-            # against 6.4 ms); the defaults are kept above, where they were tuned (benchmarks/README.md).
+            # Small supernodes and panels: 15-25% faster factorisations from 32^2 to 128^2 (64^2: 5.1-5.2
+            # against 6.2-6.6 ms); the defaults are kept above, where they were tuned (benchmarks/README.md).
             opts.update(relax=_SPLU_RELAX, panel_size=_SPLU_PANEL)
         coords = self.mdp.coordinates
         if coords is not None and self.mdp.n_states >= _DISSECT_STATES:
