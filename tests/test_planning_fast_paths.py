@@ -44,6 +44,56 @@ def test_kernel_products_and_row_selection_match_scipy(seed):
     assert sel.shape == (rows.size, m)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_selected_rows_kernel_is_the_scaled_row_selection(seed):
+    # Padded rows (a grid's equal-length rows) and the fallback (one long row makes padding wasteful).
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(1, 60)), int(rng.integers(1, 40))
+    A = sp.random(n, m, density=float(rng.uniform(0.05, 0.5)), random_state=seed, format="csr")
+    if seed % 3 == 2:
+        A = sp.vstack([A, sp.csr_matrix(np.ones((1, m)))]).tocsr()
+        A = sp.vstack([A] + [sp.csr_matrix((1, m))] * 3 * m).tocsr()  # many empty rows
+    padded = kernels._padded(A) is not None
+    assert padded == (np.diff(A.indptr).max(initial=0) * A.shape[0] <= 2 * A.nnz and A.nnz > 0)
+    rows = rng.integers(0, A.shape[0], size=int(rng.integers(0, 2 * A.shape[0])))
+    scale = float(rng.uniform(0.1, 1.0))
+    indptr, indices, data = kernels.selected_rows_kernel(A, rows, scale)
+    sel = sp.csr_matrix((data, indices, indptr), shape=(rows.size, m))
+    np.testing.assert_allclose(sel.toarray(), scale * A[rows].toarray(), rtol=1e-15, atol=0)
+    x = rng.normal(size=m)
+    out = np.zeros(rows.size)
+    from scipy.sparse import _sparsetools
+    _sparsetools.csr_matvec(rows.size, m, indptr, indices, data, x, out)
+    np.testing.assert_allclose(out, scale * (A[rows] @ x), rtol=1e-13, atol=1e-13)
+    # Once padded, select_rows gathers from the padding: the same canonical matrix as scipy's,
+    # explicit zeros included.
+    A.data[:: 3] = 0.0  # stored zeros (the cache is of the arrays' pattern; refresh it)
+    kernels._PADDED.pop(id(A), None)
+    kernels._padded(A)
+    sel2 = kernels.select_rows(A, rows)
+    ref = A[rows]
+    np.testing.assert_array_equal(sel2.indptr, ref.indptr)
+    np.testing.assert_array_equal(sel2.indices, ref.indices)
+    np.testing.assert_array_equal(sel2.data, ref.data)
+    key = id(A)
+    assert key in kernels._PADDED
+    del A, sel
+    import gc
+    gc.collect()
+    assert key not in kernels._PADDED  # the cache does not keep a dead matrix's rows
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), m=st.integers(1, 6), ties=st.booleans())
+def test_row_kernels_match_numpy(seed, n, m, ties):
+    rng = np.random.default_rng(seed)
+    q = rng.integers(0, 3, size=(n, m)).astype(float) if ties else rng.normal(size=(n, m))
+    np.testing.assert_array_equal(kernels.row_max(q), q.max(axis=1))
+    a = rng.integers(0, m, size=n)
+    np.testing.assert_array_equal(kernels.row_pick(q, a), q[np.arange(n), a])
+    np.testing.assert_array_equal(kernels.row_pick(np.broadcast_to(q[:, :1], (n, m)), a), q[:, 0])
+
+
 @settings(max_examples=40, deadline=None)
 @given(data=st.data(), case=mdp_cases(max_states=10, max_actions=3))
 def test_solve_is_the_dense_solve_both_ways_and_certified(data, case):
