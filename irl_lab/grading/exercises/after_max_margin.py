@@ -32,6 +32,8 @@ from ..framework import (Case, Check, Exercise, GradedFunction, case_label, judg
                          numeric, numeric_parts, random_mdp, random_policy, visible_rng)
 from ._common import absorbing_mdp, feature_label, sa_labels
 
+SEPARATE = 1e-3  # a diagnosed mistake must move the answer by this much of the scale on a case
+
 
 def _dense_soft(mdp: MDP, R: np.ndarray, tau: float, *, gamma: Optional[float] = None, scale_out: bool = True,
                 hard: bool = False, iters: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
@@ -130,12 +132,26 @@ def _judge_soft_vi(case: Case, out: Any) -> Optional[str]:
 
 
 def _svi_cases(rng, n: int, temperature: Optional[float]) -> list:
+    """Random soft planning problems on which the hard max is a visible mistake.
+
+    At τ = 0.1 the soft values can sit within 1e-7 of the hard ones (every action gap far above
+    τ); such a draw would let value iteration pass, so it is drawn again: the hard-max answer
+    must be off by SEPARATE of the scale, a thousand times the tolerance.
+    """
     out = []
-    for _ in range(n):
+    for _ in range(50 * n):
+        if len(out) == n:
+            break
         mdp = random_mdp(rng)
         R = rng.normal(size=(mdp.n_states, mdp.n_actions))
         tau = float(rng.choice([0.1, 0.3, 2.0, 5.0])) if temperature is None else temperature
+        V = irl_lab.soft_value_iteration(mdp, reward=R, temperature=tau).values
+        Vh, _ = _dense_soft(mdp, R, tau, hard=True)
+        if float(np.abs(Vh - V).max()) <= SEPARATE * max(1.0, float(np.abs(V).max())):
+            continue
         out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=case_label(mdp, extra=f"τ={tau:g}")))
+    if len(out) < n:
+        raise RuntimeError("hidden-case generator found too few soft planning problems")
     return out
 
 
