@@ -43,11 +43,11 @@ from typing import Optional
 
 import numpy as np
 import scipy.optimize
-from scipy.special import logsumexp
+from threadpoolctl import threadpool_limits
 
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
-from .mdp import MDP, state_action_reward, validate_theta
+from .mdp import MDP, dense_features, state_action_reward, validate_theta
 from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
 from .planning import ConvergenceError, PolicyEvaluator
 
@@ -104,14 +104,25 @@ def _check_positive(x, name: str) -> float:
 
 
 def _soft_backup(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, gamma: Optional[float] = None):
-    """``Q = R + gamma P V``, ``T(V) = tau LSE(Q / tau)`` and the soft policy, stably."""
+    """``Q = R + gamma P V``, ``T(V) = tau LSE(Q / tau)`` and the soft policy, stably.
+
+    The row log-sum-exp is shifted by the row maximum, so ``(Q - max) / tau <= 0``: no overflow
+    at small ``tau``; one pass per action (few actions) instead of numpy's strided reductions.
+    """
     g = mdp.gamma if gamma is None else gamma
-    Q = R + g * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
-    TV = tau * logsumexp(Q / tau, axis=1)
-    # (Q - TV) / tau <= 0 exactly in the max entry's neighbourhood: no overflow at small tau.
-    logpi = (Q - TV[:, None]) / tau
+    S, A = mdp.n_states, mdp.n_actions
+    Q = _matvec(mdp.P, np.ascontiguousarray(V, dtype=float)).reshape(S, A)
+    Q *= g
+    Q += R
+    m = _row_max(Q)
+    logpi = Q - m[:, None]
+    logpi /= tau
     pi = np.exp(logpi)
-    pi /= pi.sum(axis=1, keepdims=True)
+    z = _row_sum(pi)
+    pi /= z[:, None]
+    logz = np.log(z)
+    logpi -= logz[:, None]
+    TV = m + tau * logz
     return Q, TV, pi, logpi
 
 
@@ -267,7 +278,8 @@ def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
 
 def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, initial_values=None,
                 base: Optional[PolicyEvaluator] = None):
-    """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``.
+    """``(g, grad, plan, mu, d)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``,
+    ``d`` the plan's state occupancy (unnormalised).
 
     ``base``: the evaluator of a nearby policy (the previous iterate's), whose LU preconditions
     this one's solves (``PolicyEvaluator(strategy="nearby")``).
@@ -284,7 +296,7 @@ def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, norma
     # is (theta . mu_E - p0 . V) / tau, whose gradient is (mu_E - mu) / tau.
     val = (float(theta @ mu_e) - c * float(mdp.initial @ sol.values)) / tau
     grad = (mu_e - mu) / tau
-    return val, grad, sol, mu
+    return val, grad, sol, mu, d
 
 
 def maxent_objective(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, normalize: bool = False) -> float:
@@ -426,8 +438,9 @@ def maxent_irl(
     horizon: Optional[int] = None,
     discount: Optional[float] = None,
     lbfgs_options: Optional[dict] = None,
+    method: Optional[str] = None,
 ) -> MaxEntResult:
-    """Maximum causal entropy IRL (Ziebart et al. 2008, 2010) by L-BFGS on the concave dual.
+    """Maximum causal entropy IRL (Ziebart et al. 2008, 2010) by Newton or L-BFGS on the concave dual.
 
     Maximises ``g(theta) - (l2 / 2) ||theta||^2`` with
     ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring),
@@ -471,7 +484,14 @@ def maxent_irl(
     discount : float in [0, 1], optional
         Finite horizon only: the discount (default ``mdp.gamma``; 1 is undiscounted).
     lbfgs_options : dict, optional
-        Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")``.
+        Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")`` (``method="lbfgs"``).
+    method : {"newton", "lbfgs"}, optional
+        The ascent on the dual. ``"newton"`` (default for the discounted problem): trust-region
+        Newton with the exact Hessian, minus the Fisher information of the soft policy
+        (``k`` extra solves with the plan's LU per iteration; see :class:`_DualHessian`), in a
+        handful of iterations where L-BFGS needs tens of plans. ``"lbfgs"`` (default, and the
+        only choice, for the finite horizon): scipy's L-BFGS-B, one plan per evaluation.
+        ``max_iter`` caps the iterations of either.
 
     Returns
     -------
@@ -481,50 +501,58 @@ def maxent_irl(
 
     tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0 = _maxent_arguments(
         mdp, mu_expert, temperature, l2, normalize, initial_theta, tol, max_iter, horizon, discount)
+    if method is None:
+        method = "lbfgs" if horizon is not None else "newton"
+    if method not in ("newton", "lbfgs"):
+        raise ValueError(f"method must be 'newton' or 'lbfgs', got {method!r}")
+    if method == "newton" and horizon is not None:
+        raise ValueError("method='newton' is for the discounted problem; the finite horizon uses method='lbfgs'")
 
     state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []
     gaps: list = []
     lls: Optional[list] = [] if demos is not None else None
 
-    def evaluate(th: np.ndarray):
+    def evaluate(th: np.ndarray, prev=None, initial_values=None):
+        """The dual at ``th``; ``prev``: the record of a nearby point to warm-start from (default:
+        the last evaluated), ``initial_values``: its values already moved to first order."""
         t0 = time.perf_counter()
         if horizon is None:
-            initial_values = None
-            if state["prev"] is not None:
-                # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
-                # the previous policy's value, exact to first order for the soft value (envelope
-                # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
-                th_p, sol_p = state["prev"]
-                initial_values = sol_p.values + sol_p.evaluator.solve(mdp.features @ (th - th_p))
-            base = None if state["prev"] is None else state["prev"][1].evaluator
-            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
-            state["prev"] = (th.copy(), sol)
+            prev = state["last"] if prev is None else prev
+            base = None
+            if prev is not None:
+                base = prev[2].evaluator
+                if initial_values is None:
+                    # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
+                    # the previous policy's value, exact to first order for the soft value (envelope
+                    # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
+                    initial_values = prev[2].values + base.solve(mdp.features @ (th - prev[1]))
+            val, grad, sol, mu, d = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
         else:
             sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
             mu = c * sol.feature_expectations(mdp)
             val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values[0])) / tau
             grad = (mu_e - mu) / tau
+            d = None
         state["t"] += time.perf_counter() - t0
         state["n"] += 1
         val -= 0.5 * l2 * float(th @ th)
         grad = grad - l2 * th
         gap = float(np.linalg.norm(mu - mu_e))
-        rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)))
+        rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)), grad, d)
         state["last"] = rec
         if state["n"] == 1:
             record(rec)  # the history starts at initial_theta
         if state["best"] is None or val > state["best"][0]:
             state["best"] = rec
-        return val, grad, rec
+        return rec
 
-    def fun(x):
-        val, grad, rec = evaluate(x)
-        crit = rec[5] if l2 > 0 else rec[4]
-        if crit <= tol:
+    def converged(rec) -> bool:
+        if (rec[5] if l2 > 0 else rec[4]) <= tol:
             state["best"] = rec
-            raise _Converged
-        return -val, -grad
+            state["reason"] = "gradient" if l2 > 0 else "feature match"
+            return True
+        return False
 
     def record(rec):
         objective.append(rec[0])
@@ -532,20 +560,17 @@ def maxent_irl(
         if lls is not None:
             lls.append(_log_likelihood(rec[2], demos, g, horizon))
 
-    def callback(xk):
-        record(state["last"])
-
-    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 0.0, "gtol": 0.0, "maxls": 40}
-    opts.update(lbfgs_options or {})
-    try:
-        out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
-        msg = out.message if isinstance(out.message, str) else out.message.decode()
-        stop = "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
-    except _Converged:
-        stop = "gradient" if l2 > 0 else "feature match"
+    # SuperLU's factorisations and solves call BLAS on small supernodes, and the Hessian's Gram
+    # products are small: threaded BLAS gains nothing there and, on a busy machine, its spinning
+    # threads cost more CPU than the work (MaxEnt at 128^2: 9.4 s CPU with 2 threads, 6.4 s with 1).
+    with threadpool_limits(limits=1, user_api="blas"):
+        if method == "newton":
+            stop = _newton_ascent(mdp, evaluate, converged, record, state, th0, tau, c, l2, max_iter)
+        else:
+            stop = _lbfgs_ascent(evaluate, converged, record, state, th0, max_iter, lbfgs_options)
     if state["best"] is not state["last"] or not objective or objective[-1] != state["best"][0]:
         record(state["best"])
-    val, th, sol, mu, gap, _ = state["best"]
+    val, th, sol, mu, gap = state["best"][:5]
     return MaxEntResult(
         theta=th,
         policy=sol.policy,
@@ -562,6 +587,131 @@ def maxent_irl(
         temperature=tau,
         horizon=horizon,
     )
+
+
+def _lbfgs_ascent(evaluate, converged, record, state, th0, max_iter, lbfgs_options) -> str:
+    """L-BFGS-B (scipy) on the negated dual; returns the stop reason."""
+
+    def fun(x):
+        rec = evaluate(x)
+        if converged(rec):
+            raise _Converged
+        return -rec[0], -rec[6]
+
+    def callback(xk):
+        record(state["last"])
+
+    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 0.0, "gtol": 0.0, "maxls": 40}
+    opts.update(lbfgs_options or {})
+    try:
+        out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
+    except _Converged:
+        return state["reason"]
+    msg = out.message if isinstance(out.message, str) else out.message.decode()
+    return "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
+
+
+class _DualHessian:
+    """Minus the Hessian of the dual (``normalize`` scale ``c``) at a soft plan, ``(k, k)``.
+
+    Differentiating ``mu = Phi^T d`` through the soft policy gives the Fisher information
+    ``-nabla^2 g = (c / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}[Psi_Q(s, a)]`` with ``Psi = (I -
+    gamma P_pi)^{-1} Phi`` (the features expected from each state, ``dV / dtheta``) and
+    ``Psi_Q(s, a) = phi(s) + gamma P(s, a) Psi`` (``dQ / dtheta``); ``phi(s)`` cancels in the
+    covariance, leaving ``gamma^2 Cov[P(s, a) Psi]``. ``k`` solves with the plan's evaluator (the
+    LU of its last Newton step) and one sparse-times-dense product, in blocks of states so that
+    no ``(S A, k)`` array is held at once. ``Psi`` is kept: it is also the first-order warm start
+    of the next plan (``V(theta + s) ~ V(theta) + Psi s``).
+    """
+
+    #: Bytes of one block of ``P(s, a) Psi`` (the largest temporary).
+    BLOCK_BYTES = 1 << 25
+
+    def __init__(self, mdp: MDP, tau: float, c: float):
+        S, A = mdp.n_states, mdp.n_actions
+        self.mdp, self.tau, self.c = mdp, tau, c
+        self.phi = np.asarray(dense_features(mdp), dtype=float)
+        k = self.phi.shape[1]
+        n = max(1, self.BLOCK_BYTES // (8 * A * max(k, 1)))
+        self.blocks = [(s0, min(S, s0 + n), mdp.P[s0 * A:min(S, s0 + n) * A]) for s0 in range(0, S, n)]
+        self.psi: Optional[np.ndarray] = None
+
+    def __call__(self, sol: SoftPlanningResult, d: np.ndarray) -> np.ndarray:
+        mdp, phi = self.mdp, self.phi
+        S, A, k = mdp.n_states, mdp.n_actions, phi.shape[1]
+        ev = sol.evaluator
+        psi = np.empty((S, k))
+        for j in range(k):
+            # Only the step depends on the Hessian, never the answer: 1e-8 relative is plenty.
+            col = np.ascontiguousarray(phi[:, j])
+            psi[:, j] = ev.solve(col, tol=1e-8 * max(float(np.max(np.abs(col), initial=0.0)), 1e-300))
+        J = np.zeros((k, k))
+        for s0, s1, Pb in self.blocks:
+            Y = np.asarray(Pb @ psi).reshape(s1 - s0, A, k)
+            pi = sol.policy[s0:s1]
+            Y -= np.einsum("sa,sak->sk", pi, Y)[:, None, :]
+            Y *= np.sqrt(d[s0:s1, None] * pi)[:, :, None]
+            Y = Y.reshape(-1, k)
+            J += Y.T @ Y
+        self.psi = psi
+        return (self.c * mdp.gamma ** 2 / self.tau ** 2) * J
+
+
+def _newton_ascent(mdp: MDP, evaluate, converged, record, state, th0: np.ndarray, tau: float, c: float,
+                   l2: float, max_iter: int) -> str:
+    """Trust-region Newton on the concave dual; returns the stop reason.
+
+    The step solves ``H s = grad`` with ``H`` minus the Hessian (:class:`_DualHessian`, plus
+    ``l2 I``) on its range (the dual is flat along its null space, e.g. a constant added to
+    features that sum to one), scaled to change the reward by at most ``radius`` in any state.
+    The radius follows the ratio of the actual to the predicted increase (shrunk below 1/4,
+    doubled above 3/4 when it bound the step); a step is accepted at a ratio above 1/10, so the
+    objective increases at every accepted iterate. Near the maximiser the full step fits and the
+    convergence is quadratic; far from it the radius keeps the soft plans close enough for the
+    warm starts and the factorisations to carry over.
+    """
+    hess = _DualHessian(mdp, tau, c)
+    feats = mdp.features
+    k = th0.size
+    acc = evaluate(th0)
+    if converged(acc):
+        return state["reason"]
+    radius = tau
+    for it in range(max_iter):
+        val, th, grad = acc[0], acc[1], acc[6]
+        H = hess(acc[2], acc[7]) + l2 * np.eye(k)
+        w, U = np.linalg.eigh(H)
+        keep = w > 1e-10 * max(float(w.max()), 1e-300)
+        step = U[:, keep] @ ((U[:, keep].T @ grad) / w[keep])
+        size = float(np.max(np.abs(feats @ step), initial=0.0))
+        if not np.all(np.isfinite(step)) or size == 0.0:
+            return "newton: no ascent direction (the gradient lies in the Hessian's null space)"
+        for _ in range(60):
+            alpha = min(1.0, radius / size)
+            sk = alpha * step
+            pred = float(grad @ sk - 0.5 * sk @ H @ sk)
+            # Warm start from the accepted plan, to first order by the Hessian's Psi.
+            new = evaluate(th + sk, prev=acc, initial_values=acc[2].values + hess.psi @ sk)
+            if converged(new):
+                record(new)
+                return state["reason"]
+            rho = (new[0] - val) / pred if pred > 0 else -np.inf
+            if rho < 0.25:
+                radius = 0.25 * alpha * size
+            elif rho > 0.75 and alpha < 1.0:
+                radius *= 2.0
+            # Round-off in the objective (about 1e-12 relative) can swamp a tiny predicted increase:
+            # then a smaller gradient is progress enough.
+            tiny = pred <= 1e-10 * (1.0 + abs(val))
+            if rho > 0.1 or (tiny and new[5] < acc[5]):
+                break
+            if radius <= 1e-12 * (1.0 + float(np.max(np.abs(th), initial=0.0))):
+                return "newton: the trust region shrank to round-off without progress"
+        else:
+            return "newton: no acceptable step in 60 trials"
+        acc = new
+        record(acc)
+    return "max_iter"
 
 
 def _log_likelihood(sol, demos, g: float, horizon) -> float:
@@ -634,24 +784,31 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=No
     S, A = mdp.n_states, mdp.n_actions
     V = np.zeros((H + 1, S))
     Q = np.empty((H, S, A))
+    pi = np.empty((H, S, A))
     PV = np.empty(S * A)
     # The recursion is sequential in t: one sparse product and a stable row log-sum-exp per
-    # step, vectorised over states and actions; the policies of all steps at once afterwards.
-    E = np.empty((S, A))
+    # step, vectorised over states and actions. The exponentials of the log-sum-exp, normalised,
+    # are the step's policy, so no second pass over the (H, S, A) array is needed.
+    inv_tau = 1.0 / tau
     for t in range(H - 1, -1, -1):
-        q = Q[t]
-        _matvec(mdp.P, V[t + 1], out=PV)
-        np.multiply(PV.reshape(S, A), g, out=q)
-        q += R
+        q, e = Q[t], pi[t]
+        if t == H - 1:
+            q[...] = R  # V_H = 0
+        else:
+            _matvec(mdp.P, V[t + 1], out=PV)
+            np.multiply(PV.reshape(S, A), g, out=q)
+            q += R
         m = _row_max(q)
-        np.subtract(q, m[:, None], out=E)
-        E /= tau
-        np.exp(E, out=E)
-        V[t] = m + tau * np.log(_row_sum(E))
-    pi = Q - V[:H, :, None]
-    pi /= tau
-    np.exp(pi, out=pi)
-    pi /= _row_sum(pi.reshape(H * S, A)).reshape(H, S, 1)
+        np.subtract(q, m[:, None], out=e)
+        if tau != 1.0:
+            e *= inv_tau
+        np.exp(e, out=e)
+        z = _row_sum(e)
+        e /= z[:, None]
+        np.log(z, out=z)
+        if tau != 1.0:
+            z *= tau
+        np.add(m, z, out=V[t])
     return FiniteSoftResult(V, Q, pi, H, tau, g)
 
 

@@ -349,3 +349,98 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
     disc_w = g ** np.arange(H)
     np.testing.assert_allclose(sol.feature_expectations(case.mdp), case.mdp.features.T @ (disc_w @ D),
                                rtol=0, atol=1e-10 * max(1.0, float(np.abs(case.mdp.features).max())) * H)
+
+
+# ------------------------------------------------- Newton on the dual (issue 19)
+@settings(max_examples=15, deadline=None)
+@given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
+       tau=st.sampled_from([0.5, 1.0, 2.0]), normalize=st.booleans())
+def test_dual_hessian_matches_finite_differences_of_the_gradient(case, seed, tau, normalize):
+    """-nabla^2 g from the Fisher information (k solves) against central differences of the
+    exact gradient."""
+    from irl_lab.maxent import _DualHessian, _dual_parts
+
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    k = mdp.n_features
+    mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=normalize)
+    theta = rng.normal(size=k)
+    c = (1 - case.gamma) if normalize else 1.0
+    _, _, sol, _, d = _dual_parts(mdp, theta, mu_e, tau, normalize)
+    hess = _DualHessian(mdp, tau, c)
+    H = hess(sol, d)
+    h = 1e-5
+    fd = np.array([
+        (irl_lab.maxent_gradient(theta - h * e, mdp, mu_e, temperature=tau, normalize=normalize)
+         - irl_lab.maxent_gradient(theta + h * e, mdp, mu_e, temperature=tau, normalize=normalize)) / (2 * h)
+        for e in np.eye(k)
+    ])
+    np.testing.assert_allclose(H, fd, rtol=0, atol=1e-6 * (1 + np.abs(fd).max()))
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * (1 + np.abs(H).max()))
+    assert np.linalg.eigvalsh(H).min() >= -1e-10 * (1 + np.abs(H).max())  # concave dual
+    # Psi = (I - gamma P_pi)^{-1} Phi, the first-order change of the soft values.
+    Phi = np.asarray(mdp.features)
+    exact = irl_lab.planning.PolicyEvaluator(mdp, sol.policy)
+    for j in range(k):
+        np.testing.assert_allclose(hess.psi[:, j], exact.solve(Phi[:, j].copy()), rtol=0,
+                                   atol=1e-7 * (1 + np.abs(hess.psi).max()))  # solved to 1e-8 relative
+    dV = (irl_lab.soft_value_iteration(mdp, theta=theta + h * np.ones(k), temperature=tau, tol=1e-12).values
+          - irl_lab.soft_value_iteration(mdp, theta=theta - h * np.ones(k), temperature=tau, tol=1e-12).values) / (2 * h)
+    np.testing.assert_allclose(hess.psi.sum(axis=1), dV, rtol=0, atol=1e-5 * (1 + np.abs(dV).max()))
+
+
+@settings(max_examples=10, deadline=None)
+@given(case=mdp_cases(min_states=3, max_states=10, min_actions=2, max_actions=3, max_gamma=0.9),
+       seed=st.integers(0, 2**16), l2=st.sampled_from([0.0, 0.05]))
+def test_newton_and_lbfgs_reach_the_same_maximiser(case, seed, l2):
+    """The trust-region Newton path (default) and L-BFGS end at the same policy and mu (the
+    maximum causal entropy policy is unique; theta is, up to the dual's flat directions)."""
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    expert = irl_lab.soft_value_iteration(mdp, theta=rng.normal(size=mdp.n_features))
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    nt = irl_lab.maxent_irl(mdp, mu_e, l2=l2, tol=1e-10, max_iter=500, normalize=True)
+    lb = irl_lab.maxent_irl(mdp, mu_e, l2=l2, tol=1e-10, max_iter=3000, normalize=True, method="lbfgs")
+    want = "gradient" if l2 > 0 else "feature match"
+    assert nt.stop_reason == want, nt.stop_reason
+    if lb.stop_reason != want:  # L-BFGS's line search can stall at round-off first
+        assert lb.stop_reason.startswith("lbfgs")
+        assert np.linalg.norm(mu_e - lb.mu - l2 * lb.theta) <= 1e-7
+    np.testing.assert_allclose(nt.mu, lb.mu, rtol=0, atol=1e-6)
+    # The policies agree where the dual sees them: in states the expert visits.
+    seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) > 1e-3
+    np.testing.assert_allclose(nt.policy[seen], lb.policy[seen], rtol=0, atol=1e-5)
+    assert abs(nt.objective[-1] - lb.objective[-1]) <= 1e-9 * (1 + abs(lb.objective[-1]))
+    # Newton's accepted iterates increase the objective; its policy is that of its theta.
+    assert np.all(np.diff(nt.objective) >= -1e-12 * (1 + np.abs(nt.objective).max()))
+    np.testing.assert_allclose(irl_lab.soft_value_iteration(mdp, theta=nt.theta).policy, nt.policy, atol=1e-9)
+    if l2 > 0:  # stationarity of the penalised dual: mu_E - mu = l2 theta
+        np.testing.assert_allclose(mu_e - nt.mu, l2 * nt.theta, rtol=0, atol=1e-9)
+    # Fewer soft plans than L-BFGS (the point of the Hessian), allowing a little slack on tiny MDPs.
+    assert nt.n_evaluations <= lb.n_evaluations + 5
+
+
+def test_newton_needs_few_plans_on_a_gridworld_and_restores_blas_threads():
+    from threadpoolctl import threadpool_info
+
+    w = irl_lab.worlds.abbeel_ng(size=16, macro=4, rng=np.random.default_rng(3))
+    mdp = w.mdp
+    expert = irl_lab.soft_value_iteration(mdp, theta=30 * w.theta)
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    before = [i["num_threads"] for i in threadpool_info()]
+    nt = irl_lab.maxent_irl(mdp, mu_e, tol=1e-8, normalize=True)
+    lb = irl_lab.maxent_irl(mdp, mu_e, tol=1e-8, normalize=True, method="lbfgs")
+    assert [i["num_threads"] for i in threadpool_info()] == before
+    assert nt.stop_reason == lb.stop_reason == "feature match"
+    assert nt.n_evaluations < lb.n_evaluations / 2
+    seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) > 1e-3
+    np.testing.assert_allclose(nt.policy[seen], lb.policy[seen], rtol=0, atol=1e-5)
+
+
+def test_maxent_method_bad_input():
+    case = random_mdp_case(np.random.default_rng(0), 4, 2, n_features=3)
+    mu = np.ones(3) / 3
+    with pytest.raises(ValueError, match="method"):
+        irl_lab.maxent_irl(case.mdp, mu, method="bfgs")
+    with pytest.raises(ValueError, match="method='newton'"):
+        irl_lab.maxent_irl(case.mdp, mu, method="newton", horizon=5)
