@@ -47,7 +47,7 @@ from threadpoolctl import threadpool_limits
 
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
-from .mdp import MDP, dense_features, state_action_reward, validate_theta
+from .mdp import MDP, state_action_reward, validate_theta
 from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
 from .planning import ConvergenceError, PolicyEvaluator
 
@@ -513,15 +513,15 @@ def maxent_irl(
     gaps: list = []
     lls: Optional[list] = [] if demos is not None else None
 
-    def evaluate(th: np.ndarray, prev=None, initial_values=None):
+    def evaluate(th: np.ndarray, prev=None, initial_values=None, base=None):
         """The dual at ``th``; ``prev``: the record of a nearby point to warm-start from (default:
-        the last evaluated), ``initial_values``: its values already moved to first order."""
+        the last evaluated), ``initial_values``: its values already moved to first order, ``base``:
+        an evaluator of a nearby policy to solve with (default: ``prev``'s)."""
         t0 = time.perf_counter()
         if horizon is None:
             prev = state["last"] if prev is None else prev
-            base = None
             if prev is not None:
-                base = prev[2].evaluator
+                base = prev[2].evaluator if base is None else base
                 if initial_values is None:
                     # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
                     # the previous policy's value, exact to first order for the soft value (envelope
@@ -612,63 +612,97 @@ def _lbfgs_ascent(evaluate, converged, record, state, th0, max_iter, lbfgs_optio
 
 
 class _DualHessian:
-    """Minus the Hessian of the dual (``normalize`` scale ``c``) at a soft plan, ``(k, k)``.
+    """Products with minus the Hessian of the dual (``normalize`` scale ``c``) at a soft plan.
 
     Differentiating ``mu = Phi^T d`` through the soft policy gives the Fisher information
-    ``-nabla^2 g = (c / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}[Psi_Q(s, a)]`` with ``Psi = (I -
-    gamma P_pi)^{-1} Phi`` (the features expected from each state, ``dV / dtheta``) and
+    ``J = -nabla^2 g = (c / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}[Psi_Q(s, a)]`` with ``Psi = (I -
+    gamma P_pi)^{-1} Phi`` (``dV / dtheta``, the features expected from each state) and
     ``Psi_Q(s, a) = phi(s) + gamma P(s, a) Psi`` (``dQ / dtheta``); ``phi(s)`` cancels in the
-    covariance, leaving ``gamma^2 Cov[P(s, a) Psi]``. ``k`` solves with the plan's evaluator (the
-    LU of its last Newton step) and one sparse-times-dense product, in blocks of states so that
-    no ``(S A, k)`` array is held at once. ``Psi`` is kept: it is also the first-order warm start
-    of the next plan (``V(theta + s) ~ V(theta) + Psi s``).
+    covariance. So ``J v = (c gamma^2 / tau^2) Phi^T M^{-T} P^T z`` with ``z(s, a) = d(s) pi(a|s)
+    x(s, a)``, ``x = P Psi v`` centred under ``pi(.|s)`` (the centring of the second factor drops
+    out because ``sum_a z(s, a) = 0``): two solves per product, one of them ``Psi v = M^{-1} Phi v``,
+    which :meth:`matvec` also returns (the first-order change of the soft values along ``v``).
+    Solves use one fresh LU of the plan's policy, kept as the base of the next plans (which start
+    next to it), instead of the plan's own evaluator, which may refine with the LU of a policy
+    several Newton steps back.
     """
 
-    #: Bytes of one block of ``P(s, a) Psi`` (the largest temporary).
-    BLOCK_BYTES = 1 << 25
-
     def __init__(self, mdp: MDP, tau: float, c: float):
-        S, A = mdp.n_states, mdp.n_actions
         self.mdp, self.tau, self.c = mdp, tau, c
-        self.phi = np.asarray(dense_features(mdp), dtype=float)
-        k = self.phi.shape[1]
-        n = max(1, self.BLOCK_BYTES // (8 * A * max(k, 1)))
-        self.blocks = [(s0, min(S, s0 + n), mdp.P[s0 * A:min(S, s0 + n) * A]) for s0 in range(0, S, n)]
-        self.psi: Optional[np.ndarray] = None
+        self.evaluator: Optional[PolicyEvaluator] = None
+        self.n_products = 0
 
-    def __call__(self, sol: SoftPlanningResult, d: np.ndarray) -> np.ndarray:
-        mdp, phi = self.mdp, self.phi
-        S, A, k = mdp.n_states, mdp.n_actions, phi.shape[1]
-        ev = sol.evaluator
-        psi = np.empty((S, k))
-        for j in range(k):
-            # Only the step depends on the Hessian, never the answer: 1e-8 relative is plenty.
-            col = np.ascontiguousarray(phi[:, j])
-            psi[:, j] = ev.solve(col, tol=1e-8 * max(float(np.max(np.abs(col), initial=0.0)), 1e-300))
-        J = np.zeros((k, k))
-        for s0, s1, Pb in self.blocks:
-            Y = np.asarray(Pb @ psi).reshape(s1 - s0, A, k)
-            pi = sol.policy[s0:s1]
-            Y -= np.einsum("sa,sak->sk", pi, Y)[:, None, :]
-            Y *= np.sqrt(d[s0:s1, None] * pi)[:, :, None]
-            Y = Y.reshape(-1, k)
-            J += Y.T @ Y
-        self.psi = psi
-        return (self.c * mdp.gamma ** 2 / self.tau ** 2) * J
+    def setup(self, sol: SoftPlanningResult, d: np.ndarray) -> None:
+        """Linearise at the plan ``sol`` with state occupancy ``d``."""
+        self.evaluator = PolicyEvaluator(self.mdp, sol.policy)
+        self.pi = sol.policy
+        self.w = d[:, None] * sol.policy
+
+    def matvec(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(J v, Psi v)``, shapes (k,) and (S,)."""
+        mdp, ev = self.mdp, self.evaluator
+        S, A = mdp.n_states, mdp.n_actions
+        self.n_products += 1
+        u = ev.solve(np.asarray(mdp.features @ v, dtype=float))
+        x = _matvec(mdp.P, u).reshape(S, A)
+        x -= np.einsum("sa,sa->s", self.pi, x)[:, None]
+        x *= self.w
+        t = ev.solve(_rmatvec(mdp.P, x.ravel()), transpose=True)
+        Jv = np.asarray(mdp.features.T @ t, dtype=float)
+        return (self.c * mdp.gamma ** 2 / self.tau ** 2) * Jv, u
+
+    def dense(self) -> np.ndarray:
+        """``J`` itself, ``(k, k)``, by ``k`` products (for tests and small problems)."""
+        k = self.mdp.n_features
+        return np.column_stack([self.matvec(e)[0] for e in np.eye(k)])
+
+
+def _cg(hess: _DualHessian, l2: float, g: np.ndarray, eta: float, max_iter: int):
+    """Conjugate gradients for ``(J + l2 I) s = g`` to relative residual ``eta``, from ``s = 0``.
+
+    Returns ``(s, s^T (J + l2 I) s, Psi s)``. ``J`` is positive semidefinite and may be singular
+    (the dual is flat along, e.g., a constant added to features that sum to one); ``g`` lies in
+    its range up to round-off, and a direction of no curvature ends the iteration.
+    """
+    s = np.zeros_like(g)
+    psi_s = np.zeros(hess.mdp.n_states)
+    r = g.copy()
+    p = r.copy()
+    rr = float(r @ r)
+    stop = (eta ** 2) * rr
+    for _ in range(max_iter):
+        Jp, psi_p = hess.matvec(p)
+        Hp = Jp + l2 * p
+        curv = float(p @ Hp)
+        if not curv > 1e-14 * float(p @ p) * max(1.0, float(np.abs(Hp).max(initial=0.0))):
+            break
+        alpha = rr / curv
+        s += alpha * p
+        psi_s += alpha * psi_p
+        r -= alpha * Hp
+        rr_new = float(r @ r)
+        if rr_new <= stop:
+            break
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    if not s.any():  # no curvature along the gradient itself: a gradient step
+        s, psi_s = g.copy(), hess.matvec(g)[1]
+    # s^T H s = s^T (g - r) for CG's residual r = g - H s.
+    return s, float(s @ (g - r)), psi_s
 
 
 def _newton_ascent(mdp: MDP, evaluate, converged, record, state, th0: np.ndarray, tau: float, c: float,
                    l2: float, max_iter: int) -> str:
-    """Trust-region Newton on the concave dual; returns the stop reason.
+    """Trust-region inexact Newton on the concave dual; returns the stop reason.
 
-    The step solves ``H s = grad`` with ``H`` minus the Hessian (:class:`_DualHessian`, plus
-    ``l2 I``) on its range (the dual is flat along its null space, e.g. a constant added to
-    features that sum to one), scaled to change the reward by at most ``radius`` in any state.
-    The radius follows the ratio of the actual to the predicted increase (shrunk below 1/4,
-    doubled above 3/4 when it bound the step); a step is accepted at a ratio above 1/10, so the
-    objective increases at every accepted iterate. Near the maximiser the full step fits and the
-    convergence is quadratic; far from it the radius keeps the soft plans close enough for the
-    warm starts and the factorisations to carry over.
+    The step solves ``H s = grad`` with ``H = J + l2 I`` minus the Hessian (:class:`_DualHessian`)
+    by conjugate gradients to a relative residual ``min(0.1, sqrt(|grad| / |grad_0|))`` (the
+    forcing term of a superlinear inexact Newton method), scaled to change the reward by at most
+    ``radius`` in any state. The radius follows the ratio of the actual to the predicted increase
+    (shrunk below 1/4, doubled above 3/4 when it bound the step); a step is accepted at a ratio
+    above 1/10, so the objective increases at every accepted iterate. Near the maximiser the full
+    step fits and the convergence is superlinear; far from it the radius keeps the soft plans
+    close enough for the warm starts (``V + Psi s``, to first order) and the LUs to carry over.
     """
     hess = _DualHessian(mdp, tau, c)
     feats = mdp.features
@@ -676,22 +710,23 @@ def _newton_ascent(mdp: MDP, evaluate, converged, record, state, th0: np.ndarray
     acc = evaluate(th0)
     if converged(acc):
         return state["reason"]
+    g0 = max(acc[5], 1e-300)
     radius = tau
     for it in range(max_iter):
         val, th, grad = acc[0], acc[1], acc[6]
-        H = hess(acc[2], acc[7]) + l2 * np.eye(k)
-        w, U = np.linalg.eigh(H)
-        keep = w > 1e-10 * max(float(w.max()), 1e-300)
-        step = U[:, keep] @ ((U[:, keep].T @ grad) / w[keep])
+        hess.setup(acc[2], acc[7])
+        eta = min(0.1, float(np.sqrt(acc[5] / g0)))
+        step, sHs, psi_step = _cg(hess, l2, grad, eta, 2 * k + 10)
         size = float(np.max(np.abs(feats @ step), initial=0.0))
-        if not np.all(np.isfinite(step)) or size == 0.0:
-            return "newton: no ascent direction (the gradient lies in the Hessian's null space)"
+        if not (np.all(np.isfinite(step)) and size > 0.0):
+            return "newton: no ascent direction"
         for _ in range(60):
             alpha = min(1.0, radius / size)
-            sk = alpha * step
-            pred = float(grad @ sk - 0.5 * sk @ H @ sk)
-            # Warm start from the accepted plan, to first order by the Hessian's Psi.
-            new = evaluate(th + sk, prev=acc, initial_values=acc[2].values + hess.psi @ sk)
+            pred = alpha * float(grad @ step) - 0.5 * alpha ** 2 * sHs
+            # Warm start from the accepted plan, to first order (V + Psi s), solving with the LU
+            # of its policy.
+            new = evaluate(th + alpha * step, prev=acc, initial_values=acc[2].values + alpha * psi_step,
+                           base=hess.evaluator)
             if converged(new):
                 record(new)
                 return state["reason"]

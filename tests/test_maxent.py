@@ -356,8 +356,8 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
 @given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
        tau=st.sampled_from([0.5, 1.0, 2.0]), normalize=st.booleans())
 def test_dual_hessian_matches_finite_differences_of_the_gradient(case, seed, tau, normalize):
-    """-nabla^2 g from the Fisher information (k solves) against central differences of the
-    exact gradient."""
+    """-nabla^2 g from the Fisher information (products of two solves) against central differences
+    of the exact gradient; Psi v against the change of the soft values."""
     from irl_lab.maxent import _DualHessian, _dual_parts
 
     rng = np.random.default_rng(seed)
@@ -368,7 +368,8 @@ def test_dual_hessian_matches_finite_differences_of_the_gradient(case, seed, tau
     c = (1 - case.gamma) if normalize else 1.0
     _, _, sol, _, d = _dual_parts(mdp, theta, mu_e, tau, normalize)
     hess = _DualHessian(mdp, tau, c)
-    H = hess(sol, d)
+    hess.setup(sol, d)
+    H = hess.dense()
     h = 1e-5
     fd = np.array([
         (irl_lab.maxent_gradient(theta - h * e, mdp, mu_e, temperature=tau, normalize=normalize)
@@ -380,13 +381,14 @@ def test_dual_hessian_matches_finite_differences_of_the_gradient(case, seed, tau
     assert np.linalg.eigvalsh(H).min() >= -1e-10 * (1 + np.abs(H).max())  # concave dual
     # Psi = (I - gamma P_pi)^{-1} Phi, the first-order change of the soft values.
     Phi = np.asarray(mdp.features)
+    v = rng.normal(size=k)
+    Jv, psi_v = hess.matvec(v)
+    np.testing.assert_allclose(Jv, H @ v, rtol=0, atol=1e-10 * (1 + np.abs(H).max() * np.abs(v).sum()))
     exact = irl_lab.planning.PolicyEvaluator(mdp, sol.policy)
-    for j in range(k):
-        np.testing.assert_allclose(hess.psi[:, j], exact.solve(Phi[:, j].copy()), rtol=0,
-                                   atol=1e-7 * (1 + np.abs(hess.psi).max()))  # solved to 1e-8 relative
-    dV = (irl_lab.soft_value_iteration(mdp, theta=theta + h * np.ones(k), temperature=tau, tol=1e-12).values
-          - irl_lab.soft_value_iteration(mdp, theta=theta - h * np.ones(k), temperature=tau, tol=1e-12).values) / (2 * h)
-    np.testing.assert_allclose(hess.psi.sum(axis=1), dV, rtol=0, atol=1e-5 * (1 + np.abs(dV).max()))
+    np.testing.assert_allclose(psi_v, exact.solve(Phi @ v), rtol=0, atol=1e-10 * (1 + np.abs(psi_v).max()))
+    dV = (irl_lab.soft_value_iteration(mdp, theta=theta + h * v, temperature=tau, tol=1e-12).values
+          - irl_lab.soft_value_iteration(mdp, theta=theta - h * v, temperature=tau, tol=1e-12).values) / (2 * h)
+    np.testing.assert_allclose(psi_v, dV, rtol=0, atol=1e-5 * (1 + np.abs(dV).max()))
 
 
 @settings(max_examples=10, deadline=None)
