@@ -67,7 +67,7 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
                 PolicyEvaluator.__init__ = orig
             total, cpu = time.perf_counter() - t0, time.process_time() - c0
             print(f"| {seed} | {name} | {t_sv:.2f} | {sol.n_iter} | {total:.1f} | {cpu:.1f} | {res.planning_time:.1f} | "
-                  f"{res.n_iter - 1} | {res.n_evaluations} | {n_lu[0]} | {res.gap[-1]:.2e} | {res.stop_reason} | "
+                  f"{res.n_iter - 1} | {res.n_evaluations} | {n_lu[0]} | {_final_gap(res):.2e} | {res.stop_reason} | "
                   f"{np.linalg.norm(res.theta):.3g} |", flush=True)
             out.append((seed, name, total, cpu))
     for name in ("soft", "optimal"):
@@ -77,6 +77,11 @@ def bench_maxent(seeds, optimal_seeds, size=128, macro=16, max_iter=150):
             print(f"{name}: wall median {np.median(ts):.1f} s, worst {max(ts):.1f} s; CPU median "
                   f"{np.median(cs):.1f} s, worst {max(cs):.1f} s over {len(ts)} worlds")
     return out
+
+
+def _final_gap(res) -> float:
+    """The final gap: a float, or the last entry of the history list of older versions (the "before" runs)."""
+    return float(res.gap[-1] if isinstance(res.gap, (list, tuple, np.ndarray)) else res.gap)
 
 
 def maxent_one(size: int, seed: int, horizon: int) -> dict:
@@ -109,8 +114,9 @@ def maxent_one(size: int, seed: int, horizon: int) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     res = irl_lab.maxent_irl(mdp, mu_e, tol=1e-4, max_iter=500, normalize=True, horizon=horizon or None)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    gap = _final_gap(res)
     return {"size": size, "seed": seed, "horizon": horizon, "wall_s": wall, "cpu_s": cpu,
-            "evaluations": res.n_evaluations, "lus": n_lu[0], "gap": res.gap[-1], "stop": res.stop_reason,
+            "evaluations": res.n_evaluations, "lus": n_lu[0], "gap": float(gap), "stop": res.stop_reason,
             "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "python": sys.executable}
 
 
