@@ -35,6 +35,15 @@ with its entropy bonus. Newton is therefore *soft policy iteration*; it
 improves monotonically from any start and converges quadratically near the
 fixed point, in a handful of sparse LU solves where plain iteration needs
 ``log(tol) / log(gamma)`` sweeps (2,300 at ``gamma = 0.99``).
+
+The dual itself is maximised by Newton's method too (:func:`maxent_irl`, the
+default for the discounted problem). Its Hessian is minus the Fisher
+information of the soft policy, ``(1 / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}
+[dQ(s, a) / dtheta]``, whose products with a vector cost two solves with one
+LU; conjugate gradients on those products give an inexact Newton step, and a
+trust region on the change of the reward keeps each soft plan close to the
+last, so that its warm start and LU carry over. A handful of Newton iterations
+replace the tens of plans of L-BFGS.
 """
 from __future__ import annotations
 
@@ -338,18 +347,18 @@ class MaxEntResult:
         ``mu(policy)``, in the units of ``mu_expert``: unnormalised by default; with ``normalize=True`` divided by the discounted horizon mass (``1 / (1 - gamma)`` for the infinite horizon).
     mu_expert : ndarray (k,)
     objective : list of float
-        The dual objective at ``initial_theta``, then at every accepted L-BFGS
-        iterate, and last at the returned ``theta`` (history).
+        The dual objective at ``initial_theta``, then at every accepted
+        iterate (Newton or L-BFGS), and last at the returned ``theta`` (history).
     gap : list of float
         ``||mu(pi_theta) - mu_E||_2`` at the same points.
     n_evaluations : int
         Soft planning solves (dual evaluations).
     stop_reason : str
         ``"feature match"`` (``||mu - mu_E|| <= tol``, no L2), ``"gradient"``
-        (``||grad|| <= tol`` with L2), ``"max_iter"``, or L-BFGS's own
-        message (e.g. a line search that can make no more progress, which
-        happens when ``mu_E`` lies outside the achievable set and no L2 term
-        bounds ``theta``).
+        (``||grad|| <= tol`` with L2), ``"max_iter"``, or a message of the
+        ascent, ``"newton: ..."`` or ``"lbfgs: ..."`` (e.g. no more progress
+        possible, which happens when ``mu_E`` lies outside the achievable set
+        and no L2 term bounds ``theta``).
     log_likelihood : list of float or None
         With trajectories: their mean discounted log-likelihood
         ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the same points, a
@@ -446,7 +455,8 @@ def maxent_irl(
     ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring),
     whose exact gradient ``(mu_E - mu(pi_theta)) / tau - l2 theta`` comes from
     one Newton soft-planning solve (warm-started from the previous iterate's
-    values) and the occupancy solve of the same LU factorisation. At the
+    values) and the occupancy solve of the same LU factorisation; the Newton
+    ascent adds Hessian products of two solves each (module docstring). At the
     optimum without L2 the returned soft policy matches the expert's feature
     expectations: ``||mu(pi_theta) - mu_E|| <= tol``.
 
@@ -474,7 +484,7 @@ def maxent_irl(
         Stop once ``||mu(pi_theta) - mu_E||_2 <= tol`` (``l2 = 0``) or
         ``||grad||_2 <= tol`` (``l2 > 0``).
     max_iter : int
-        Cap on L-BFGS iterations.
+        Cap on the iterations of the ascent (Newton or L-BFGS).
     horizon : int, optional
         Finite-horizon variant (time-varying policy, backward soft recursion
         over ``horizon`` steps with discount ``mdp.gamma``; see
