@@ -434,6 +434,17 @@ def _maxent_arguments(mdp, mu_expert, temperature, l2, normalize, initial_theta,
     return tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0
 
 
+def _ascent_method(method: Optional[str], horizon: Optional[int]) -> str:
+    """:func:`maxent_irl`'s ``method``, validated; ``None`` is Newton, L-BFGS for a finite horizon."""
+    if method is None:
+        return "lbfgs" if horizon is not None else "newton"
+    if method not in ("newton", "lbfgs"):
+        raise ValueError(f"method must be 'newton' or 'lbfgs', got {method!r}")
+    if method == "newton" and horizon is not None:
+        raise ValueError("method='newton' is for the discounted problem; the finite horizon uses method='lbfgs'")
+    return method
+
+
 def maxent_irl(
     mdp: MDP,
     mu_expert,
@@ -511,12 +522,7 @@ def maxent_irl(
 
     tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0 = _maxent_arguments(
         mdp, mu_expert, temperature, l2, normalize, initial_theta, tol, max_iter, horizon, discount)
-    if method is None:
-        method = "lbfgs" if horizon is not None else "newton"
-    if method not in ("newton", "lbfgs"):
-        raise ValueError(f"method must be 'newton' or 'lbfgs', got {method!r}")
-    if method == "newton" and horizon is not None:
-        raise ValueError("method='newton' is for the discounted problem; the finite horizon uses method='lbfgs'")
+    method = _ascent_method(method, horizon)
 
     state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []
