@@ -356,6 +356,13 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
 
 
 # ------------------------------------------------- Newton on the dual (issue 19)
+def _objective_history(res) -> np.ndarray:
+    """The objective at every recorded point: ``res.history.objective`` where the result has a
+    history table, else the list ``res.objective`` (the two layouts of MaxEntResult)."""
+    hist = getattr(getattr(res, "history", None), "objective", None)
+    return np.asarray(res.objective if hist is None else hist, dtype=float)
+
+
 @settings(max_examples=15, deadline=None)
 @given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
        tau=st.sampled_from([0.5, 1.0, 2.0]), normalize=st.booleans())
@@ -416,9 +423,10 @@ def test_newton_and_lbfgs_reach_the_same_maximiser(case, seed, l2):
     # The policies agree where the dual sees them: in states the expert visits.
     seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) > 1e-3
     np.testing.assert_allclose(nt.policy[seen], lb.policy[seen], rtol=0, atol=1e-5)
-    assert abs(nt.objective[-1] - lb.objective[-1]) <= 1e-9 * (1 + abs(lb.objective[-1]))
+    f_nt, f_lb = _objective_history(nt), _objective_history(lb)
+    assert abs(f_nt[-1] - f_lb[-1]) <= 1e-9 * (1 + abs(f_lb[-1]))
     # Newton's accepted iterates increase the objective; its policy is that of its theta.
-    assert np.all(np.diff(nt.objective) >= -1e-12 * (1 + np.abs(nt.objective).max()))
+    assert np.all(np.diff(f_nt) >= -1e-12 * (1 + np.abs(f_nt).max()))
     np.testing.assert_allclose(irl_lab.soft_value_iteration(mdp, theta=nt.theta).policy, nt.policy, atol=1e-9)
     if l2 > 0:  # stationarity of the penalised dual: mu_E - mu = l2 theta
         np.testing.assert_allclose(mu_e - nt.mu, l2 * nt.theta, rtol=0, atol=1e-9)
