@@ -508,9 +508,9 @@ def maxent_irl(
         Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")`` (``method="lbfgs"``).
     method : {"newton", "lbfgs"}, optional
         The ascent on the dual. ``"newton"`` (default for the discounted problem): trust-region
-        Newton with the exact Hessian, minus the Fisher information of the soft policy
-        (``k`` extra solves with the plan's LU per iteration; see :class:`_DualHessian`), in a
-        handful of iterations where L-BFGS needs tens of plans. ``"lbfgs"`` (default, and the
+        inexact Newton, conjugate gradients on products with the exact Hessian (minus the
+        Fisher information of the soft policy, two solves with one LU per product; see
+        :class:`_DualHessian`), about a dozen plans where L-BFGS needs tens. ``"lbfgs"`` (default, and the
         only choice, for the finite horizon): scipy's L-BFGS-B, one plan per evaluation.
         ``max_iter`` caps the iterations of either.
 
