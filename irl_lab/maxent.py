@@ -35,6 +35,15 @@ with its entropy bonus. Newton is therefore *soft policy iteration*; it
 improves monotonically from any start and converges quadratically near the
 fixed point, in a handful of sparse LU solves where plain iteration needs
 ``log(tol) / log(gamma)`` sweeps (2,300 at ``gamma = 0.99``).
+
+The dual itself is maximised by Newton's method too (:func:`maxent_irl`, the
+default for the discounted problem). Its Hessian is minus the Fisher
+information of the soft policy, ``(1 / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}
+[dQ(s, a) / dtheta]``, whose products with a vector cost two solves with one
+LU; conjugate gradients on those products give an inexact Newton step, and a
+trust region on the change of the reward keeps each soft plan close to the
+last, so that its warm start and LU carry over. A handful of Newton iterations
+replace the tens of plans of L-BFGS.
 """
 from __future__ import annotations
 
@@ -43,7 +52,7 @@ from typing import Optional
 
 import numpy as np
 import scipy.optimize
-from scipy.special import logsumexp
+from threadpoolctl import threadpool_limits
 
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
@@ -107,14 +116,25 @@ def _check_positive(x, name: str) -> float:
 
 
 def _soft_backup(mdp: MDP, R: np.ndarray, V: np.ndarray, tau: float, gamma: Optional[float] = None):
-    """``Q = R + gamma P V``, ``T(V) = tau LSE(Q / tau)`` and the soft policy, stably."""
+    """``Q = R + gamma P V``, ``T(V) = tau LSE(Q / tau)`` and the soft policy, stably.
+
+    The row log-sum-exp is shifted by the row maximum, so ``(Q - max) / tau <= 0``: no overflow
+    at small ``tau``; one pass per action (few actions) instead of numpy's strided reductions.
+    """
     g = mdp.gamma if gamma is None else gamma
-    Q = R + g * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
-    TV = tau * logsumexp(Q / tau, axis=1)
-    # (Q - TV) / tau <= 0 exactly in the max entry's neighbourhood: no overflow at small tau.
-    logpi = (Q - TV[:, None]) / tau
+    S, A = mdp.n_states, mdp.n_actions
+    Q = _matvec(mdp.P, np.ascontiguousarray(V, dtype=float)).reshape(S, A)
+    Q *= g
+    Q += R
+    m = _row_max(Q)
+    logpi = Q - m[:, None]
+    logpi /= tau
     pi = np.exp(logpi)
-    pi /= pi.sum(axis=1, keepdims=True)
+    z = _row_sum(pi)
+    pi /= z[:, None]
+    logz = np.log(z)
+    logpi -= logz[:, None]
+    TV = m + tau * logz
     return Q, TV, pi, logpi
 
 
@@ -270,7 +290,8 @@ def _check_mu(mdp: MDP, mu, name: str = "mu_expert") -> np.ndarray:
 
 def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, normalize: bool, initial_values=None,
                 base: Optional[PolicyEvaluator] = None):
-    """``(g, grad, plan, mu)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``.
+    """``(g, grad, plan, mu, d)`` of the (scaled) dual at ``theta``; ``mu`` in the units of ``mu_e``,
+    ``d`` the plan's state occupancy (unnormalised).
 
     ``base``: the evaluator of a nearby policy (the previous iterate's), whose LU preconditions
     this one's solves (``PolicyEvaluator(strategy="nearby")``).
@@ -287,7 +308,7 @@ def _dual_parts(mdp: MDP, theta: np.ndarray, mu_e: np.ndarray, tau: float, norma
     # is (theta . mu_E - p0 . V) / tau, whose gradient is (mu_E - mu) / tau.
     val = (float(theta @ mu_e) - c * float(mdp.initial @ sol.values)) / tau
     grad = (mu_e - mu) / tau
-    return val, grad, sol, mu
+    return val, grad, sol, mu, d
 
 
 def maxent_objective(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, normalize: bool = False) -> float:
@@ -361,10 +382,10 @@ class MaxEntResult:
         Soft planning solves (dual evaluations).
     stop_reason : str
         ``"feature match"`` (``||mu - mu_E|| <= tol``, no L2), ``"gradient"``
-        (``||grad|| <= tol`` with L2), ``"max_iter"``, or L-BFGS's own
-        message (e.g. a line search that can make no more progress, which
-        happens when ``mu_E`` lies outside the achievable set and no L2 term
-        bounds ``theta``).
+        (``||grad|| <= tol`` with L2), ``"max_iter"``, or a message of the
+        ascent, ``"newton: ..."`` or ``"lbfgs: ..."`` (e.g. no more progress
+        possible, which happens when ``mu_E`` lies outside the achievable set
+        and no L2 term bounds ``theta``).
     log_likelihood : float or None
         With trajectories: their mean discounted log-likelihood
         ``(1/m) sum_i sum_t gamma^t log pi(a_t | s_t)`` at the returned
@@ -448,6 +469,17 @@ def _maxent_arguments(mdp, mu_expert, temperature, l2, normalize, initial_theta,
     return tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0
 
 
+def _ascent_method(method: Optional[str], horizon: Optional[int]) -> str:
+    """:func:`maxent_irl`'s ``method``, validated; ``None`` is Newton, L-BFGS for a finite horizon."""
+    if method is None:
+        return "lbfgs" if horizon is not None else "newton"
+    if method not in ("newton", "lbfgs"):
+        raise ValueError(f"method must be 'newton' or 'lbfgs', got {method!r}")
+    if method == "newton" and horizon is not None:
+        raise ValueError("method='newton' is for the discounted problem; the finite horizon uses method='lbfgs'")
+    return method
+
+
 def maxent_irl(
     mdp: MDP,
     mu_expert,
@@ -461,14 +493,16 @@ def maxent_irl(
     horizon: Optional[int] = None,
     discount: Optional[float] = None,
     lbfgs_options: Optional[dict] = None,
+    method: Optional[str] = None,
 ) -> MaxEntResult:
-    """Maximum causal entropy IRL (Ziebart et al. 2008, 2010) by L-BFGS on the concave dual.
+    """Maximum causal entropy IRL (Ziebart et al. 2008, 2010) by Newton or L-BFGS on the concave dual.
 
     Maximises ``g(theta) - (l2 / 2) ||theta||^2`` with
     ``g(theta) = (theta . mu_E - p0 . V_theta) / tau`` (module docstring),
     whose exact gradient ``(mu_E - mu(pi_theta)) / tau - l2 theta`` comes from
     one Newton soft-planning solve (warm-started from the previous iterate's
-    values) and the occupancy solve of the same LU factorisation. At the
+    values) and the occupancy solve of the same LU factorisation; the Newton
+    ascent adds Hessian products of two solves each (module docstring). At the
     optimum without L2 the returned soft policy matches the expert's feature
     expectations: ``||mu(pi_theta) - mu_E|| <= tol``.
 
@@ -496,7 +530,7 @@ def maxent_irl(
         Stop once ``||mu(pi_theta) - mu_E||_2 <= tol`` (``l2 = 0``) or
         ``||grad||_2 <= tol`` (``l2 > 0``).
     max_iter : int
-        Cap on L-BFGS iterations.
+        Cap on the iterations of the ascent (Newton or L-BFGS).
     horizon : int, optional
         Finite-horizon variant (time-varying policy, backward soft recursion
         over ``horizon`` steps with discount ``mdp.gamma``; see
@@ -506,7 +540,14 @@ def maxent_irl(
     discount : float in [0, 1], optional
         Finite horizon only: the discount (default ``mdp.gamma``; 1 is undiscounted).
     lbfgs_options : dict, optional
-        Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")``.
+        Extra options for ``scipy.optimize.minimize(method="L-BFGS-B")`` (``method="lbfgs"``).
+    method : {"newton", "lbfgs"}, optional
+        The ascent on the dual. ``"newton"`` (default for the discounted problem): trust-region
+        inexact Newton, conjugate gradients on products with the exact Hessian (minus the
+        Fisher information of the soft policy, two solves with one LU per product; see
+        :class:`_DualHessian`), about a dozen plans where L-BFGS needs tens. ``"lbfgs"`` (default, and the
+        only choice, for the finite horizon): scipy's L-BFGS-B, one plan per evaluation.
+        ``max_iter`` caps the iterations of either.
 
     Returns
     -------
@@ -516,50 +557,53 @@ def maxent_irl(
 
     tau, tol, max_iter, l2, horizon, g, c, mu_e, demos, th0 = _maxent_arguments(
         mdp, mu_expert, temperature, l2, normalize, initial_theta, tol, max_iter, horizon, discount)
+    method = _ascent_method(method, horizon)
 
     state = {"prev": None, "best": None, "n": 0, "t": 0.0, "last": None}
     objective: list = []
     gaps: list = []
     lls: Optional[list] = [] if demos is not None else None
 
-    def evaluate(th: np.ndarray):
+    def evaluate(th: np.ndarray, prev=None, initial_values=None, base=None):
+        """The dual at ``th``; ``prev``: the record of a nearby point to warm-start from (default:
+        the last evaluated), ``initial_values``: its values already moved to first order, ``base``:
+        an evaluator of a nearby policy to solve with (default: ``prev``'s)."""
         t0 = time.perf_counter()
         if horizon is None:
-            initial_values = None
-            if state["prev"] is not None:
-                # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
-                # the previous policy's value, exact to first order for the soft value (envelope
-                # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
-                th_p, sol_p = state["prev"]
-                initial_values = sol_p.values + sol_p.evaluator.solve(mdp.features @ (th - th_p))
-            base = None if state["prev"] is None else state["prev"][1].evaluator
-            val, grad, sol, mu = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
-            state["prev"] = (th.copy(), sol)
+            prev = state["last"] if prev is None else prev
+            if prev is not None:
+                base = prev[2].evaluator if base is None else base
+                if initial_values is None:
+                    # First-order warm start: dV = (I - gamma P_pi)^{-1} Phi dtheta is the change of
+                    # the previous policy's value, exact to first order for the soft value (envelope
+                    # theorem); Newton then starts at a residual O(|dtheta|^2), not O(|dtheta|).
+                    initial_values = prev[2].values + base.solve(mdp.features @ (th - prev[1]))
+            val, grad, sol, mu, d = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
         else:
             sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
             mu = c * sol.feature_expectations(mdp)
             val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values_by_step[0])) / tau
             grad = (mu_e - mu) / tau
+            d = None
         state["t"] += time.perf_counter() - t0
         state["n"] += 1
         val -= 0.5 * l2 * float(th @ th)
         grad = grad - l2 * th
         gap = float(np.linalg.norm(mu - mu_e))
-        rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)))
+        rec = (val, th.copy(), sol, mu, gap, float(np.linalg.norm(grad)), grad, d)
         state["last"] = rec
         if state["n"] == 1:
             record(rec)  # the history starts at initial_theta
         if state["best"] is None or val > state["best"][0]:
             state["best"] = rec
-        return val, grad, rec
+        return rec
 
-    def fun(x):
-        val, grad, rec = evaluate(x)
-        crit = rec[5] if l2 > 0 else rec[4]
-        if crit <= tol:
+    def converged(rec) -> bool:
+        if (rec[5] if l2 > 0 else rec[4]) <= tol:
             state["best"] = rec
-            raise _Converged
-        return -val, -grad
+            state["reason"] = "gradient" if l2 > 0 else "feature match"
+            return True
+        return False
 
     def record(rec):
         objective.append(rec[0])
@@ -567,17 +611,14 @@ def maxent_irl(
         if lls is not None:
             lls.append(_log_likelihood(rec[2], demos, g, horizon))
 
-    def callback(xk):
-        record(state["last"])
-
-    opts = {"maxiter": max_iter, "maxcor": 20, "ftol": 0.0, "gtol": 0.0, "maxls": 40}
-    opts.update(lbfgs_options or {})
-    try:
-        out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
-        msg = out.message if isinstance(out.message, str) else out.message.decode()
-        stop = "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
-    except _Converged:
-        stop = "gradient" if l2 > 0 else "feature match"
+    # SuperLU's factorisations and solves call BLAS on small supernodes, and the Hessian's Gram
+    # products are small: threaded BLAS gains nothing there and, on a busy machine, its spinning
+    # threads cost more CPU than the work (MaxEnt at 128^2: 9.4 s CPU with 2 threads, 6.4 s with 1).
+    with threadpool_limits(limits=1, user_api="blas"):
+        if method == "newton":
+            stop = _newton_ascent(mdp, evaluate, converged, record, state, th0, tau, c, l2, max_iter)
+        else:
+            stop = _lbfgs_ascent(evaluate, converged, record, state, th0, max_iter, lbfgs_options)
     if state["best"] is not state["last"] or not objective or objective[-1] != state["best"][0]:
         record(state["best"])
     return _maxent_result(state, mu_e, objective, gaps, lls, stop, tau, horizon)
@@ -586,7 +627,7 @@ def maxent_irl(
 def _maxent_result(state: dict, mu_e, objective: list, gaps: list, lls: Optional[list], stop: str, tau: float,
                    horizon: Optional[int]) -> MaxEntResult:
     """The :class:`MaxEntResult` of the best iterate ``state["best"]``; the lists are the history."""
-    _, th, sol, mu, _, _ = state["best"]
+    th, sol, mu = state["best"][1:4]
     history = MaxEntHistory(objective=objective, gap=gaps,
                             log_likelihood=lls if lls is not None else np.full(len(objective), np.nan))
     # A finite horizon's values depend on the step: the vocabulary's V(s) and Q(s, a) are step 0's.
@@ -608,6 +649,167 @@ def _maxent_result(state: dict, mu_e, objective: list, gaps: list, lls: Optional
         horizon=horizon,
         history=history,
     )
+
+
+def _lbfgs_ascent(evaluate, converged, record, state, th0, max_iter, lbfgs_options) -> str:
+    """L-BFGS-B (scipy) on the negated dual; returns the stop reason."""
+
+    def fun(x):
+        rec = evaluate(x)
+        if converged(rec):
+            raise _Converged
+        return -rec[0], -rec[6]
+
+    def callback(xk):
+        record(state["last"])
+
+    # A memory of 64 pairs: 10-15% fewer plans than 20 on the finite-horizon bench (k = 64).
+    opts = {"maxiter": max_iter, "maxcor": 64, "ftol": 0.0, "gtol": 0.0, "maxls": 40}
+    opts.update(lbfgs_options or {})
+    try:
+        out = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", callback=callback, options=opts)
+    except _Converged:
+        return state["reason"]
+    msg = out.message if isinstance(out.message, str) else out.message.decode()
+    return "max_iter" if out.nit >= max_iter else f"lbfgs: {msg}"
+
+
+class _DualHessian:
+    """Products with minus the Hessian of the dual (``normalize`` scale ``c``) at a soft plan.
+
+    Differentiating ``mu = Phi^T d`` through the soft policy gives the Fisher information
+    ``J = -nabla^2 g = (c / tau^2) sum_s d(s) Cov_{a ~ pi(.|s)}[Psi_Q(s, a)]`` with ``Psi = (I -
+    gamma P_pi)^{-1} Phi`` (``dV / dtheta``, the features expected from each state) and
+    ``Psi_Q(s, a) = phi(s) + gamma P(s, a) Psi`` (``dQ / dtheta``); ``phi(s)`` cancels in the
+    covariance. So ``J v = (c gamma^2 / tau^2) Phi^T M^{-T} P^T z`` with ``z(s, a) = d(s) pi(a|s)
+    x(s, a)``, ``x = P Psi v`` centred under ``pi(.|s)`` (the centring of the second factor drops
+    out because ``sum_a z(s, a) = 0``): two solves per product, one of them ``Psi v = M^{-1} Phi v``,
+    which :meth:`matvec` also returns (the first-order change of the soft values along ``v``).
+    Solves use one fresh LU of the plan's policy, kept as the base of the next plans (which start
+    next to it), instead of the plan's own evaluator, which may refine with the LU of a policy
+    several Newton steps back.
+    """
+
+    def __init__(self, mdp: MDP, tau: float, c: float):
+        self.mdp, self.tau, self.c = mdp, tau, c
+        self.evaluator: Optional[PolicyEvaluator] = None
+        self.n_products = 0
+
+    def setup(self, sol: SoftPlanningResult, d: np.ndarray) -> None:
+        """Linearise at the plan ``sol`` with state occupancy ``d``."""
+        self.evaluator = PolicyEvaluator(self.mdp, sol.policy)
+        self.pi = sol.policy
+        self.w = d[:, None] * sol.policy
+
+    def matvec(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(J v, Psi v)``, shapes (k,) and (S,)."""
+        mdp, ev = self.mdp, self.evaluator
+        S, A = mdp.n_states, mdp.n_actions
+        self.n_products += 1
+        u = ev.solve(np.asarray(mdp.features @ v, dtype=float))
+        x = _matvec(mdp.P, u).reshape(S, A)
+        x -= np.einsum("sa,sa->s", self.pi, x)[:, None]
+        x *= self.w
+        t = ev.solve(_rmatvec(mdp.P, x.ravel()), transpose=True)
+        Jv = np.asarray(mdp.features.T @ t, dtype=float)
+        return (self.c * mdp.gamma ** 2 / self.tau ** 2) * Jv, u
+
+    def dense(self) -> np.ndarray:
+        """``J`` itself, ``(k, k)``, by ``k`` products (for tests and small problems)."""
+        k = self.mdp.n_features
+        return np.column_stack([self.matvec(e)[0] for e in np.eye(k)])
+
+
+def _cg(hess: _DualHessian, l2: float, g: np.ndarray, eta: float, max_iter: int):
+    """Conjugate gradients for ``(J + l2 I) s = g`` to relative residual ``eta``, from ``s = 0``.
+
+    Returns ``(s, s^T (J + l2 I) s, Psi s)``. ``J`` is positive semidefinite and may be singular
+    (the dual is flat along, e.g., a constant added to features that sum to one); ``g`` lies in
+    its range up to round-off, and a direction of no curvature ends the iteration.
+    """
+    s = np.zeros_like(g)
+    psi_s = np.zeros(hess.mdp.n_states)
+    r = g.copy()
+    p = r.copy()
+    rr = float(r @ r)
+    stop = (eta ** 2) * rr
+    for _ in range(max_iter):
+        Jp, psi_p = hess.matvec(p)
+        Hp = Jp + l2 * p
+        curv = float(p @ Hp)
+        if not curv > 1e-14 * float(p @ p) * max(1.0, float(np.abs(Hp).max(initial=0.0))):
+            break
+        alpha = rr / curv
+        s += alpha * p
+        psi_s += alpha * psi_p
+        r -= alpha * Hp
+        rr_new = float(r @ r)
+        if rr_new <= stop:
+            break
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    if not s.any():  # no curvature along the gradient itself: a gradient step
+        s, psi_s = g.copy(), hess.matvec(g)[1]
+    # s^T H s = s^T (g - r) for CG's residual r = g - H s.
+    return s, float(s @ (g - r)), psi_s
+
+
+def _newton_ascent(mdp: MDP, evaluate, converged, record, state, th0: np.ndarray, tau: float, c: float,
+                   l2: float, max_iter: int) -> str:
+    """Trust-region inexact Newton on the concave dual; returns the stop reason.
+
+    The step solves ``H s = grad`` with ``H = J + l2 I`` minus the Hessian (:class:`_DualHessian`)
+    by conjugate gradients to a relative residual ``min(0.1, sqrt(|grad| / |grad_0|))`` (the
+    forcing term of a superlinear inexact Newton method), scaled to change the reward by at most
+    ``radius`` in any state. The radius follows the ratio of the actual to the predicted increase
+    (shrunk below 1/4, doubled above 3/4 when it bound the step); a step is accepted at a ratio
+    above 1/10, so the objective increases at every accepted iterate. Near the maximiser the full
+    step fits and the convergence is superlinear; far from it the radius keeps the soft plans
+    close enough for the warm starts (``V + Psi s``, to first order) and the LUs to carry over.
+    """
+    hess = _DualHessian(mdp, tau, c)
+    feats = mdp.features
+    k = th0.size
+    acc = evaluate(th0)
+    if converged(acc):
+        return state["reason"]
+    g0 = max(acc[5], 1e-300)
+    radius = tau
+    for it in range(max_iter):
+        val, th, grad = acc[0], acc[1], acc[6]
+        hess.setup(acc[2], acc[7])
+        eta = min(0.1, float(np.sqrt(acc[5] / g0)))
+        step, sHs, psi_step = _cg(hess, l2, grad, eta, 2 * k + 10)
+        size = float(np.max(np.abs(feats @ step), initial=0.0))
+        if not (np.all(np.isfinite(step)) and size > 0.0):
+            return "newton: no ascent direction"
+        for _ in range(60):
+            alpha = min(1.0, radius / size)
+            pred = alpha * float(grad @ step) - 0.5 * alpha ** 2 * sHs
+            # Warm start from the accepted plan, to first order (V + Psi s), solving with the LU
+            # of its policy.
+            new = evaluate(th + alpha * step, prev=acc, initial_values=acc[2].values + alpha * psi_step,
+                           base=hess.evaluator)
+            if converged(new):
+                record(new)
+                return state["reason"]
+            rho = (new[0] - val) / pred if pred > 0 else -np.inf
+            if rho < 0.25:
+                radius = 0.25 * alpha * size
+            elif rho > 0.75 and alpha < 1.0:
+                radius *= 2.0
+            # Round-off in the objective (about 1e-12 relative) can swamp a tiny predicted increase:
+            # then a smaller gradient is progress enough.
+            tiny = pred <= 1e-10 * (1.0 + abs(val))
+            if rho > 0.1 or (tiny and new[5] < acc[5]):
+                break
+            if radius <= 1e-12 * (1.0 + float(np.max(np.abs(th), initial=0.0))):
+                return "newton: the trust region shrank to round-off without progress"
+        else:
+            return "newton: no acceptable step in 60 trials"
+        acc = new
+        record(acc)
+    return "max_iter"
 
 
 def _log_likelihood(sol, demos, g: float, horizon) -> float:
@@ -685,24 +887,31 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=No
     S, A = mdp.n_states, mdp.n_actions
     V = np.zeros((H + 1, S))
     Q = np.empty((H, S, A))
+    pi = np.empty((H, S, A))
     PV = np.empty(S * A)
     # The recursion is sequential in t: one sparse product and a stable row log-sum-exp per
-    # step, vectorised over states and actions; the policies of all steps at once afterwards.
-    E = np.empty((S, A))
+    # step, vectorised over states and actions. The exponentials of the log-sum-exp, normalised,
+    # are the step's policy, so no second pass over the (H, S, A) array is needed.
+    inv_tau = 1.0 / tau
     for t in range(H - 1, -1, -1):
-        q = Q[t]
-        _matvec(mdp.P, V[t + 1], out=PV)
-        np.multiply(PV.reshape(S, A), g, out=q)
-        q += R
+        q, e = Q[t], pi[t]
+        if t == H - 1:
+            q[...] = R  # V_H = 0
+        else:
+            _matvec(mdp.P, V[t + 1], out=PV)
+            np.multiply(PV.reshape(S, A), g, out=q)
+            q += R
         m = _row_max(q)
-        np.subtract(q, m[:, None], out=E)
-        E /= tau
-        np.exp(E, out=E)
-        V[t] = m + tau * np.log(_row_sum(E))
-    pi = Q - V[:H, :, None]
-    pi /= tau
-    np.exp(pi, out=pi)
-    pi /= _row_sum(pi.reshape(H * S, A)).reshape(H, S, 1)
+        np.subtract(q, m[:, None], out=e)
+        if tau != 1.0:
+            e *= inv_tau
+        np.exp(e, out=e)
+        z = _row_sum(e)
+        e /= z[:, None]
+        np.log(z, out=z)
+        if tau != 1.0:
+            z *= tau
+        np.add(m, z, out=V[t])
     return FiniteSoftResult(V, Q, pi, H, tau, g)
 
 

@@ -188,7 +188,11 @@ def test_maxent_on_a_gridworld_matches_and_records_history():
     assert np.isclose(h.gap[0], np.linalg.norm(mu_e - irl_lab.feature_expectations(
         mdp, np.full((mdp.n_states, mdp.n_actions), 1 / mdp.n_actions), normalize=True)))
     assert res.planning_time > 0
-    assert np.allclose(res.policy, expert.policy, atol=2e-3)
+    # The policy is the expert's where the dual sees it: in states visited at least a tenth as
+    # often as under the uniform start (a gap of 1e-6 leaves rarely visited states looser).
+    seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) * mdp.n_states > 0.1
+    assert np.allclose(res.policy[seen], expert.policy[seen], atol=2e-3)
+    assert np.allclose(res.policy, expert.policy, atol=1e-2)
 
 
 def test_maxent_l2_stationarity_and_trajectories(rng):
@@ -357,3 +361,108 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
     disc_w = g ** np.arange(H)
     np.testing.assert_allclose(sol.feature_expectations(case.mdp), case.mdp.features.T @ (disc_w @ D),
                                rtol=0, atol=1e-10 * max(1.0, float(np.abs(case.mdp.features).max())) * H)
+
+
+# ------------------------------------------------- Newton on the dual (issue 19)
+def _objective_history(res) -> np.ndarray:
+    """The objective at every recorded point: ``res.history.objective`` where the result has a
+    history table, else the list ``res.objective`` (the two layouts of MaxEntResult)."""
+    hist = getattr(getattr(res, "history", None), "objective", None)
+    return np.asarray(res.objective if hist is None else hist, dtype=float)
+
+
+@settings(max_examples=15, deadline=None)
+@given(case=mdp_cases(min_actions=2, max_gamma=0.9), seed=st.integers(0, 2**16),
+       tau=st.sampled_from([0.5, 1.0, 2.0]), normalize=st.booleans())
+def test_dual_hessian_matches_finite_differences_of_the_gradient(case, seed, tau, normalize):
+    """-nabla^2 g from the Fisher information (products of two solves) against central differences
+    of the exact gradient; Psi v against the change of the soft values."""
+    from irl_lab.maxent import _DualHessian, _dual_parts
+
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    k = mdp.n_features
+    mu_e = irl_lab.feature_expectations(mdp, rng.integers(0, case.n_actions, case.n_states), normalize=normalize)
+    theta = rng.normal(size=k)
+    c = (1 - case.gamma) if normalize else 1.0
+    _, _, sol, _, d = _dual_parts(mdp, theta, mu_e, tau, normalize)
+    hess = _DualHessian(mdp, tau, c)
+    hess.setup(sol, d)
+    H = hess.dense()
+    h = 1e-5
+    fd = np.array([
+        (irl_lab.maxent_gradient(theta - h * e, mdp, mu_e, temperature=tau, normalize=normalize)
+         - irl_lab.maxent_gradient(theta + h * e, mdp, mu_e, temperature=tau, normalize=normalize)) / (2 * h)
+        for e in np.eye(k)
+    ])
+    np.testing.assert_allclose(H, fd, rtol=0, atol=1e-6 * (1 + np.abs(fd).max()))
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * (1 + np.abs(H).max()))
+    assert np.linalg.eigvalsh(H).min() >= -1e-10 * (1 + np.abs(H).max())  # concave dual
+    # Psi = (I - gamma P_pi)^{-1} Phi, the first-order change of the soft values.
+    Phi = np.asarray(mdp.features)
+    v = rng.normal(size=k)
+    Jv, psi_v = hess.matvec(v)
+    np.testing.assert_allclose(Jv, H @ v, rtol=0, atol=1e-10 * (1 + np.abs(H).max() * np.abs(v).sum()))
+    exact = irl_lab.planning.PolicyEvaluator(mdp, sol.policy)
+    np.testing.assert_allclose(psi_v, exact.solve(Phi @ v), rtol=0, atol=1e-10 * (1 + np.abs(psi_v).max()))
+    dV = (irl_lab.soft_value_iteration(mdp, theta=theta + h * v, temperature=tau, tol=1e-12).values
+          - irl_lab.soft_value_iteration(mdp, theta=theta - h * v, temperature=tau, tol=1e-12).values) / (2 * h)
+    np.testing.assert_allclose(psi_v, dV, rtol=0, atol=1e-5 * (1 + np.abs(dV).max()))
+
+
+@settings(max_examples=10, deadline=None)
+@given(case=mdp_cases(min_states=3, max_states=10, min_actions=2, max_actions=3, max_gamma=0.9),
+       seed=st.integers(0, 2**16), l2=st.sampled_from([0.0, 0.05]))
+def test_newton_and_lbfgs_reach_the_same_maximiser(case, seed, l2):
+    """The trust-region Newton path (default) and L-BFGS end at the same policy and mu (the
+    maximum causal entropy policy is unique; theta is, up to the dual's flat directions)."""
+    rng = np.random.default_rng(seed)
+    mdp = case.mdp
+    expert = irl_lab.soft_value_iteration(mdp, theta=rng.normal(size=mdp.n_features))
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    nt = irl_lab.maxent_irl(mdp, mu_e, l2=l2, tol=1e-10, max_iter=500, normalize=True)
+    lb = irl_lab.maxent_irl(mdp, mu_e, l2=l2, tol=1e-10, max_iter=3000, normalize=True, method="lbfgs")
+    want = "gradient" if l2 > 0 else "feature match"
+    assert nt.stop_reason == want, nt.stop_reason
+    if lb.stop_reason != want:  # L-BFGS's line search can stall at round-off first
+        assert lb.stop_reason.startswith("lbfgs")
+        assert np.linalg.norm(mu_e - lb.mu - l2 * lb.theta) <= 1e-7
+    np.testing.assert_allclose(nt.mu, lb.mu, rtol=0, atol=1e-6)
+    # The policies agree where the dual sees them: in states the expert visits.
+    seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) > 1e-3
+    np.testing.assert_allclose(nt.policy[seen], lb.policy[seen], rtol=0, atol=1e-5)
+    f_nt, f_lb = _objective_history(nt), _objective_history(lb)
+    assert abs(f_nt[-1] - f_lb[-1]) <= 1e-9 * (1 + abs(f_lb[-1]))
+    # Newton's accepted iterates increase the objective; its policy is that of its theta.
+    assert np.all(np.diff(f_nt) >= -1e-12 * (1 + np.abs(f_nt).max()))
+    np.testing.assert_allclose(irl_lab.soft_value_iteration(mdp, theta=nt.theta).policy, nt.policy, atol=1e-9)
+    if l2 > 0:  # stationarity of the penalised dual: mu_E - mu = l2 theta
+        np.testing.assert_allclose(mu_e - nt.mu, l2 * nt.theta, rtol=0, atol=1e-9)
+    # Fewer soft plans than L-BFGS (the point of the Hessian), allowing a little slack on tiny MDPs.
+    assert nt.n_evaluations <= lb.n_evaluations + 5
+
+
+def test_newton_needs_few_plans_on_a_gridworld_and_restores_blas_threads():
+    from threadpoolctl import threadpool_info
+
+    w = irl_lab.worlds.abbeel_ng(size=16, macro=4, rng=np.random.default_rng(3))
+    mdp = w.mdp
+    expert = irl_lab.soft_value_iteration(mdp, theta=30 * w.theta)
+    mu_e = irl_lab.feature_expectations(mdp, expert.policy, normalize=True)
+    before = [i["num_threads"] for i in threadpool_info()]
+    nt = irl_lab.maxent_irl(mdp, mu_e, tol=1e-8, normalize=True)
+    lb = irl_lab.maxent_irl(mdp, mu_e, tol=1e-8, normalize=True, method="lbfgs")
+    assert [i["num_threads"] for i in threadpool_info()] == before
+    assert nt.stop_reason == lb.stop_reason == "feature match"
+    assert nt.n_evaluations < lb.n_evaluations / 2
+    seen = irl_lab.state_occupancy(mdp, expert.policy, normalize=True) > 1e-3
+    np.testing.assert_allclose(nt.policy[seen], lb.policy[seen], rtol=0, atol=1e-5)
+
+
+def test_maxent_method_bad_input():
+    case = random_mdp_case(np.random.default_rng(0), 4, 2, n_features=3)
+    mu = np.ones(3) / 3
+    with pytest.raises(ValueError, match="method"):
+        irl_lab.maxent_irl(case.mdp, mu, method="bfgs")
+    with pytest.raises(ValueError, match="method='newton'"):
+        irl_lab.maxent_irl(case.mdp, mu, method="newton", horizon=5)
