@@ -336,8 +336,8 @@ def maxent_gradient(theta, mdp: MDP, mu_expert, *, temperature: float = 1.0, nor
 
 @dataclass(frozen=True, eq=False)
 class MaxEntHistory(History):
-    """History of :func:`maxent_irl`: the initial ``theta``, every accepted L-BFGS
-    iterate, and last the returned ``theta``.
+    """History of :func:`maxent_irl`: the initial ``theta``, every accepted iterate of the
+    ascent (Newton or L-BFGS), and last the returned ``theta``.
 
     Attributes
     ----------
@@ -400,7 +400,7 @@ class MaxEntResult:
     horizon : int or None
     history : MaxEntHistory
         ``objective``, ``gap`` and ``log_likelihood`` at ``initial_theta``,
-        every accepted L-BFGS iterate and the returned ``theta``.
+        every accepted iterate of the ascent and the returned ``theta``.
     """
 
     theta: np.ndarray
@@ -545,7 +545,7 @@ def maxent_irl(
         The ascent on the dual. ``"newton"`` (default for the discounted problem): trust-region
         inexact Newton, conjugate gradients on products with the exact Hessian (minus the
         Fisher information of the soft policy, two solves with one LU per product; see
-        :class:`_DualHessian`), about a dozen plans where L-BFGS needs tens. ``"lbfgs"`` (default, and the
+        ``_DualHessian``), about a dozen plans where L-BFGS needs tens. ``"lbfgs"`` (default, and the
         only choice, for the finite horizon): scipy's L-BFGS-B, one plan per evaluation.
         ``max_iter`` caps the iterations of either.
 
