@@ -32,6 +32,14 @@ The dialect (one convention for every function)
   they export (``linear_irl`` holds ``lp_irl``; ``max_margin_planning`` holds
   ``mmp``).
 """
+# `python -m irl_lab.grading grade`: the sandbox's zygote (a process of its own) starts before
+# the imports below, so that its imports and this package's overlap on a cold start.
+if "irl_lab.grading" in __import__("sys").orig_argv:
+    from ._early import start as _start_grading_zygote
+
+    _start_grading_zygote()
+    del _start_grading_zygote
+
 from ._cvx import SolverError
 from .mdp import MDP, as_stochastic_policy, state_action_reward, validate_policy, validate_theta
 from .planning import (

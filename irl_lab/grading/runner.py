@@ -28,7 +28,7 @@ from .intake import (MAX_CELLS, MAX_NOTEBOOK_BYTES, NotebookError, WrongExercise
 from .reports import (GRADER_VERSION, CheckResult, SubmissionResult, dumps, format_table,  # noqa: F401
                       results_json)
 from .sandbox import Cell, Limits, Session, SlotPool
-from .sandbox.grader import WEAK_ISOLATION
+from .sandbox.grader import WEAK_ISOLATION, modules_needed
 from .similarity import copied_from_reference
 
 __all__ = [
@@ -466,9 +466,14 @@ def grade_paths(
         raise ValueError(f"names has {len(names)} entries for {len(paths)} paths")
     pool = SlotPool(max_slots=max(16, jobs))
     results, pending, tasks = _load_all(paths, names, exercise, assigned, is_practice, students)
+    needs: set = set()
     for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
         for gf in ex.functions:
-            edition_for(ex, gf)
+            needs |= set(modules_needed((), edition_for(ex, gf).path))
+    for st in pending.values():
+        needs |= set(modules_needed([c.source for c in st["cells"]]))
+    if needs:  # the zygote imports them now, while the grader generates the first hidden cases
+        threading.Thread(target=_preload, args=(sorted(needs),), name="irl_lab-zygote-preload", daemon=True).start()
     total = len(paths)
     done_count = [sum(r is not None for r in results)]
     lock = threading.Lock()
@@ -517,6 +522,17 @@ def grade_paths(
             for fut in [tp.submit(run, t) for t in tasks]:
                 fut.result()
     return results
+
+
+def _preload(modules: list) -> None:
+    """Have the zygote import ``modules`` ahead of the sandboxes that need them (a speed-up only:
+    each spawn names what its sandbox needs anyway, so a failure here costs nothing)."""
+    from .sandbox.grader import zygote
+
+    try:
+        zygote().preload(modules)
+    except Exception:  # pragma: no cover - the zygote died: the next spawn restarts it
+        pass
 
 
 def _assemble(st: dict) -> SubmissionResult:

@@ -1,6 +1,7 @@
 """The grader's side of the sandbox: slots, the zygote handle, one sandbox session."""
 from __future__ import annotations
 
+import functools
 import json
 import os
 import select
@@ -15,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
-from .isolation import (EXIT_CHANNEL, EXIT_SETUP, clean_env, is_root, slot_lock_dir, tree_rss, uid_pids,
+from .isolation import (EXIT_CHANNEL, EXIT_SETUP, clean_env, is_root, launch_zygote, slot_lock_dir, tree_rss, uid_pids,
                         uid_rss, user_name, confinement_roots, ensure_user, measure_layers, remove_sysv,
                         remove_tree, remove_user_sysv, scrub_user_files, session_pids, sysv_objects)
 from .wire import (FRAME, MAGIC, MAX_HEADER, NUMERIC_KINDS, GiB, MiB, Cell, decode_output, encode_frame,
@@ -120,15 +121,6 @@ class SlotPool:
             time.sleep(0.05)
 
 
-_ZYGOTE_BOOT = r"""
-import importlib, json, sys, types
-cfg = json.loads(sys.argv[1])
-# The sandbox modules as a package of their own: importing them never imports irl_lab.
-pkg = types.ModuleType("irl_lab_sandbox")
-pkg.__path__ = [cfg["sandbox"]]
-sys.modules["irl_lab_sandbox"] = pkg
-importlib.import_module("irl_lab_sandbox.zygote")._zygote_main(cfg)
-"""
 
 
 _ROOTS: dict = {}
@@ -145,7 +137,8 @@ class Zygote:
     """Parent-side handle on the zygote process.
 
     The zygote is started with a clean environment (no secret), imports
-    :data:`PRELOAD`, and never runs student code nor sees a hidden case: on
+    :data:`.zygote.BASE` (and, when a sandbox is about to need them, the modules of
+    :data:`.zygote.ON_DEMAND` it names), and never runs student code nor sees a hidden case: on
     request it forks a child that sets its limits, drops privileges and only
     then reads the submission. It is a child subreaper, so everything a
     sandbox leaves behind is reaped and no zombie counts against a user's
@@ -153,32 +146,16 @@ class Zygote:
     """
 
     def __init__(self):
-        import socket
-
         self._lock = threading.Lock()
         self._cond = threading.Condition()
         self._replies: dict = {}
         self._exits: dict = {}
         self._next = 0
-        # SEQPACKET keeps message boundaries, so each request arrives with exactly its own fds.
-        parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        from .isolation import runtime_roots
+        self._importing = 0  # requests in flight during which the zygote imports (see exit_status)
+        # Started before irl_lab's imports by the command line (irl_lab/_early.py), else now.
+        from ..._early import take_zygote
 
-        cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno(),
-               "runtime": runtime_roots()}
-        env = clean_env()
-        # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
-        # each sandbox gets its own empty HOME.
-        env["HOME"] = os.environ.get("HOME", "/")
-        del env["MPLCONFIGDIR"], env["TMPDIR"]
-        self.proc = subprocess.Popen(
-            [sys.executable, "-s", "-P", "-B", "-c", _ZYGOTE_BOOT, json.dumps(cfg)],
-            pass_fds=(child_sock.fileno(),), close_fds=True, env=env, cwd="/",
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        child_sock.close()
-        self.sock = parent_sock
+        self.proc, self.sock = take_zygote() or launch_zygote()
         self._reader = threading.Thread(target=self._read_loop, name="irl_lab-zygote", daemon=True)
         self._reader.start()
         self.request({"op": "ping"}, timeout=120)
@@ -213,31 +190,56 @@ class Zygote:
             rid = self._next
             socket.send_fds(self.sock, [json.dumps(dict(msg, id=rid)).encode()], list(fds))
         deadline = time.monotonic() + timeout
+        cap = deadline + 120.0  # the zygote answers in order: behind an import, allow for it
         with self._cond:
             while rid not in self._replies:
                 if self._replies.get("dead"):
                     raise RuntimeError("the sandbox zygote died")
-                left = deadline - time.monotonic()
+                left = (cap if self._importing else deadline) - time.monotonic()
                 if left <= 0:
                     raise RuntimeError("the sandbox zygote did not answer")
-                self._cond.wait(left)
+                self._cond.wait(min(left, 0.25) if self._importing else left)
             return self._replies.pop(rid)
 
-    def spawn(self, cfg: dict, cmd_r: int, out_w: int, res_w: int) -> int:
-        reply = self.request({"op": "spawn", "cfg": cfg}, fds=(cmd_r, out_w, res_w))
+    def _importing_request(self, msg: dict, fds: Sequence[int] = (), timeout: float = 120.0) -> dict:
+        """A request during which the zygote may import modules (seconds, answering nothing):
+        :meth:`exit_status` keeps waiting for the sandboxes' exits meanwhile."""
+        with self._cond:
+            self._importing += 1
+        try:
+            return self.request(msg, fds=fds, timeout=timeout)
+        finally:
+            with self._cond:
+                self._importing -= 1
+                self._cond.notify_all()
+
+    def spawn(self, cfg: dict, cmd_r: int, out_w: int, res_w: int, preload: Sequence[str] = ()) -> int:
+        """Fork a sandbox; the zygote first imports what of ``preload`` it lacks (see :func:`modules_needed`)."""
+        msg = {"op": "spawn", "cfg": cfg, "preload": list(preload)}
+        fds = (cmd_r, out_w, res_w)
+        reply = self._importing_request(msg, fds) if preload else self.request(msg, fds=fds)
         if "error" in reply:
             raise RuntimeError(f"could not start a sandbox: {reply['error']}")
         return int(reply["pid"])
 
+    def preload(self, modules: Sequence[str], timeout: float = 300.0) -> list:
+        """Have the zygote import ``modules`` now (those of :data:`.zygote.ON_DEMAND` it lacks),
+        so that the sandboxes forked after it share them; the names it imported."""
+        return list(self._importing_request({"op": "preload", "modules": list(modules)},
+                                            timeout=timeout).get("imported", []))
+
     def exit_status(self, pid: int, timeout: float) -> Optional[int]:
-        """The raw wait status of sandbox ``pid``, waiting up to ``timeout`` s for it to end."""
+        """The raw wait status of sandbox ``pid``, waiting up to ``timeout`` s for it to end
+        (and as long as the zygote is busy importing, when it reports no exit: then up to 120 s)."""
         deadline = time.monotonic() + timeout
+        cap = deadline + 120.0
         with self._cond:
             while pid not in self._exits:
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                left = (cap if self._importing else deadline) - now
                 if left <= 0 or self._replies.get("dead"):
                     return None
-                self._cond.wait(left)
+                self._cond.wait(min(left, 0.25) if self._importing else left)
             return self._exits[pid]
 
     def forget(self, pid: int) -> None:
@@ -260,7 +262,14 @@ class Zygote:
             raise RuntimeError(f"could not stop the processes of sandbox uid {uid}")
 
     def close(self) -> None:
+        """End the zygote (it kills its sandboxes when its socket closes) and reap it."""
+        import socket
+
         try:
+            try:  # wakes the reader thread, and the zygote sees the end at once
+                self.sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
             self.sock.close()
         finally:
             try:
@@ -272,6 +281,71 @@ class Zygote:
 _ZYGOTE: Optional[Zygote] = None
 
 
+@functools.lru_cache(maxsize=4096)
+def imported_modules(source: str) -> frozenset:
+    """Every module ``source`` (Python code) imports, anywhere in it (a function body too):
+    ``{"numpy", "scipy.optimize", "scipy.optimize.linprog", ...}`` (a ``from m import x`` gives
+    ``m`` and ``m.x``, since ``x`` may be a submodule). Code that does not parse gives nothing."""
+    import ast
+
+    try:
+        tree = ast.parse(source)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return frozenset()
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module)
+            out.update(f"{node.module}.{a.name}" for a in node.names if a.name != "*")
+    return frozenset(out)
+
+
+def modules_needed(sources: Sequence[str] = (), edition: Optional[str] = None) -> tuple:
+    """The heavy modules (:data:`.zygote.ON_DEMAND`, in its order) that code importing what
+    ``sources`` import, with the edition at path ``edition``, will load: what the zygote should
+    hold before it forks such a sandbox, so that the sandbox (or a graded call) never pays the import.
+
+    ``import scipy.optimize._linprog`` needs ``scipy.optimize``: each name counts by its longest
+    prefix in the list, and ``matplotlib.pyplot`` brings ``matplotlib``.
+    """
+    from .zygote import ON_DEMAND
+
+    names: set = set()
+    for src in sources:
+        names |= imported_modules(src)
+    if edition:
+        names |= _edition_imports(str(edition))
+    want = set()
+    for n in names:
+        parts = n.split(".")
+        for i in range(len(parts), 0, -1):
+            p = ".".join(parts[:i])
+            if p in ON_DEMAND:
+                want.add(p)
+                break
+    want |= {".".join(w.split(".")[:i]) for w in want for i in range(1, w.count(".") + 1)} & set(ON_DEMAND)
+    return tuple(m for m in ON_DEMAND if m in want)
+
+
+_EDITION_IMPORTS: dict = {}
+
+
+def _edition_imports(path: str) -> frozenset:
+    """What the edition at ``path`` imports (its modules' sources, read once per path)."""
+    got = _EDITION_IMPORTS.get(path)
+    if got is None:
+        names: set = set()
+        for f in sorted(Path(path).rglob("*.py")):
+            try:
+                names |= imported_modules(f.read_text(encoding="utf-8"))
+            except OSError:
+                continue
+        got = _EDITION_IMPORTS[path] = frozenset(names)
+    return got
+
+
 _ZYGOTE_LOCK = threading.Lock()
 
 
@@ -280,8 +354,23 @@ def zygote() -> Zygote:
     global _ZYGOTE
     with _ZYGOTE_LOCK:
         if _ZYGOTE is None or not _ZYGOTE.alive():
+            if _ZYGOTE is None:
+                import atexit
+
+                atexit.register(_close_zygote)
             _ZYGOTE = Zygote()
         return _ZYGOTE
+
+
+def _close_zygote() -> None:
+    """At exit: end the zygote and reap it, so that its time and its sandboxes' count in this
+    process's children (what ``time`` reports) and nothing outlives the grader."""
+    z = _ZYGOTE
+    if z is not None:
+        try:
+            z.close()
+        except Exception:  # pragma: no cover - exiting anyway
+            pass
 
 
 @dataclass
@@ -464,8 +553,9 @@ class Session:
         self._res_r, self._out_r, self._cmd_w = res_r, out_r, cmd_w
         if uid is None:  # one uid for grader and sandboxes: what is new after this one is its own
             self._sysv_before = {(o["kind"], o["id"]) for o in sysv_objects()}
+        preload = modules_needed([c.source for c in self.cells], self.edition.path)
         try:
-            self.pid = zygote().spawn(cfg, cmd_r, out_w, res_w)
+            self.pid = zygote().spawn(cfg, cmd_r, out_w, res_w, preload)
         finally:
             for fd in (res_w, out_w, cmd_r):
                 os.close(fd)

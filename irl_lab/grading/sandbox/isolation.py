@@ -616,6 +616,52 @@ def runtime_roots() -> list:
     return list(dict.fromkeys(p.rstrip("/") for p in runtime if p and os.path.isdir(p)))
 
 
+_ZYGOTE_BOOT = r"""
+import importlib, json, sys, types
+cfg = json.loads(sys.argv[1])
+# The sandbox modules as a package of their own: importing them never imports irl_lab.
+pkg = types.ModuleType("irl_lab_sandbox")
+pkg.__path__ = [cfg["sandbox"]]
+sys.modules["irl_lab_sandbox"] = pkg
+importlib.import_module("irl_lab_sandbox.zygote")._zygote_main(cfg)
+"""
+
+
+def launch_zygote() -> tuple:
+    """(grader side) Start the zygote process: ``(Popen, socket)``, the socket the grader's end
+    of a SOCK_SEQPACKET pair (message boundaries kept, so each request arrives with exactly
+    its own descriptors).
+
+    A fresh interpreter (never a fork of the grader, whose memory and initial environment
+    hold the secret) with a clean environment, in its own session, its output discarded.
+    Standard library only, so that the command line can call it before irl_lab is imported
+    (``irl_lab/_early.py``).
+    """
+    import json
+    import socket
+
+    parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    cfg = {"sandbox": str(Path(__file__).resolve().parent), "fd": child_sock.fileno(), "runtime": runtime_roots()}
+    env = clean_env()
+    # The zygote is trusted: it may use the grader's HOME (matplotlib's font cache);
+    # each sandbox gets its own empty HOME.
+    env["HOME"] = os.environ.get("HOME", "/")
+    del env["MPLCONFIGDIR"], env["TMPDIR"]
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-s", "-P", "-B", "-c", _ZYGOTE_BOOT, json.dumps(cfg)],
+            pass_fds=(child_sock.fileno(),), close_fds=True, env=env, cwd="/",
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    except BaseException:
+        parent_sock.close()
+        raise
+    finally:
+        child_sock.close()
+    return proc, parent_sock
+
+
 def confinement_roots(edition: str) -> dict:
     """(grader side) What the sandbox may read, execute and nothing more: the
     interpreter's standard library and site-packages, the edition, system libraries

@@ -1,0 +1,115 @@
+"""How grading starts (issue 19 item 4): the zygote imports the heavy modules only when a
+sandbox needs them, from an allowlist, and the command line starts it before irl_lab's imports."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from irl_lab import _early
+from irl_lab.grading.sandbox import Cell, Session
+from irl_lab.grading.sandbox import grader as G
+from irl_lab.grading.sandbox.zygote import BASE, ON_DEMAND
+
+from ._support import LIMITS
+
+
+def test_modules_needed_reads_every_import_and_keeps_only_the_allowlist():
+    src = '''
+import numpy as np
+import cvxpy as cp
+from scipy import optimize, sparse
+def f():
+    import matplotlib.pyplot as plt
+    from scipy.optimize._linprog import linprog
+    import os, json, requests
+'''
+    got = G.modules_needed([src])
+    assert got == ("scipy.optimize", "cvxpy", "matplotlib", "matplotlib.pyplot")  # ON_DEMAND's order
+    assert set(got) <= set(ON_DEMAND)
+    # A cell that does not parse counts for nothing (the sandbox reports it), the others still count.
+    assert G.modules_needed(["def broken(:\n", "import scipy.stats"]) == ("scipy.stats",)
+    assert G.modules_needed(["from scipy import *\nimport scipy.sparse"]) == ()  # BASE's, held already
+    assert G.modules_needed([]) == ()
+
+
+def test_modules_needed_reads_the_edition(tmp_path):
+    pkg = tmp_path / "irl_lab"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from .a import g\n")
+    (pkg / "a.py").write_text("import numpy as np\nimport scipy.sparse.linalg as spla\nfrom scipy.special import logsumexp\n")
+    assert G.modules_needed((), str(tmp_path)) == ("scipy.sparse.linalg", "scipy.special")
+
+
+def test_the_zygote_holds_what_the_notebook_imports_before_its_code_runs():
+    # The first line runs before the notebook's own `import cvxpy`: the zygote imported it
+    # before forking this sandbox because the notebook names it (anywhere, here in a function).
+    src = '''
+import sys
+HELD = ["cvxpy" in sys.modules, "scipy.stats" in sys.modules]
+def f():
+    import cvxpy
+    return np.array(HELD, dtype=float)
+import numpy as np
+'''
+    with Session([Cell(1, src)], functions=["f"], limits=LIMITS, grading_for="f") as s:
+        assert s.start().ok, s.output
+        res = s.call("f", (), {})
+    assert res.status == "ok", res
+    assert res.value[0] == 1.0
+
+
+def test_the_zygote_imports_only_allowlisted_modules_and_never_irl_lab():
+    z = G.zygote()
+    got = z.preload(["irl_lab", "irl_lab.planning", "this_module_does_not_exist", "os", "scipy.special"])
+    assert set(got) <= {"scipy.special"}
+    assert z.alive()  # irl_lab was refused, not imported (the zygote would have ended itself)
+    with Session([Cell(1, "import sys\ndef f():\n    return float(any((m == 'irl_lab' or m.startswith('irl_lab.')) and "
+                           "'/proc/self/fd/' not in str(getattr(sys.modules[m], '__file__', '') or '') "
+                           "for m in list(sys.modules)))\n")],
+                 functions=["f"], limits=LIMITS, grading_for="f") as s:
+        assert s.start().ok
+        res = s.call("f", (), {})
+    assert res.status == "ok" and float(res.value) == 0.0  # only the edition's irl_lab in a sandbox
+    assert "irl_lab" not in BASE + ON_DEMAND
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["python", "-m", "irl_lab.grading", "grade", "a.ipynb"], True),
+    (["python", "-s", "-X", "importtime", "-m", "irl_lab.grading", "run-autograder"], True),
+    (["python", "-m", "irl_lab.grading", "list"], False),
+    (["python", "-m", "irl_lab.grading"], False),
+    (["python", "-m", "pytest", "-m", "irl_lab.grading", "grade"], False),
+    (["python", "script.py", "-m", "irl_lab.grading", "grade"], False),
+    (["python", "-c", "pass", "-m", "irl_lab.grading", "grade"], False),
+])
+def test_grading_command_line(argv, expected):
+    assert _early.grading_command_line(argv) is expected
+
+
+def test_the_grader_adopts_the_zygote_started_early(monkeypatch):
+    monkeypatch.setattr(sys, "orig_argv", [sys.executable, "-m", "irl_lab.grading", "grade", "x.ipynb"])
+    assert _early.take_zygote() is None
+    _early.start()
+    assert len(_early._LAUNCHED) == 1
+    proc = _early._LAUNCHED[0][0]
+    z = G.Zygote()  # a second handle, beside the process-wide one
+    try:
+        assert z.proc is proc and z.alive() and not _early._LAUNCHED
+        assert z.request({"op": "ping"}, timeout=60)
+    finally:
+        z.close()
+    assert proc.poll() is not None  # closing reaps it
+
+
+def test_the_command_line_starts_the_zygote_before_importing_the_library():
+    # The hook is irl_lab's first statement: irl_lab._early (standard library only) is imported
+    # before numpy; what it does there is test_the_grader_adopts_the_zygote_started_early's.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("IRL_LAB_GRADING_SECRET")}
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "irl_lab.grading", "grade", "nothing.ipynb"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and "secret" in p.stderr  # no secret: refused after the imports
+    mods = [ln.rsplit("|", 1)[-1].strip() for ln in p.stderr.splitlines() if ln.startswith("import time:")]
+    assert mods.index("irl_lab._early") < mods.index("numpy") < mods.index("irl_lab")
