@@ -466,14 +466,15 @@ def grade_paths(
         raise ValueError(f"names has {len(names)} entries for {len(paths)} paths")
     pool = SlotPool(max_slots=max(16, jobs))
     results, pending, tasks = _load_all(paths, names, exercise, assigned, is_practice, students)
-    needs: set = set()
+    # What the sandboxes will import (cvxpy, matplotlib, ...: seconds): the zygote imports it now,
+    # while this process builds the editions and the first hidden cases, not at the first spawn.
+    wanted: set = set()
+    for st in pending.values():
+        wanted |= set(modules_needed([c.source for c in st["cells"]]))
+    _preload(sorted(wanted))
     for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
         for gf in ex.functions:
-            needs |= set(modules_needed((), edition_for(ex, gf).path))
-    for st in pending.values():
-        needs |= set(modules_needed([c.source for c in st["cells"]]))
-    if needs:  # the zygote imports them now, while the grader generates the first hidden cases
-        threading.Thread(target=_preload, args=(sorted(needs),), name="irl_lab-zygote-preload", daemon=True).start()
+            _preload(modules_needed((), edition_for(ex, gf).path), wanted)
     total = len(paths)
     done_count = [sum(r is not None for r in results)]
     lock = threading.Lock()
@@ -524,15 +525,24 @@ def grade_paths(
     return results
 
 
-def _preload(modules: list) -> None:
-    """Have the zygote import ``modules`` ahead of the sandboxes that need them (a speed-up only:
-    each spawn names what its sandbox needs anyway, so a failure here costs nothing)."""
+def _preload(modules, asked: Optional[set] = None) -> None:
+    """Have the zygote import ``modules`` (those not in ``asked`` yet, which then holds them too),
+    in the background, ahead of the sandboxes that need them. A speed-up only: each spawn names
+    what its sandbox needs anyway, so a failure here costs nothing."""
     from .sandbox.grader import zygote
 
-    try:
-        zygote().preload(modules)
-    except Exception:  # pragma: no cover - the zygote died: the next spawn restarts it
-        pass
+    asked = set() if asked is None else asked
+    todo = [m for m in modules if m not in asked]
+    asked.update(todo)
+    if not todo:
+        return
+
+    def run() -> None:
+        try:
+            zygote().preload(todo)
+        except Exception:  # pragma: no cover - the zygote died: the next spawn restarts it
+            pass
+    threading.Thread(target=run, name="irl_lab-zygote-preload", daemon=True).start()
 
 
 def _assemble(st: dict) -> SubmissionResult:
