@@ -113,3 +113,38 @@ def test_the_command_line_starts_the_zygote_before_importing_the_library():
     assert p.returncode == 2 and "secret" in p.stderr  # no secret: refused after the imports
     mods = [ln.rsplit("|", 1)[-1].strip() for ln in p.stderr.splitlines() if ln.startswith("import time:")]
     assert mods.index("irl_lab._early") < mods.index("numpy") < mods.index("irl_lab")
+
+
+def test_kept_editions_are_found_without_parsing_the_library(tmp_path, monkeypatch):
+    import dataclasses
+
+    from irl_lab.grading import edition as E
+    from irl_lab.grading import exercises as X
+
+    monkeypatch.setattr(E, "_DIR", [tmp_path])
+    monkeypatch.setattr(E, "_CACHE", {})
+    ex = X.exercise("02_policy_value")
+    gf = ex.function("feature_expectations")
+    built = E.edition_for(ex, gf)  # built (parsing the library) and described in an index file
+    assert E._current_version() == E.library_version(E.source_graph())
+    assert len(list(tmp_path.glob(".index-*.json"))) == 1
+
+    def no_parsing(*a, **k):
+        raise AssertionError("the library was parsed")
+    monkeypatch.setattr(E, "_CACHE", {})  # a fresh process: nothing in memory
+    monkeypatch.setattr(E, "SourceGraph", no_parsing)
+    monkeypatch.setattr(E, "_GRAPH", {})
+    assert E.edition_for(ex, gf) == built
+    # Another registry entry is another edition: built, not taken from the index.
+    other = dataclasses.replace(gf, allow=tuple(gf.allow) + ("greedy_policy",))
+    with pytest.raises(AssertionError, match="parsed"):
+        E.edition_for(ex, other)
+    # An index whose edition is gone is not trusted, and the pruning removes it.
+    import shutil
+
+    shutil.rmtree(built.path)
+    monkeypatch.setattr(E, "_CACHE", {})
+    with pytest.raises(AssertionError, match="parsed"):
+        E.edition_for(ex, gf)
+    E.prune_editions(tmp_path, keep=(E._current_version(),))
+    assert not list(tmp_path.glob(".index-*.json"))
