@@ -92,25 +92,36 @@ def _assigned_names(node: ast.stmt) -> list:
     return out
 
 
+def _library_sources(package_dir: Path) -> list:
+    """``[(module name, relative path, source, is a package)]`` of the package, ``grading`` excluded."""
+    package_dir = Path(package_dir)
+    out = []
+    for path in sorted(package_dir.rglob("*.py")):
+        rel = path.relative_to(package_dir)
+        if rel.parts[0] in _EXCLUDED or "__pycache__" in rel.parts:
+            continue
+        parts = list(rel.with_suffix("").parts)
+        is_pkg = parts[-1] == "__init__"
+        if is_pkg:
+            parts = parts[:-1]
+        out.append((".".join([PACKAGE] + parts), rel.as_posix(), path.read_text(encoding="utf-8"), is_pkg))
+    return out
+
+
+def _digest(sources) -> str:
+    return hashlib.sha256(b"".join(rel.encode() + b"\0" + src.encode() for _, rel, src, _ in sources)).hexdigest()[:16]
+
+
 class SourceGraph:
     """Every module of the package (``grading`` excluded), parsed once."""
 
     def __init__(self, package_dir: Path):
         self.package_dir = Path(package_dir)
         self.modules: dict = {}
-        for path in sorted(self.package_dir.rglob("*.py")):
-            rel = path.relative_to(self.package_dir)
-            if rel.parts[0] in _EXCLUDED or "__pycache__" in rel.parts:
-                continue
-            parts = list(rel.with_suffix("").parts)
-            is_pkg = parts[-1] == "__init__"
-            if is_pkg:
-                parts = parts[:-1]
-            name = ".".join([PACKAGE] + parts)
-            src = path.read_text(encoding="utf-8")
-            self.modules[name] = self._parse(name, rel.as_posix(), src, is_pkg)
-        self.digest = hashlib.sha256(
-            b"".join(m.rel.encode() + b"\0" + m.source.encode() for m in self.modules.values())).hexdigest()[:16]
+        sources = _library_sources(self.package_dir)
+        for name, rel, src, is_pkg in sources:
+            self.modules[name] = self._parse(name, rel, src, is_pkg)
+        self.digest = _digest(sources)
 
     # -- parsing -------------------------------------------------------------
     def _absolute(self, mod: _Module, level: int, module: Optional[str]) -> str:
@@ -695,6 +706,20 @@ def library_version(g: SourceGraph) -> str:
     return f"{g.digest}-{_BUILDER}"
 
 
+_VERSION: list = []
+
+
+def _current_version() -> str:
+    """:func:`library_version` of the installed library, from its sources' digest alone (no
+    parsing: a cold start whose editions are all kept never builds the source graph)."""
+    with _GRAPH_LOCK:
+        if not _VERSION:
+            import irl_lab
+
+            _VERSION.append(f"{_digest(_library_sources(Path(irl_lab.__file__).resolve().parent))}-{_BUILDER}")
+        return _VERSION[0]
+
+
 def _hold_version(base: Path, version: str) -> None:
     """Say (a shared flock for this process's lifetime) that editions of ``version`` are in use."""
     import fcntl
@@ -755,6 +780,12 @@ def prune_editions(base: Path, keep: Sequence[str] = (), *, legacy: bool = False
             finally:
                 if fd is not None:
                     os.close(fd)
+        for index in sorted(base.glob(".index-*.json")):  # descriptions of editions gone
+            if _read_index(index) is None:
+                try:
+                    index.unlink()
+                except OSError:
+                    pass
     finally:
         os.close(guard)
     return removed, freed, sorted(busy)
@@ -788,7 +819,7 @@ def _editions_dir() -> Path:
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o077:
             raise RuntimeError(f"{d} exists but is not a directory that only uid {os.geteuid()} can use")
         # On first use: say which version this process uses, then drop the unused others'.
-        version = library_version(source_graph())
+        version = _current_version()
         _hold_version(d, version)
         prune_editions(d, keep=(version,))
         _DIR.append(d)
@@ -849,20 +880,70 @@ def edition_for(ex, gf, *, graph: Optional[SourceGraph] = None, directory: Optio
     ``directory`` build from another copy of the library (not cached).
     """
     key = (ex.name, gf.name)
+    index = None
     if graph is None and directory is None:
         with _CACHE_LOCK:
             ed = _CACHE.get(key)
         if ed is not None and Path(ed.path).exists():
+            return ed
+        index = _editions_dir() / f".index-{_index_key(ex, gf)}.json"
+        ed = _read_index(index)
+        if ed is not None:
+            with _CACHE_LOCK:
+                _CACHE[key] = ed
             return ed
     reasons = derived_forbidden(ex, gf, graph)
     roots = tuple(dict.fromkeys(BASE_ROOTS + tuple(gf.allow)))
     ed = build_edition(roots, tuple(reasons), optional=tuple(ex.context), label=gf.name,
                        allowed=gf.allowed or "numpy, scipy, cvxpy", graph=graph, directory=directory,
                        upstream=tuple(gf.uses), reasons=reasons)
-    if graph is None and directory is None:
+    if index is not None:
+        _write_index(index, ed)
         with _CACHE_LOCK:
             _CACHE[key] = ed
     return ed
+
+
+def _index_key(ex, gf) -> str:
+    """Everything an edition is derived from (see :func:`derived_forbidden` and the call of
+    :func:`build_edition` above): the library's sources and this builder (the version), and
+    the registry's entries that enter it. Equal keys give the same edition."""
+    inputs = (_current_version(), BASE_ROOTS, ex.name, tuple(f.reference_name for f in ex.functions),
+              tuple(ex.shared), tuple(ex.context), gf.name, tuple(gf.forbidden), tuple(gf.shared),
+              tuple(gf.allow), gf.allowed, tuple(gf.uses))
+    return hashlib.sha256(repr(inputs).encode()).hexdigest()[:24]
+
+
+def _read_index(index: Path) -> Optional[Edition]:
+    """The kept edition ``index`` describes, if the file and the edition are there (else None)."""
+    import json
+
+    try:
+        data = json.loads(index.read_text(encoding="utf-8"))
+        ed = Edition(str(data["path"]), str(data["label"]), tuple(data["included"]), tuple(data["public"]),
+                     tuple(data["dropped"]), tuple(data["classes"]), tuple(data["upstream"]),
+                     tuple(tuple(x) for x in data["forbidden"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if Path(ed.path).parent != index.parent or not (Path(ed.path) / PACKAGE / "__init__.py").is_file():
+        return None
+    return ed
+
+
+def _write_index(index: Path, ed: Edition) -> None:
+    """Keep ``ed``'s description beside it (the directory is the grader's alone), atomically."""
+    import dataclasses
+    import json
+
+    tmp = index.with_name(f".tmp-{os.getpid()}-{threading.get_ident()}-{index.name}")
+    try:
+        tmp.write_text(json.dumps(dataclasses.asdict(ed)), encoding="utf-8")
+        os.replace(tmp, index)
+    except OSError:  # pragma: no cover - a full disk: built again next time
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
 
 
 _DEFAULT: list = []

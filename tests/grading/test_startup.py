@@ -137,6 +137,7 @@ def test_kept_editions_are_found_without_parsing_the_library(tmp_path, monkeypat
     assert E.edition_for(ex, gf) == built
     # Another registry entry is another edition: built, not taken from the index.
     other = dataclasses.replace(gf, allow=tuple(gf.allow) + ("greedy_policy",))
+    monkeypatch.setattr(E, "_CACHE", {})
     with pytest.raises(AssertionError, match="parsed"):
         E.edition_for(ex, other)
     # An index whose edition is gone is not trusted, and the pruning removes it.
