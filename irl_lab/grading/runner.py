@@ -28,7 +28,7 @@ from .intake import (MAX_CELLS, MAX_NOTEBOOK_BYTES, NotebookError, WrongExercise
 from .reports import (GRADER_VERSION, CheckResult, SubmissionResult, dumps, format_table,  # noqa: F401
                       results_json)
 from .sandbox import Cell, Limits, Session, SlotPool
-from .sandbox.grader import WEAK_ISOLATION
+from .sandbox.grader import WEAK_ISOLATION, modules_needed
 from .similarity import copied_from_reference
 
 __all__ = [
@@ -466,9 +466,15 @@ def grade_paths(
         raise ValueError(f"names has {len(names)} entries for {len(paths)} paths")
     pool = SlotPool(max_slots=max(16, jobs))
     results, pending, tasks = _load_all(paths, names, exercise, assigned, is_practice, students)
+    # What the sandboxes will import (cvxpy, matplotlib, ...: seconds): the zygote imports it now,
+    # while this process builds the editions and the first hidden cases, not at the first spawn.
+    wanted: set = set()
+    for st in pending.values():
+        wanted |= set(modules_needed([c.source for c in st["cells"]]))
+    _preload(sorted(wanted))
     for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
         for gf in ex.functions:
-            edition_for(ex, gf)
+            _preload(modules_needed((), edition_for(ex, gf).path), wanted)
     total = len(paths)
     done_count = [sum(r is not None for r in results)]
     lock = threading.Lock()
@@ -517,6 +523,26 @@ def grade_paths(
             for fut in [tp.submit(run, t) for t in tasks]:
                 fut.result()
     return results
+
+
+def _preload(modules, asked: Optional[set] = None) -> None:
+    """Have the zygote import ``modules`` (those not in ``asked`` yet, which then holds them too),
+    in the background, ahead of the sandboxes that need them. A speed-up only: each spawn names
+    what its sandbox needs anyway, so a failure here costs nothing."""
+    from .sandbox.grader import zygote
+
+    asked = set() if asked is None else asked
+    todo = [m for m in modules if m not in asked]
+    asked.update(todo)
+    if not todo:
+        return
+
+    def run() -> None:
+        try:
+            zygote().preload(todo)
+        except Exception:  # pragma: no cover - the zygote died: the next spawn restarts it
+            pass
+    threading.Thread(target=run, name="irl_lab-zygote-preload", daemon=True).start()
 
 
 def _assemble(st: dict) -> SubmissionResult:
