@@ -175,8 +175,10 @@ def _mmp(ctx, traj, m, rng, mu_hat):
 
 def _maxent(ctx, traj, m, rng, mu_hat):
     mdp = ctx.world.mdp
+    # L-BFGS, pinned: book/data/bakeoff.json was computed with it, and Newton (maxent_irl's
+    # default since) stops at another point inside the same tolerance (fractions ~2e-4 apart).
     res = maxent_irl(mdp, mu_hat, l2=ctx.options.get("maxent_l2", 1e-3), max_iter=ctx.options.get("maxent_iter", 100),
-                     normalize=True)
+                     normalize=True, method=ctx.options.get("maxent_method", "lbfgs"))
     return {"policy": res.policy, "theta": res.theta, "soft": True}
 
 
@@ -322,7 +324,8 @@ def bakeoff(
     rounds : int
         Rounds of DAgger and SMILe; the ``m`` rollouts are spread over them.
     options : dict, optional
-        Per-method settings (``maxent_l2``, ``mwal_iter``, ``mmp_lam``, ...).
+        Per-method settings (``maxent_l2``, ``maxent_method`` (``"lbfgs"`` here), ``mwal_iter``,
+        ``mmp_lam``, ...).
     """
     check_rng(rng)
     methods = tuple(METHODS if methods is None else methods)
