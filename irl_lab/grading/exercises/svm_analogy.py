@@ -70,7 +70,7 @@ def _solve(X: np.ndarray, y: np.ndarray, C: float, *, bias: bool = True, slack: 
 OSQP_MAX_ITER = 10_000  # cvxpy's default for OSQP
 
 
-def student_solvable(X: np.ndarray, y: np.ndarray, C: float) -> bool:
+def student_solvable(X: np.ndarray, y: np.ndarray, C: float, *, reference=None) -> bool:
     """Whether a correct notebook passes this data set whatever solver it leaves cvxpy to pick.
 
     Eq. 18-19, written as the exercise writes it, is solved with cvxpy's default solver and with
@@ -79,12 +79,13 @@ def student_solvable(X: np.ndarray, y: np.ndarray, C: float) -> bool:
     the reference's, and reach the optimal objective within half of ``OBJ_TOL``. OSQP, cvxpy's
     default for this QP, stopped at its iteration limit on about one C = 1000 edge case in twenty
     and missed ``W_TOL`` on about one small edge case in a hundred; a correct notebook must not lose
-    a point to that, so the generators draw again.
+    a point to that, so the generators draw again. ``reference`` is ``irl_lab.soft_svm(X, y, C)``
+    when the caller has it already.
     """
     import cvxpy as cp
 
     n, d = X.shape
-    ref = irl_lab.soft_svm(X, y, C)
+    ref = irl_lab.soft_svm(X, y, C) if reference is None else reference  # the generators have it
     w_scale, f_scale = max(1.0, float(np.abs(ref.w).max())), max(1.0, float(ref.objective))
     tried: set = set()
     for solver in (None, "OSQP"):
@@ -219,7 +220,7 @@ def _svm_overlap_cases(rng) -> list:
         C = float(np.exp(rng.uniform(np.log(0.1), np.log(10.0))))
         ref = irl_lab.soft_svm(X, y, C)
         if (ref.xi.max() > 1.0 and _separated(X, y, C, ref, hard=False)  # a misclassified point
-                and student_solvable(X, y, C)):
+                and student_solvable(X, y, C, reference=ref)):
             out.append(Case((X, y, C), label=f"n={n} points in d={d}, overlapping classes, C={C:.3g}"))
     if len(out) < 5:
         raise RuntimeError("hidden-case generator found too few overlapping data sets")
@@ -237,7 +238,7 @@ def _svm_separable_cases(rng) -> list:
         if _solve(X, y, C, slack="none") is None:
             continue  # not separable after all
         ref = irl_lab.soft_svm(X, y, C)
-        if _separated(X, y, C, ref, hard=True) and student_solvable(X, y, C):
+        if _separated(X, y, C, ref, hard=True) and student_solvable(X, y, C, reference=ref):
             out.append(Case((X, y, C), label=f"n={n} points in d={d}, separable classes, small C={C:.3g}"))
     if len(out) < 4:
         raise RuntimeError("hidden-case generator found too few separable data sets")
@@ -291,7 +292,7 @@ def _svm_mirrored_cases(rng) -> list:
         # Slack becomes worth buying once C is of the order of ||w_hard||^2 / n.
         C = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5)))) * float(hard[0] @ hard[0]) / len(D)
         ref = irl_lab.soft_svm(X, y, C)
-        if _separated(X, y, C, ref, hard=True, bias=False) and student_solvable(X, y, C):
+        if _separated(X, y, C, ref, hard=True, bias=False) and student_solvable(X, y, C, reference=ref):
             out.append(Case((X, y, C), label=f"mirrored feature-expectation differences of {len(D)} policies "
                                              f"(k={D.shape[1]}), C={C:.3g}"))
     if len(out) < 3:
