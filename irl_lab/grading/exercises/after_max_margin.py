@@ -28,8 +28,8 @@ from scipy.special import logsumexp
 import irl_lab
 from irl_lab import MDP
 
-from ..framework import (Case, Check, Exercise, GradedFunction, case_label, judge_numeric, locate_mismatch, near,
-                         numeric, numeric_parts, random_mdp, random_policy, visible_rng)
+from ..framework import (Case, Check, Exercise, GradedFunction, answer_scale, case_label, judge_numeric,
+                         locate_mismatch, near, numeric, numeric_parts, random_mdp, random_policy, visible_rng)
 from ._common import absorbing_mdp, feature_label, sa_labels
 
 SEPARATE = 1e-3  # a diagnosed mistake must move the answer by this much of the scale on a case
@@ -145,11 +145,12 @@ def _svi_cases(rng, n: int, temperature: Optional[float]) -> list:
         mdp = random_mdp(rng)
         R = rng.normal(size=(mdp.n_states, mdp.n_actions))
         tau = float(rng.choice([0.1, 0.3, 2.0, 5.0])) if temperature is None else temperature
-        V = irl_lab.soft_value_iteration(mdp, reward=R, temperature=tau).values
+        case = Case((mdp,), {"reward": R, "temperature": tau}, label=case_label(mdp, extra=f"τ={tau:g}"))
+        V = _SVI.expected(case).values  # computed once: the judge reads the same memo
         Vh, _ = _dense_soft(mdp, R, tau, hard=True)
-        if float(np.abs(Vh - V).max()) <= SEPARATE * max(1.0, float(np.abs(V).max())):
+        if float(np.abs(Vh - V).max()) <= SEPARATE * answer_scale(V):
             continue
-        out.append(Case((mdp,), {"reward": R, "temperature": tau}, label=case_label(mdp, extra=f"τ={tau:g}")))
+        out.append(case)
     if len(out) < n:
         raise RuntimeError("hidden-case generator found too few soft planning problems")
     return out
