@@ -66,6 +66,12 @@ $(VENV_STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	@touch $@
 
+# The editable install leaves irl_lab uncompiled, and where PYTHONDONTWRITEBYTECODE is set (CI
+# images often set it) every process would compile the whole package again: about 0.4 s of each
+# grader's cold start and of each of the test suite's subprocesses. Stale files are harmless
+# (Python checks each source's timestamp), so this runs before every test and bench.
+PYC = $(PY) -m compileall -q irl_lab > /dev/null
+
 # Needs uv (pinned in environment.txt, so in the venv) and PyPI.
 lock:
 	@if [ -x $(VENV)/bin/uv ]; then UV=$(VENV)/bin/uv; else UV=uv; fi; \
@@ -182,12 +188,14 @@ $(AXE_JS): $(AXE_DIR)/package-lock.json
 PYTEST_JOBS ?= 2
 PYTEST_ARGS ?=
 test: venv book-if-stale browser poppler axe pdf-if-stale
+	$(PYC)
 	IRL_LAB_BOOK_REQUIRED=1 $(PY) -m pytest -q -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS) tests/
 
 # The quick lane while editing irl_lab: no build, no browser, no sandbox, nothing marked
 # slow (markers in pyproject.toml; tests/conftest.py marks the book and grading folders).
 FAST_MARKERS := not slow and not browser and not sandbox
 test-fast: venv
+	$(PYC)
 	$(PY) -m pytest -q -n $(PYTEST_JOBS) -m "$(FAST_MARKERS)" $(PYTEST_ARGS) tests/
 
 # --------------------------------------------------------------------- bench
@@ -196,6 +204,7 @@ test-fast: venv
 #   make bench BENCH_SCRIPTS=benchmarks/reproduce_abbeel_ng.py
 BENCH_SCRIPTS ?= $(sort $(wildcard benchmarks/bench_*.py))
 bench: venv
+	$(PYC)
 	@if [ -z "$(strip $(BENCH_SCRIPTS))" ]; then echo ">> no benchmark scripts in benchmarks/"; exit 1; fi
 	@for f in $(BENCH_SCRIPTS); do \
 	  echo ">> $(PY) $$f"; \

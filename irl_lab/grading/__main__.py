@@ -291,6 +291,12 @@ def _collusion(results, paths, students, assigned, get_exercise, similarity) -> 
         except NotebookError:
             continue
         subs.append((who, res.submission, res.exercise, cells))
+    # Collusion takes two students: an exercise that fewer handed in costs nothing (a cold
+    # start grading one notebook would otherwise parse the starter notebook for no pair).
+    by_ex: dict = {}
+    for who, _, name, _ in subs:
+        by_ex.setdefault(name, set()).add(who)
+    subs = [s for s in subs if len(by_ex[s[2]]) >= 2]
     common = {name: similarity.common_streams(get_exercise(name)) for name in {s[2] for s in subs}}
     pairs = similarity.collusion(subs, common)
     by_sub = {r.submission: r for r in results}

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import json
 import os
 import py_compile
 import shutil
@@ -608,9 +609,14 @@ def _write_edition(g: SourceGraph, base: Path, dest: Path, modules, included, me
                                             upstream if name == PACKAGE else ()), encoding="utf-8")
         (pkg / "grading").mkdir(exist_ok=True)
         (pkg / "grading" / "__init__.py").write_text(_STUB_GRADING, encoding="utf-8")
+        from .sandbox.grader import imported_modules
+
+        names: set = set()
         for p in sorted(pkg.rglob("*.py")):
+            names |= imported_modules(p.read_text(encoding="utf-8"))
             py_compile.compile(str(p), doraise=True,
                                invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+        (tmp / IMPORTS_FILE).write_text(json.dumps(sorted(names)), encoding="utf-8")
         for p in [tmp] + sorted(tmp.rglob("*")):
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         try:
@@ -697,6 +703,9 @@ _DIR: list = []
 _DIR_LOCK = threading.Lock()
 #: In each edition: the library version (source digest and builder) it was built from.
 _VERSION_FILE = ".version"
+#: Beside the package: every module the edition's sources import (JSON list), written with it,
+#: so that a cold start reads what the zygote must preload instead of parsing the edition.
+IMPORTS_FILE = ".imports.json"
 #: Shared-locked by every process using editions of one version (never readable by a sandbox user).
 _LOCK_PREFIX = ".lock-"
 _HELD: dict = {}  # (directory, version) -> the open lock file, held for the process's lifetime

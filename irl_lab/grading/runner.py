@@ -29,7 +29,7 @@ from .reports import (GRADER_VERSION, CheckResult, SubmissionResult, dumps, form
                       results_json)
 from .sandbox import Cell, Limits, Session, SlotPool
 from .sandbox.grader import WEAK_ISOLATION, modules_needed
-from .similarity import copied_from_reference
+from .similarity import copied_from_reference, warm_references
 
 __all__ = [
     "CheckResult",
@@ -472,9 +472,10 @@ def grade_paths(
     for st in pending.values():
         wanted |= set(modules_needed([c.source for c in st["cells"]]))
     _preload(sorted(wanted))
-    for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values():
-        for gf in ex.functions:
-            _preload(modules_needed((), edition_for(ex, gf).path), wanted)
+    graded = [(ex, gf) for ex in {id(st["ex"]): st["ex"] for st in pending.values()}.values() for gf in ex.functions]
+    for ex, gf in graded:
+        _preload(modules_needed((), edition_for(ex, gf).path), wanted)
+    warm_references([gf for _, gf in graded])
     total = len(paths)
     done_count = [sum(r is not None for r in results)]
     lock = threading.Lock()

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import ast
 import difflib
+import threading
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
-__all__ = ["tokens", "copied_from_reference", "collusion", "Pair", "THRESHOLD", "MIN_TOKENS"]
+__all__ = ["tokens", "copied_from_reference", "reference_tokens", "warm_references", "collusion", "Pair", "THRESHOLD", "MIN_TOKENS"]
 
 #: SequenceMatcher ratio from which two functions count as the same code.
 THRESHOLD = 0.9
@@ -132,14 +133,39 @@ def _reference_defs(gf) -> list:
 
 
 _REF_CACHE: dict = {}
+_REF_LOCK = threading.Lock()
+
+
+def reference_tokens(gf) -> list:
+    """(dotted name, token stream, is the reference itself) of every library function the
+    reference of ``gf`` reaches; computed once per process (the library's parse is the cost)."""
+    with _REF_LOCK:
+        refs = _REF_CACHE.get(gf.name)
+        if refs is None:
+            refs = _REF_CACHE[gf.name] = [(n, tokens(d), main) for n, d, main in _reference_defs(gf)]
+        return refs
+
+
+def warm_references(functions: Sequence) -> threading.Thread:
+    """Compute :func:`reference_tokens` of ``functions`` in a daemon thread, started and
+    returned: a cold start parses the library (about 0.2 s) while it waits for its first
+    sandboxes, not after them. :func:`copied_from_reference` waits for it where it must."""
+    def work():
+        for gf in functions:
+            try:
+                reference_tokens(gf)
+            except Exception:  # pragma: no cover - copied_from_reference raises it again
+                pass
+
+    t = threading.Thread(target=work, name="irl_lab-reference-tokens", daemon=True)
+    t.start()
+    return t
 
 
 def copied_from_reference(cells: Sequence, gf) -> Optional[str]:
     """A sentence for the instructor if the notebook holds the reference of ``gf`` (or the
     library code it calls) up to renaming, else None."""
-    refs = _REF_CACHE.get(gf.name)
-    if refs is None:
-        refs = _REF_CACHE[gf.name] = [(n, tokens(d), main) for n, d, main in _reference_defs(gf)]
+    refs = reference_tokens(gf)
     hits = []
     for cell, d in _student_defs(cells):
         t = tokens(d)
@@ -247,7 +273,7 @@ def common_streams(exercise) -> list:
 
     out = []
     for gf in exercise.functions:
-        out += [tokens(d) for _, d, _ in _reference_defs(gf)]
+        out += [t for _, t, _ in reference_tokens(gf)]
     starter = Path(__file__).resolve().parents[2] / "exercises" / f"{exercise.name}.ipynb"
     if starter.exists():
         from .intake import load_cells

@@ -149,3 +149,50 @@ def test_kept_editions_are_found_without_parsing_the_library(tmp_path, monkeypat
         E.edition_for(ex, gf)
     E.prune_editions(tmp_path, keep=(E._current_version(),))
     assert not list(tmp_path.glob(".index-*.json"))
+
+
+def test_a_cold_start_imports_no_scipy_module_the_graded_code_does_not_need():
+    # scipy.optimize, .spatial, .ndimage and .special cost 0.05-0.09 s each on a cold start;
+    # the library and the grader import them where they are used (issue 19 item 4).
+    code = ("import sys, irl_lab, irl_lab.grading.runner, irl_lab.grading.exercises, irl_lab.grading.__main__\n"
+            "print(' '.join(m for m in ('scipy.optimize', 'scipy.spatial', 'scipy.ndimage', 'scipy.special',"
+            " 'scipy.stats', 'cvxpy', 'matplotlib') if m in sys.modules))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == []
+
+
+def test_an_edition_lists_its_imports_and_the_list_is_what_parsing_gives(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from irl_lab.grading import edition as E
+    from irl_lab.grading import exercises as X
+
+    monkeypatch.setattr(E, "_DIR", [tmp_path])
+    monkeypatch.setattr(E, "_CACHE", {})
+    monkeypatch.setattr(G, "_EDITION_IMPORTS", {})
+    ex = X.exercise("07_after_max_margin")
+    for gf in ex.functions:
+        path = E.edition_for(ex, gf).path
+        listed = G._edition_imports(path)
+        parsed = set()
+        for f in Path(path).rglob("*.py"):
+            parsed |= G.imported_modules(f.read_text(encoding="utf-8"))
+        assert listed == parsed and "numpy" in listed
+        # Without the list (an edition from before it), the sources are parsed: the same answer.
+        (Path(path) / E.IMPORTS_FILE).unlink()
+        monkeypatch.setattr(G, "_EDITION_IMPORTS", {})
+        assert G._edition_imports(path) == listed
+
+
+def test_the_reference_tokens_warmed_in_the_background_are_the_ones_computed_in_place(monkeypatch):
+    from irl_lab.grading import exercises as X
+    from irl_lab.grading import similarity as S
+
+    ex = X.exercise("02_policy_value")
+    monkeypatch.setattr(S, "_REF_CACHE", {})
+    S.warm_references(ex.functions).join(timeout=120)
+    warmed = {gf.name: S.reference_tokens(gf) for gf in ex.functions}
+    monkeypatch.setattr(S, "_REF_CACHE", {})
+    fresh = {gf.name: S.reference_tokens(gf) for gf in ex.functions}
+    assert warmed == fresh and all(len(v) >= 1 for v in fresh.values())

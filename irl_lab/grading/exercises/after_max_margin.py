@@ -23,7 +23,6 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-from scipy.special import logsumexp
 
 import irl_lab
 from irl_lab import MDP
@@ -31,6 +30,14 @@ from irl_lab import MDP
 from ..framework import (Case, Check, Exercise, GradedFunction, answer_scale, case_label, judge_numeric,
                          locate_mismatch, near, numeric, numeric_parts, random_mdp, random_policy, visible_rng)
 from ._common import absorbing_mdp, feature_label, sa_labels
+
+
+def logsumexp(*args, **kwargs):
+    """:func:`scipy.special.logsumexp`, imported on first use: a grader's cold start for
+    another exercise never pays scipy.special's import."""
+    from scipy.special import logsumexp as lse
+
+    return lse(*args, **kwargs)
 
 SEPARATE = 1e-3  # a diagnosed mistake must move the answer by this much of the scale on a case
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-from scipy.optimize import nnls
 
 import irl_lab
 
@@ -195,6 +194,8 @@ _PROJ = GradedFunction(
 # ---------------------------------------------------------------------------
 def _conic(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Weights >= 0 without the sum-to-one constraint (the conic hull), by NNLS."""
+    from scipy.optimize import nnls  # here: a cold start grading other exercises never pays it
+
     return nnls(M.T, x)[0]
 
 

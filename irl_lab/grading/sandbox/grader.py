@@ -382,15 +382,21 @@ _EDITION_IMPORTS: dict = {}
 
 
 def _edition_imports(path: str) -> frozenset:
-    """What the edition at ``path`` imports (its modules' sources, read once per path)."""
+    """What the edition at ``path`` imports: the list written with it (``edition.IMPORTS_FILE``),
+    else its modules' sources parsed; once per path."""
+    from ..edition import IMPORTS_FILE
+
     got = _EDITION_IMPORTS.get(path)
     if got is None:
         names: set = set()
-        for f in sorted(Path(path).rglob("*.py")):
-            try:
-                names |= imported_modules(f.read_text(encoding="utf-8"))
-            except OSError:
-                continue
+        try:
+            names = set(json.loads((Path(path) / IMPORTS_FILE).read_text(encoding="utf-8")))
+        except (OSError, ValueError, TypeError):
+            for f in sorted(Path(path).rglob("*.py")):
+                try:
+                    names |= imported_modules(f.read_text(encoding="utf-8"))
+                except OSError:
+                    continue
         got = _EDITION_IMPORTS[path] = frozenset(names)
     return got
 
