@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-__all__ = ["as_kernel_csr", "matvec", "rmatvec", "row_max", "row_pick", "select_rows", "selected_rows_kernel"]
+__all__ = ["as_kernel_csr", "matvec", "rmatvec", "transposed", "row_max", "row_pick", "select_rows", "selected_rows_kernel"]
 
 
 def row_max(q: np.ndarray) -> np.ndarray:
@@ -52,6 +52,25 @@ def rmatvec(A: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
     out = np.zeros(A.shape[1])
     _sparsetools.csc_matvec(A.shape[1], A.shape[0], A.indptr, A.indices, A.data, x, out)
     return out
+
+
+_TRANSPOSED: dict = {}
+
+
+def transposed(A: sp.csr_matrix) -> sp.csr_matrix:
+    """``A.T`` as kernel CSR, built once per matrix (cached while ``A`` lives): a loop of many
+    ``A.T @ x`` gathers by rows instead of scattering (:func:`rmatvec`), about a quarter faster."""
+    key = id(A)
+    hit = _TRANSPOSED.get(key)
+    if hit is not None and hit[0]() is A:
+        return hit[1]
+    T = as_kernel_csr(A.T.tocsr())
+    try:
+        ref = weakref.ref(A, lambda _, key=key: _TRANSPOSED.pop(key, None))
+    except TypeError:  # not weak-referenceable: no cache
+        return T
+    _TRANSPOSED[key] = (ref, T)
+    return T
 
 
 def as_kernel_csr(A) -> sp.csr_matrix:

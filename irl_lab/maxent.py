@@ -56,7 +56,7 @@ from threadpoolctl import threadpool_limits
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
 from .mdp import MDP, state_action_reward, validate_theta
-from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
+from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max, transposed as _transposed
 from .history import History, ResidualHistory, empty_rows
 from .planning import ConvergenceError, PolicyEvaluator
 
@@ -579,9 +579,9 @@ def maxent_irl(
                     initial_values = prev[2].values + base.solve(mdp.features @ (th - prev[1]))
             val, grad, sol, mu, d = _dual_parts(mdp, th, mu_e, tau, normalize, initial_values, base)
         else:
-            sol = soft_value_iteration_finite(mdp, horizon, theta=th, temperature=tau, discount=g)
-            mu = c * sol.feature_expectations(mdp)
-            val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values_by_step[0])) / tau
+            sol = _finite_plan(mdp, state_action_reward(mdp, theta=th), horizon, tau, g)
+            mu = c * np.asarray(mdp.features.T @ _finite_occupancy(mdp, sol, g), dtype=float)
+            val = (float(th @ mu_e) - c * float(mdp.initial @ sol.values)) / tau
             grad = (mu_e - mu) / tau
             d = None
         state["t"] += time.perf_counter() - t0
@@ -629,13 +629,13 @@ def _maxent_result(state: dict, mu_e, objective: list, gaps: list, lls: Optional
     th, sol, mu = state["best"][1:4]
     history = MaxEntHistory(objective=objective, gap=gaps,
                             log_likelihood=lls if lls is not None else np.full(len(objective), np.nan))
-    # A finite horizon's values depend on the step: the vocabulary's V(s) and Q(s, a) are step 0's.
-    finite = horizon is not None
+    # A finite horizon's values depend on the step: the vocabulary's V(s) and Q(s, a) are step 0's
+    # (what the finite plan keeps as values and q_values).
     return MaxEntResult(
         theta=th,
         policy=sol.policy,
-        values=sol.values_by_step[0] if finite else sol.values,
-        q_values=sol.q_values_by_step[0] if finite else sol.q_values,
+        values=sol.values,
+        q_values=sol.q_values,
         mu=mu,
         mu_expert=mu_e,
         objective=float(history.objective[-1]),
@@ -821,7 +821,7 @@ def _log_likelihood(sol, demos, g: float, horizon) -> float:
         if horizon is None:
             logp = np.log(sol.policy[s, a])
         else:
-            logp = np.log(sol.policy[np.arange(s.size), s, a])
+            logp = sol.log_prob(np.arange(s.size), s, a)
         total += float(disc @ logp)
     return total / len(states)
 
@@ -914,6 +914,80 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=No
             z *= tau
         np.add(m, z, out=V[t])
     return FiniteSoftResult(V, Q, pi, H, tau, g)
+
+
+@dataclass
+class _FinitePlan:
+    """The finite-horizon soft plan as MaxEnt's ascent needs it, lean: the policy kept as its
+    unnormalised weights ``pi_t(a|s) = weights[t, s, a] * inv_z[t, s]`` (normalising is a pass
+    over the (H, S, A) array per evaluation, done only for the plan returned) and only step 0's
+    values. :func:`soft_value_iteration_finite` computes the same numbers (tests/test_maxent.py)."""
+
+    weights: np.ndarray  # (H, S, A)
+    inv_z: np.ndarray    # (H, S)
+    values: np.ndarray   # (S,), V_0
+    q_values: np.ndarray  # (S, A), Q_0
+
+    @property
+    def policy(self) -> np.ndarray:
+        return self.weights * self.inv_z[:, :, None]
+
+    def log_prob(self, t: np.ndarray, s: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return np.log(self.weights[t, s, a] * self.inv_z[t, s])
+
+
+def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _FinitePlan:
+    """The backward recursion of :func:`soft_value_iteration_finite` without storing Q_t or
+    normalising pi_t: per step one sparse product with ``gamma V`` (an (S,) scaling, not an
+    (S, A) one), a row max, one exp and a row sum (the exp is the floor: most of the time)."""
+    S, A = mdp.n_states, mdp.n_actions
+    W = np.empty((H, S, A))
+    inv_z = np.empty((H, S))
+    V = np.zeros(S)
+    gV = np.empty(S)
+    PV = np.empty(S * A)
+    Q0 = None
+    for t in range(H - 1, -1, -1):
+        e = W[t]
+        if t == H - 1:
+            e[...] = R  # V_H = 0
+        else:
+            np.multiply(V, g, out=gV)
+            _matvec(mdp.P, gV, out=PV)
+            np.add(PV.reshape(S, A), R, out=e)
+        if t == 0:
+            Q0 = e.copy()
+        m = _row_max(e)
+        e -= m[:, None]
+        if tau != 1.0:
+            e *= 1.0 / tau
+        np.exp(e, out=e)
+        z = _row_sum(e)
+        np.divide(1.0, z, out=inv_z[t])
+        np.log(z, out=z)
+        if tau != 1.0:
+            z *= tau
+        np.add(m, z, out=V)
+    return _FinitePlan(W, inv_z, V, Q0)
+
+
+def _finite_occupancy(mdp: MDP, plan: _FinitePlan, g: float) -> np.ndarray:
+    """``sum_{t < H} g^t P(s_t = s)`` under ``plan`` from ``p0``, shape (S,): the forward pass,
+    accumulated (no (H, S) array), through ``P^T`` as CSR (gathers, not scatters)."""
+    H, S, A = plan.weights.shape
+    PT = _transposed(mdp.P)
+    d = np.array(mdp.initial, dtype=float)
+    acc = d.copy()
+    dz = np.empty(S)
+    sa = np.empty((S, A))
+    w = 1.0
+    for t in range(H - 1):
+        np.multiply(d, plan.inv_z[t], out=dz)
+        np.multiply(dz[:, None], plan.weights[t], out=sa)
+        _matvec(PT, sa.ravel(), out=d)
+        w *= g
+        acc += w * d
+    return acc
 
 
 def _row_sum(x: np.ndarray) -> np.ndarray:

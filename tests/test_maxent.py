@@ -363,6 +363,33 @@ def test_vectorised_finite_horizon_backup_equals_the_loop(case, H, tau, disc):
                                rtol=0, atol=1e-10 * max(1.0, float(np.abs(case.mdp.features).max())) * H)
 
 
+@settings(max_examples=30, deadline=None)
+@given(case=mdp_cases(max_states=8, max_actions=3), H=st.integers(1, 12),
+       tau=st.sampled_from([0.05, 1.0, 7.0]), disc=st.sampled_from([None, 1.0, 0.5]),
+       reward_kind=st.sampled_from(["state", "state-action"]))
+def test_maxents_lean_finite_plan_is_the_public_recursion_and_the_loop(case, H, tau, disc, reward_kind):
+    # maxent_irl's inner loop (issue 19) keeps pi_t unnormalised and no Q_t; it must give the
+    # public recursion's policy, step-0 values and feature expectations, and the loop's occupancy.
+    from irl_lab.maxent import _finite_occupancy, _finite_plan
+
+    g = case.gamma if disc is None else disc
+    S, A = case.n_states, case.n_actions
+    if reward_kind == "state":
+        R = np.broadcast_to((case.mdp.features @ np.linspace(-2.0, 3.0, case.n_features))[:, None], (S, A))
+    else:
+        R = np.sin(np.arange(S * A, dtype=float)).reshape(S, A) * 4.0
+    sol = irl_lab.soft_value_iteration_finite(case.mdp, H, reward=np.array(R), temperature=tau, discount=g)
+    plan = _finite_plan(case.mdp, np.array(R), H, tau, g)
+    scale = max(1.0, float(np.abs(sol.values_by_step).max()))
+    np.testing.assert_allclose(plan.values, sol.values_by_step[0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(plan.q_values, sol.q_values_by_step[0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(plan.policy, sol.policy, rtol=0, atol=1e-12)
+    t, s_, a = np.arange(H) % H, np.arange(H) % S, np.arange(H) % A
+    np.testing.assert_allclose(plan.log_prob(t, s_, a), np.log(sol.policy[t, s_, a]), rtol=1e-10, atol=1e-12)
+    _, _, D = _finite_backup_loop(case.mdp, H, np.array(R), tau, g)
+    np.testing.assert_allclose(_finite_occupancy(case.mdp, plan, g), (g ** np.arange(H)) @ D, rtol=0, atol=1e-12 * H)
+
+
 # ------------------------------------------------- Newton on the dual (issue 19)
 def _objective_history(res) -> np.ndarray:
     """The objective at every recorded point: ``res.history.objective`` where the result has a
