@@ -19,7 +19,8 @@ the sandbox's zygote, the zygote's imports for the class, building the editions,
 the hidden cases, and comparing every pair of the class's submissions (collusion).
 
 ``--against DIR`` times DIR's checkout (its own ``.venv``, e.g. main's) the same way,
-alternately with this one, run by run: a before/after table. ``--profile`` grades the one
+alternately with this one, run by run: a before/after table (after each switch of checkout one
+untimed run rebuilds the editions the other checkout's grader pruned). ``--profile`` grades the one
 notebook and the class in-process with every phase timed (where the time goes): the
 grader's imports, the wait for the zygote, each sandbox's start (fork and confinement,
 the notebook's top level), the graded calls, the judges, the hidden cases, the clean-up.
@@ -294,21 +295,37 @@ def main() -> int:
         rows = [("one notebook (02_policy_value solution), cold start", lambda py: cli(py) + [str(one)]),
                 (f"class of {args.students} x 2 exercises ({n_nb} notebooks), --jobs {args.jobs}", cls)]
         results = {(what, name): [] for what, _ in rows for name, _, _ in checkouts}
+        last = [None]
+
+        def switch_to(name, py, cwd):
+            # A grader keeps the editions of its own library version and prunes the others'
+            # (edition.py): the first run after the other checkout's would time a rebuild of all
+            # editions, which no grading after the first pays. One untimed run rebuilds them.
+            if last[0] is not None and last[0] != name:
+                timed(cli(py) + [str(one), "--quiet"], cwd)
+            last[0] = name
+
         for what, make in rows:
             for i in range(args.repeat):  # alternately, the order swapped every run
                 order = checkouts if i % 2 == 0 else checkouts[::-1]
                 for name, py, cwd in order:
+                    switch_to(name, py, cwd)
                     results[(what, name)].append(timed(make(py), cwd))
                 loads.append(os.getloadavg()[0])
-        p = {name: [parts(root / "class", py, cwd) for _ in range(args.repeat)] for name, py, cwd in checkouts}
+        p = {}
+        for name, py, cwd in checkouts:
+            switch_to(name, py, cwd)
+            p[name] = [parts(root / "class", py, cwd) for _ in range(args.repeat)]
         prof = {}
         if args.profile:
             for name, py, cwd in checkouts:
+                switch_to(name, py, cwd)
                 prof[name] = (profile(one, 1, py, cwd), profile(root / "class", args.jobs, py, cwd))
         hang = {}
         if not args.no_hanging:
             add_hanging_student(root)
             for name, py, cwd in checkouts:
+                switch_to(name, py, cwd)
                 hang[name] = [timed(cls(py), cwd) for _ in range(args.repeat)]
     print("| what | checkout | wall median | wall worst | CPU median | CPU worst |\n|---|---|---|---|---|---|")
     for what, _ in rows:
