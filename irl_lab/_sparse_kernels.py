@@ -54,23 +54,36 @@ def rmatvec(A: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
     return out
 
 
+_MISSING = object()
+
+
+def _cached(cache: dict, A):
+    """What ``cache`` holds for the matrix ``A`` (the very object, still alive), else ``_MISSING``.
+    Sparse matrices are unhashable: entries are keyed by id, with a weak reference to check it."""
+    hit = cache.get(id(A))
+    return hit[1] if hit is not None and hit[0]() is A else _MISSING
+
+
+def _cache(cache: dict, A, value):
+    """Keep ``value`` in ``cache`` for as long as ``A`` lives (not at all if ``A`` cannot be
+    weakly referenced); returns ``value``."""
+    key = id(A)
+    try:
+        ref = weakref.ref(A, lambda _, key=key: cache.pop(key, None))
+    except TypeError:
+        return value
+    cache[key] = (ref, value)
+    return value
+
+
 _TRANSPOSED: dict = {}
 
 
 def transposed(A: sp.csr_matrix) -> sp.csr_matrix:
     """``A.T`` as kernel CSR, built once per matrix (cached while ``A`` lives): a loop of many
     ``A.T @ x`` gathers by rows instead of scattering (:func:`rmatvec`), about a quarter faster."""
-    key = id(A)
-    hit = _TRANSPOSED.get(key)
-    if hit is not None and hit[0]() is A:
-        return hit[1]
-    T = as_kernel_csr(A.T.tocsr())
-    try:
-        ref = weakref.ref(A, lambda _, key=key: _TRANSPOSED.pop(key, None))
-    except TypeError:  # not weak-referenceable: no cache
-        return T
-    _TRANSPOSED[key] = (ref, T)
-    return T
+    T = _cached(_TRANSPOSED, A)
+    return T if T is not _MISSING else _cache(_TRANSPOSED, A, as_kernel_csr(A.T.tocsr()))
 
 
 def as_kernel_csr(A) -> sp.csr_matrix:
@@ -116,10 +129,9 @@ def _padded(P: sp.csr_matrix, build: bool = True):
     """``P``'s rows as (n_rows, w) column, value and stored-entry mask arrays, padded with zeros in
     column 0, and the row lengths (n_rows,), or None when padding would more than double the stored entries (rows of very unequal
     length)."""
-    key = id(P)
-    hit = _PADDED.get(key)
-    if hit is not None and hit[0]() is P:
-        return hit[1]
+    pad = _cached(_PADDED, P)
+    if pad is not _MISSING:
+        return pad
     if not build:
         return None
     lens = np.diff(P.indptr)
@@ -135,12 +147,7 @@ def _padded(P: sp.csr_matrix, build: bool = True):
         valid = np.zeros((lens.size, width), dtype=bool)
         valid[row, slot] = True
         pad = (cols, vals, valid, lens)
-    try:
-        ref = weakref.ref(P, lambda _, key=key: _PADDED.pop(key, None))
-    except TypeError:  # not weak-referenceable: no cache
-        return pad
-    _PADDED[key] = (ref, pad)
-    return pad
+    return _cache(_PADDED, P, pad)
 
 
 #: Matrices with more rows are not padded: the padding (13 bytes per slot) costs more to build than

@@ -169,3 +169,18 @@ def test_warm_up_path_agrees_with_textbook_policy_iteration_and_value_iteration(
         Q = Rsa + case.gamma * np.einsum("sat,t->sa", case.transitions, fast.values)
         assert np.all(Q[np.arange(case.n_states), fast.policy] >= Q.max(axis=1) - 1e-7 * scale)
         assert fast.value_error_bound >= float(np.max(np.abs(fast.values - V_star))) - 1e-12 * scale
+
+
+def test_the_transposed_kernel_matrix_is_exact_cached_and_released():
+    rng = np.random.default_rng(3)
+    A = kernels.as_kernel_csr(sp.random(40, 17, density=0.2, random_state=4, format="csr"))
+    T = kernels.transposed(A)
+    assert kernels.transposed(A) is T  # built once per matrix
+    np.testing.assert_array_equal(T.toarray(), A.toarray().T)
+    x = rng.normal(size=40)
+    np.testing.assert_allclose(kernels.matvec(T, x), kernels.rmatvec(A, x), rtol=1e-13, atol=1e-13)
+    key = id(A)
+    del A
+    import gc
+    gc.collect()
+    assert key not in kernels._TRANSPOSED  # the cache does not keep a dead matrix's transpose
