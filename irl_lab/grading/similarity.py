@@ -27,7 +27,8 @@ import threading
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
-__all__ = ["tokens", "copied_from_reference", "reference_tokens", "warm_references", "collusion", "Pair", "THRESHOLD", "MIN_TOKENS"]
+__all__ = ["tokens", "copied_from_reference", "reference_tokens", "warm_references", "collusion", "Pair",
+           "THRESHOLD", "MIN_TOKENS"]
 
 #: SequenceMatcher ratio from which two functions count as the same code.
 THRESHOLD = 0.9

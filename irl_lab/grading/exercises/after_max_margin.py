@@ -39,6 +39,7 @@ def logsumexp(*args, **kwargs):
 
     return lse(*args, **kwargs)
 
+
 SEPARATE = 1e-3  # a diagnosed mistake must move the answer by this much of the scale on a case
 
 
