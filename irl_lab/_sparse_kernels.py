@@ -13,7 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-__all__ = ["as_kernel_csr", "matvec", "rmatvec", "transposed", "row_max", "row_pick", "select_rows", "selected_rows_kernel"]
+__all__ = ["action_major", "as_kernel_csr", "matvec", "rmatvec", "row_max", "row_pick", "select_rows",
+           "selected_rows_kernel"]
 
 
 def row_max(q: np.ndarray) -> np.ndarray:
@@ -76,14 +77,25 @@ def _cache(cache: dict, A, value):
     return value
 
 
-_TRANSPOSED: dict = {}
+_ACTION_MAJOR: dict = {}
 
 
-def transposed(A: sp.csr_matrix) -> sp.csr_matrix:
-    """``A.T`` as kernel CSR, built once per matrix (cached while ``A`` lives): a loop of many
-    ``A.T @ x`` gathers by rows instead of scattering (:func:`rmatvec`), about a quarter faster."""
-    T = _cached(_TRANSPOSED, A)
-    return T if T is not _MISSING else _cache(_TRANSPOSED, A, as_kernel_csr(A.T.tocsr()))
+def action_major(P: sp.csr_matrix) -> tuple:
+    """``(P_a, P_a^T)``: the (S A, S) transition matrix with its rows reordered from ``s A + a``
+    to ``a S + s``, and its transpose, both kernel CSR and built once per matrix. A product
+    with it gives ``(A, S)``-shaped results, whose per-action rows are contiguous: the row
+    maxima, sums and broadcasts of a soft backup over few actions run on contiguous vectors
+    instead of strided columns (12% of MaxEnt's finite-horizon plan at 64^2)."""
+    hit = _cached(_ACTION_MAJOR, P)
+    if hit is not _MISSING:
+        return hit
+    S = P.shape[1]
+    A = P.shape[0] // S if S else 0
+    order = (np.arange(A)[:, None] + A * np.arange(S)[None, :]).ravel()
+    Pa = as_kernel_csr(select_rows(P, order))
+    # The transpose as CSR too: a loop of products with it gathers by rows instead of
+    # scattering (rmatvec), about a quarter faster.
+    return _cache(_ACTION_MAJOR, P, (Pa, as_kernel_csr(Pa.T.tocsr())))
 
 
 def as_kernel_csr(A) -> sp.csr_matrix:

@@ -56,7 +56,7 @@ from threadpoolctl import threadpool_limits
 from ._validation import check_finite as _check_finite, check_int as _check_int, check_number, check_vector
 from .demos import Trajectories, parse_trajectories
 from .mdp import MDP, state_action_reward, validate_theta
-from ._sparse_kernels import matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max, transposed as _transposed
+from ._sparse_kernels import action_major as _action_major, matvec as _matvec, rmatvec as _rmatvec, row_max as _row_max
 from .history import History, ResidualHistory, empty_rows
 from .planning import ConvergenceError, PolicyEvaluator
 
@@ -919,50 +919,58 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=No
 @dataclass
 class _FinitePlan:
     """The finite-horizon soft plan as MaxEnt's ascent needs it, lean: the policy kept as its
-    unnormalised weights ``pi_t(a|s) = weights[t, s, a] * inv_z[t, s]`` (normalising is a pass
-    over the (H, S, A) array per evaluation, done only for the plan returned) and only step 0's
-    values. :func:`soft_value_iteration_finite` computes the same numbers (tests/test_maxent.py)."""
+    unnormalised weights, action-major, ``pi_t(a|s) = weights[t, a, s] * inv_z[t, s]``
+    (normalising and transposing is a pass over the (H, S, A) array per evaluation, done only
+    for the plan returned) and only step 0's values. :func:`soft_value_iteration_finite`
+    computes the same numbers (tests/test_maxent.py)."""
 
-    weights: np.ndarray  # (H, S, A)
+    weights: np.ndarray  # (H, A, S)
     inv_z: np.ndarray    # (H, S)
     values: np.ndarray   # (S,), V_0
     q_values: np.ndarray  # (S, A), Q_0
 
     @property
     def policy(self) -> np.ndarray:
-        return self.weights * self.inv_z[:, :, None]
+        """``pi_t(a|s)``, shape (H, S, A)."""
+        return self.weights.transpose(0, 2, 1) * self.inv_z[:, :, None]
 
     def log_prob(self, t: np.ndarray, s: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return np.log(self.weights[t, s, a] * self.inv_z[t, s])
+        return np.log(self.weights[t, a, s] * self.inv_z[t, s])
 
 
 def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _FinitePlan:
     """The backward recursion of :func:`soft_value_iteration_finite` without storing Q_t or
     normalising pi_t: per step one sparse product with ``gamma V`` (an (S,) scaling, not an
-    (S, A) one), a row max, one exp and a row sum (the exp is the floor: most of the time)."""
+    (S, A) one), a max, one exp and a sum over actions. Action-major ((A, S) per step, through
+    :func:`irl_lab._sparse_kernels.action_major`): the reductions over actions run on
+    contiguous vectors. The exp is the floor: about half of the time."""
     S, A = mdp.n_states, mdp.n_actions
-    W = np.empty((H, S, A))
+    Pa, _ = _action_major(mdp.P)
+    RT = np.ascontiguousarray(np.broadcast_to(R, (S, A)).T)
+    W = np.empty((H, A, S))
     inv_z = np.empty((H, S))
     V = np.zeros(S)
     gV = np.empty(S)
-    PV = np.empty(S * A)
+    PV = np.empty(A * S)
+    m = np.empty(S)
+    z = np.empty(S)
     Q0 = None
     for t in range(H - 1, -1, -1):
         e = W[t]
         if t == H - 1:
-            e[...] = R  # V_H = 0
+            e[...] = RT  # V_H = 0
         else:
             np.multiply(V, g, out=gV)
-            _matvec(mdp.P, gV, out=PV)
-            np.add(PV.reshape(S, A), R, out=e)
+            _matvec(Pa, gV, out=PV)
+            np.add(PV.reshape(A, S), RT, out=e)
         if t == 0:
-            Q0 = e.copy()
-        m = _row_max(e)
-        e -= m[:, None]
+            Q0 = e.T.copy()
+        np.maximum.reduce(e, axis=0, out=m)
+        e -= m
         if tau != 1.0:
             e *= 1.0 / tau
         np.exp(e, out=e)
-        z = _row_sum(e)
+        np.add.reduce(e, axis=0, out=z)
         np.divide(1.0, z, out=inv_z[t])
         np.log(z, out=z)
         if tau != 1.0:
@@ -973,18 +981,18 @@ def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _Fini
 
 def _finite_occupancy(mdp: MDP, plan: _FinitePlan, g: float) -> np.ndarray:
     """``sum_{t < H} g^t P(s_t = s)`` under ``plan`` from ``p0``, shape (S,): the forward pass,
-    accumulated (no (H, S) array), through ``P^T`` as CSR (gathers, not scatters)."""
-    H, S, A = plan.weights.shape
-    PT = _transposed(mdp.P)
+    accumulated (no (H, S) array), through the action-major ``P^T`` as CSR (gathers, not scatters)."""
+    H, A, S = plan.weights.shape
+    _, PaT = _action_major(mdp.P)
     d = np.array(mdp.initial, dtype=float)
     acc = d.copy()
     dz = np.empty(S)
-    sa = np.empty((S, A))
+    sa = np.empty((A, S))
     w = 1.0
     for t in range(H - 1):
         np.multiply(d, plan.inv_z[t], out=dz)
-        np.multiply(dz[:, None], plan.weights[t], out=sa)
-        _matvec(PT, sa.ravel(), out=d)
+        np.multiply(plan.weights[t], dz, out=sa)
+        _matvec(PaT, sa.ravel(), out=d)
         w *= g
         acc += w * d
     return acc

@@ -171,16 +171,22 @@ def test_warm_up_path_agrees_with_textbook_policy_iteration_and_value_iteration(
         assert fast.value_error_bound >= float(np.max(np.abs(fast.values - V_star))) - 1e-12 * scale
 
 
-def test_the_transposed_kernel_matrix_is_exact_cached_and_released():
+
+def test_the_action_major_transitions_are_exact_cached_and_released():
     rng = np.random.default_rng(3)
-    A = kernels.as_kernel_csr(sp.random(40, 17, density=0.2, random_state=4, format="csr"))
-    T = kernels.transposed(A)
-    assert kernels.transposed(A) is T  # built once per matrix
-    np.testing.assert_array_equal(T.toarray(), A.toarray().T)
-    x = rng.normal(size=40)
-    np.testing.assert_allclose(kernels.matvec(T, x), kernels.rmatvec(A, x), rtol=1e-13, atol=1e-13)
-    key = id(A)
-    del A
+    S, A = 13, 3
+    P = kernels.as_kernel_csr(sp.random(S * A, S, density=0.3, random_state=4, format="csr"))
+    Pa, PaT = kernels.action_major(P)
+    assert kernels.action_major(P)[0] is Pa  # built once per matrix
+    dense = P.toarray().reshape(S, A, S)
+    np.testing.assert_array_equal(Pa.toarray(), dense.transpose(1, 0, 2).reshape(A * S, S))
+    np.testing.assert_array_equal(PaT.toarray(), Pa.toarray().T)
+    x = rng.normal(size=S)
+    np.testing.assert_allclose(kernels.matvec(Pa, x).reshape(A, S), (P @ x).reshape(S, A).T, rtol=1e-13, atol=1e-13)
+    y = rng.normal(size=(A, S))
+    np.testing.assert_allclose(kernels.matvec(PaT, y.ravel()), P.T @ y.T.ravel(), rtol=1e-13, atol=1e-13)
+    key = id(P)
+    del P
     import gc
     gc.collect()
-    assert key not in kernels._TRANSPOSED  # the cache does not keep a dead matrix's transpose
+    assert key not in kernels._ACTION_MAJOR  # the cache does not keep a dead matrix's copies
