@@ -514,7 +514,15 @@ def maxent_irl(
         or a list of (states, actions) pairs, from which ``mu_hat_E`` (eq. 8)
         is computed and whose discounted log-likelihood is recorded. An
         estimated ``mu_hat_E`` may lie outside the set of achievable feature
-        expectations, where the dual is unbounded: use ``l2 > 0`` then.
+        expectations, where the dual is unbounded: use ``l2 > 0`` then. The
+        exact ``mu`` of a deterministic (hard-optimal) expert lies on the
+        boundary of that set: no finite ``theta`` matches it, ``theta`` grows
+        without bound and either ascent may stop at ``max_iter`` short of
+        ``tol`` (``abbeel_ng(32, 8)``: Newton 679 plans to ``max_iter``,
+        L-BFGS 331 to a match; at 24 x 24 both stall). ``l2 > 0`` makes the
+        problem well posed again (``l2=1e-3`` there: 14 plans, 0.2 s), as does
+        the soft-optimal expert of :func:`soft_value_iteration`, which lies
+        inside the set.
     temperature : float > 0
         ``tau`` of the soft Bellman equation; it only rescales ``theta``.
     l2 : float >= 0

@@ -493,3 +493,17 @@ def test_maxent_method_bad_input():
         irl_lab.maxent_irl(case.mdp, mu, method="bfgs")
     with pytest.raises(ValueError, match="method='newton'"):
         irl_lab.maxent_irl(case.mdp, mu, method="newton", horizon=5)
+
+
+def test_a_deterministic_experts_mu_is_made_well_posed_by_l2():
+    # maxent_irl's docstring: the exact mu of a hard-optimal expert lies on the boundary of the
+    # achievable set (no finite theta matches it); l2 > 0 restores a maximiser that both ascents reach.
+    from irl_lab.worlds import abbeel_ng
+
+    w = abbeel_ng(size=32, macro=8, rng=np.random.default_rng(0))
+    mu_e = irl_lab.feature_expectations(w.mdp, irl_lab.policy_iteration(w.mdp, theta=w.theta).policy)
+    fits = [irl_lab.maxent_irl(w.mdp, mu_e, l2=1e-3, method=m) for m in ("newton", "lbfgs")]
+    for fit in fits:
+        assert fit.stop_reason == "gradient" and fit.n_evaluations <= 60
+        assert np.isfinite(fit.theta).all() and np.abs(fit.theta).max() < 1e3
+    np.testing.assert_allclose(fits[0].mu, fits[1].mu, rtol=0, atol=1e-3 * np.abs(mu_e).max())
