@@ -859,8 +859,10 @@ def _polish_mixture(D: np.ndarray, w: np.ndarray) -> np.ndarray:
     root of the solver's tolerance) is the starting point; Wolfe (1976)'s
     active-set iterations then find the point of the hull of the rows of D
     nearest the origin to round-off, and stop when no point improves on it:
-    ``x . x - min_i d_i . x <= 1e-13 max_i ||d_i||^2``. The result is kept only
-    if it is no farther from ``mu_E`` than ``w``.
+    ``x . x - min_i d_i . x <= 1e-13 max_i ||d_i||^2``. The result is kept unless
+    it is farther from ``mu_E`` than ``w`` by more than round-off: at the optimum the
+    two distances can differ in the last bit either way, and then the exact point (whose
+    optimality condition holds) must win over the solver's (which misses it by ~1e-9).
     """
     tol = 1e-13 * float(np.max(np.sum(D * D, axis=1)))
     lam = w.copy()
@@ -891,7 +893,8 @@ def _polish_mixture(D: np.ndarray, w: np.ndarray) -> np.ndarray:
                 break
     lam = np.maximum(lam, 0.0)
     lam /= lam.sum()
-    if np.linalg.norm(lam @ D) <= np.linalg.norm(w @ D):
+    d_w = float(np.linalg.norm(w @ D))
+    if np.linalg.norm(lam @ D) <= d_w + 1e-12 * max(d_w, float(np.sqrt(tol / 1e-13))):
         return lam
     return w
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar, nnls
 
@@ -331,6 +331,9 @@ def check_hull_projection(M, x, res, tol=1e-9):
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(1, 8), k=st.integers(1, 5), seed=st.integers(0, 2**31 - 1),
        inside=st.booleans(), scale=st.sampled_from([1e-2, 1.0, 100.0]))
+# Found by CI: the exact polished point was 1 ulp farther than Clarabel's, which missed the
+# optimality condition by 2.6e-9 (scaled), and the polish used to keep the solver's.
+@example(n=2, k=2, seed=1612, inside=False, scale=100.0)
 def test_mix_policies_is_the_hull_projection(n, k, seed, inside, scale):
     rng = np.random.default_rng(seed)
     M = scale * rng.normal(size=(n, k))
