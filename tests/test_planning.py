@@ -432,21 +432,57 @@ def test_policy_iteration_warm_start_reaches_the_same_optimum(data, case):
     np.testing.assert_array_equal(ev.stochastic_policy(), np.eye(case.n_actions)[warm.policy])
 
 
+def _check_warm_against_textbook(mdp, transitions, R, gamma, eps, warm, exact):
+    """The documented contract of the warm-up: with it, a state switches only for a gain above
+    1e-8 max|Q| (textbook Howard PI: 1e-9), so the answer is textbook PI's wherever no near-tie
+    comes within that threshold's reach, and its values are within threshold / (1 - gamma)."""
+    thr = 1e-8 * float(np.abs(exact.q_values).max())
+    np.testing.assert_allclose(warm.values, exact.values, rtol=0, atol=eps + thr / (1 - gamma))
+    Q = np.sort(exact.q_values, axis=1)
+    clear = Q[:, -1] - Q[:, -2] > 3 * thr / (1 - gamma) + 2 * eps if Q.shape[1] > 1 else np.ones(Q.shape[0], bool)
+    np.testing.assert_array_equal(warm.policy[clear], exact.policy[clear])
+    if thr <= eps:  # no room between the two thresholds: the very same answer
+        np.testing.assert_array_equal(warm.policy, exact.policy)
+    V_pol = dense_policy_values(transitions, R, warm.policy, gamma)
+    np.testing.assert_allclose(warm.values, V_pol, rtol=0, atol=eps)
+
+
 @FAST
 @given(data=st.data(), case=mdp_cases(), rounds=st.sampled_from([1, 3, 200]))
 def test_modified_policy_iteration_warm_up_never_changes_the_answer(data, case, rounds):
     """warm_start=k runs k rounds of modified PI before the exact steps; the
-    result must be the one textbook Howard PI (warm_start=None) returns."""
+    result must be the one textbook Howard PI (warm_start=None) returns, up to the
+    near-ties its documented threshold allows (``_check_warm_against_textbook``)."""
     kwargs, R, eps = _reward(data, case)
     exact = policy_iteration(case.mdp, **kwargs, warm_start=None)
     V0 = None
     if data.draw(st.booleans(), label="initial_values"):
         V0 = np.random.default_rng(data.draw(st.integers(0, 10**6))).normal(size=case.n_states) * 10
     warm = policy_iteration(case.mdp, **kwargs, warm_start=rounds, initial_values=V0)
-    np.testing.assert_array_equal(warm.policy, exact.policy)
-    np.testing.assert_allclose(warm.values, exact.values, rtol=0, atol=eps)
-    V_pol = dense_policy_values(case.transitions, R, warm.policy, case.gamma)
-    np.testing.assert_allclose(warm.values, V_pol, rtol=0, atol=eps)
+    _check_warm_against_textbook(case.mdp, case.transitions, R, case.gamma, eps, warm, exact)
+
+
+def test_the_warm_up_may_stop_short_of_a_near_tie_within_its_threshold():
+    # Found by CI's hypothesis draw: theta = (0, -1, 1.19e-7) leaves states 2 and 9 a cycle worth
+    # 3.9e-7 in value (gains of 2e-8 to 2e-7 per step, max|Q| = 20): between the textbook
+    # threshold (2e-8) and the warm-up's (2e-7). Textbook PI takes it; warm-started PI stops
+    # before it, inside its certificate, as documented.
+    nxt = [[8, 5, 0], [6, 9, 9], [2, 7, 8], [1, 9, 5], [6, 8, 2], [9, 6, 6], [9, 8, 4], [3, 2, 5],
+           [9, 1, 1], [0, 8, 7], [4, 3, 11], [11, 11, 11]]
+    F = np.array([[0, 0, 0], [1, 1, 0], [0, 0, 0], [0, 0, 1], [0, 1, 0], [1, 0, 0], [1, 1, 1], [1, 0, 1],
+                  [0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 1, 0]], dtype=float)
+    S, A = 12, 3
+    T = np.zeros((S, A, S))
+    T[np.arange(S)[:, None], np.arange(A)[None, :], np.array(nxt)] = 1.0
+    p0 = np.zeros(S)
+    p0[[2, 5, 7, 11]] = [0.48945714935556806, 0.12941431164161268, 0.27635317247337016, 0.10477536652944915]
+    mdp = MDP(T, F, 0.95, p0)
+    theta = np.array([0.0, -1.0, 1.192092896e-07])
+    exact = policy_iteration(mdp, theta=theta, warm_start=None)
+    warm = policy_iteration(mdp, theta=theta, warm_start=1)
+    R = F @ theta
+    _check_warm_against_textbook(mdp, T, R, 0.95, _roundoff(R, 0.95), warm, exact)
+    assert exact.bellman_residual <= 1e-9 * 20 and warm.bellman_residual <= 1e-8 * 20
 
 
 def test_policy_iteration_option_errors():
