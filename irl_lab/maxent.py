@@ -893,35 +893,9 @@ def soft_value_iteration_finite(mdp: MDP, horizon: int, *, theta=None, reward=No
     g = _check_discount(mdp, discount)
     R = state_action_reward(mdp, theta=theta, reward=reward)
     tau = _check_positive(temperature, "temperature")
-    S, A = mdp.n_states, mdp.n_actions
-    V = np.zeros((H + 1, S))
-    Q = np.empty((H, S, A))
-    pi = np.empty((H, S, A))
-    PV = np.empty(S * A)
-    # The recursion is sequential in t: one sparse product and a stable row log-sum-exp per
-    # step, vectorised over states and actions. The exponentials of the log-sum-exp, normalised,
-    # are the step's policy, so no second pass over the (H, S, A) array is needed.
-    inv_tau = 1.0 / tau
-    for t in range(H - 1, -1, -1):
-        q, e = Q[t], pi[t]
-        if t == H - 1:
-            q[...] = R  # V_H = 0
-        else:
-            _matvec(mdp.P, V[t + 1], out=PV)
-            np.multiply(PV.reshape(S, A), g, out=q)
-            q += R
-        m = _row_max(q)
-        np.subtract(q, m[:, None], out=e)
-        if tau != 1.0:
-            e *= inv_tau
-        np.exp(e, out=e)
-        z = _row_sum(e)
-        e /= z[:, None]
-        np.log(z, out=z)
-        if tau != 1.0:
-            z *= tau
-        np.add(m, z, out=V[t])
-    return FiniteSoftResult(V, Q, pi, H, tau, g)
+    # The recursion MaxEnt's ascent runs (_finite_plan), keeping every step's Q and V.
+    plan, Q, V = _finite_plan(mdp, R, H, tau, g, keep_all=True)
+    return FiniteSoftResult(V, np.ascontiguousarray(Q.transpose(0, 2, 1)), plan.policy, H, tau, g)
 
 
 @dataclass
@@ -946,12 +920,15 @@ class _FinitePlan:
         return np.log(self.weights[t, a, s] * self.inv_z[t, s])
 
 
-def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _FinitePlan:
-    """The backward recursion of :func:`soft_value_iteration_finite` without storing Q_t or
-    normalising pi_t: per step one sparse product with ``gamma V`` (an (S,) scaling, not an
-    (S, A) one), a max, one exp and a sum over actions. Action-major ((A, S) per step, through
+def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float, keep_all: bool = False):
+    """The finite-horizon backward soft recursion, without storing Q_t or normalising pi_t:
+    per step one sparse product with ``gamma V`` (an (S,) scaling, not an (S, A) one), a max,
+    one exp and a sum over actions. Action-major ((A, S) per step, through
     :func:`irl_lab._sparse_kernels.action_major`): the reductions over actions run on
-    contiguous vectors. The exp is the floor: about half of the time."""
+    contiguous vectors. The exp is the floor: about half of the time.
+
+    ``keep_all`` (:func:`soft_value_iteration_finite`): also return every step's Q, shape
+    (H, A, S), and V, shape (H + 1, S), as ``(plan, Q, V)``."""
     S, A = mdp.n_states, mdp.n_actions
     Pa, _ = _action_major(mdp.P)
     RT = np.ascontiguousarray(np.broadcast_to(R, (S, A)).T)
@@ -963,6 +940,8 @@ def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _Fini
     m = np.empty(S)
     z = np.empty(S)
     Q0 = None
+    Q_all = np.empty((H, A, S)) if keep_all else None
+    V_all = np.zeros((H + 1, S)) if keep_all else None
     for t in range(H - 1, -1, -1):
         e = W[t]
         if t == H - 1:
@@ -971,6 +950,8 @@ def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _Fini
             np.multiply(V, g, out=gV)
             _matvec(Pa, gV, out=PV)
             np.add(PV.reshape(A, S), RT, out=e)
+        if keep_all:
+            Q_all[t] = e
         if t == 0:
             Q0 = e.T.copy()
         np.maximum.reduce(e, axis=0, out=m)
@@ -984,7 +965,10 @@ def _finite_plan(mdp: MDP, R: np.ndarray, H: int, tau: float, g: float) -> _Fini
         if tau != 1.0:
             z *= tau
         np.add(m, z, out=V)
-    return _FinitePlan(W, inv_z, V, Q0)
+        if keep_all:
+            V_all[t] = V
+    plan = _FinitePlan(W, inv_z, V, Q0)
+    return (plan, Q_all, V_all) if keep_all else plan
 
 
 def _finite_occupancy(mdp: MDP, plan: _FinitePlan, g: float) -> np.ndarray:
